@@ -1,0 +1,137 @@
+"""The one interface for state-action block classifiers g (thesis Algorithm 4).
+
+A classifier maps a *state* and an action to a distribution over state-action blocks. States
+are whatever :class:`abstraction.transitions.Transitions` stores: one array ``(N, ...)`` or a
+dict of equal-length arrays (for pucks ``{'heightmap': (N, R, R), 'holding': (N,)}``).
+
+``predict_proba(states)`` scores **every** action of each state in one call and returns
+``(N, num_actions, num_classes)`` probabilities -- a fully-convolutional net does that in one
+forward pass, a tree in one batched ``predict_proba`` over ``N * num_actions`` rows. OPI's
+state projection and the quotient policy only ever use this batched form.
+
+Subclasses (the torch CNN/DRN included) implement :meth:`_fit` and :meth:`_predict_proba`;
+the public methods validate inputs, record ``num_classes`` and raise :class:`NotFittedError`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Mapping
+
+import numpy as np
+
+from abstraction.partition import LabelOutOfRangeError
+from abstraction.transitions import LengthMismatchError, StateBatch, num_states
+
+
+class ClassifierError(ValueError):
+    """Bad input to a classifier."""
+
+
+class ActionOutOfRangeError(ClassifierError):
+    """An action index is outside ``[0, num_actions)``."""
+
+
+class NotFittedError(RuntimeError):
+    """``predict_proba`` was called before ``fit``."""
+
+
+def state_features(states: StateBatch) -> np.ndarray:
+    """Flatten a state batch to ``(N, F)`` float32 features (dict entries in sorted key order)."""
+    if isinstance(states, Mapping):
+        n = num_states(states)
+        parts = [np.asarray(states[k]).reshape(n, -1) for k in sorted(states)]
+        return np.concatenate(parts, axis=1).astype(np.float32, copy=False)
+    arr = np.asarray(states)
+    return arr.reshape(len(arr), -1).astype(np.float32, copy=False)
+
+
+class StateActionClassifier(ABC):
+    """Classifier g over (state, action) pairs into ``num_classes`` state-action blocks."""
+
+    num_actions: int
+    num_classes: int | None
+
+    def __init__(self, num_actions: int) -> None:
+        if int(num_actions) < 1:
+            raise ClassifierError(f"num_actions must be >= 1, got {num_actions}")
+        self.num_actions = int(num_actions)
+        self.num_classes = None
+
+    @property
+    def is_fitted(self) -> bool:
+        return self.num_classes is not None
+
+    def fit(
+        self,
+        states: StateBatch,
+        actions: np.ndarray,
+        labels: np.ndarray,
+        num_classes: int,
+        *,
+        seed: int = 0,
+    ) -> None:
+        """Train on pairs ``(states[i], actions[i]) -> labels[i]`` (labels in ``[0, num_classes)``).
+
+        Refitting replaces the previous model (OPI refits every iteration with more classes).
+        """
+        actions, labels = self.check_fit_inputs(states, actions, labels, num_classes)
+        self._fit(states, actions, labels, int(num_classes), seed=seed)
+        self.num_classes = int(num_classes)
+
+    def predict_proba(self, states: StateBatch) -> np.ndarray:
+        """``(N, num_actions, num_classes)`` probabilities; each ``[i, a, :]`` sums to 1."""
+        if not self.is_fitted:
+            raise NotFittedError(
+                f"{type(self).__name__}.predict_proba called before fit; train it first"
+            )
+        num_states(states)
+        return self._predict_proba(states)
+
+    def predict(self, states: StateBatch, actions: np.ndarray) -> np.ndarray:
+        """Most likely block of each given pair (convenience; scores all actions internally)."""
+        actions = np.asarray(actions, dtype=np.int64)
+        proba = self.predict_proba(states)
+        return proba[np.arange(len(actions)), actions].argmax(axis=-1)
+
+    # ------------------------------------------------------------------ for subclasses
+    @abstractmethod
+    def _fit(
+        self, states: StateBatch, actions: np.ndarray, labels: np.ndarray, num_classes: int, *, seed: int
+    ) -> None:
+        """Train; inputs are already validated."""
+
+    @abstractmethod
+    def _predict_proba(self, states: StateBatch) -> np.ndarray:
+        """Return ``(N, num_actions, num_classes)`` probabilities; fitted state guaranteed."""
+
+    def check_fit_inputs(
+        self, states: StateBatch, actions: np.ndarray, labels: np.ndarray, num_classes: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Validate lengths and ranges; return actions and labels as int64."""
+        n = num_states(states)
+        actions = np.asarray(actions)
+        labels = np.asarray(labels)
+        if len(actions) != n or len(labels) != n:
+            raise LengthMismatchError(
+                f"fit got {n} states, {len(actions)} actions and {len(labels)} labels"
+            )
+        if n == 0:
+            raise ClassifierError("fit needs at least one example")
+        if int(num_classes) < 1:
+            raise ClassifierError(f"num_classes must be >= 1, got {num_classes}")
+        actions = actions.astype(np.int64, copy=False)
+        labels = labels.astype(np.int64, copy=False)
+        bad_a = (actions < 0) | (actions >= self.num_actions)
+        if np.any(bad_a):
+            i = int(np.flatnonzero(bad_a)[0])
+            raise ActionOutOfRangeError(
+                f"action {int(actions[i])} at index {i} is outside [0, {self.num_actions})"
+            )
+        bad_l = (labels < 0) | (labels >= num_classes)
+        if np.any(bad_l):
+            i = int(np.flatnonzero(bad_l)[0])
+            raise LabelOutOfRangeError(
+                f"label {int(labels[i])} at index {i} is outside [0, {num_classes})"
+            )
+        return actions, labels

@@ -1,0 +1,227 @@
+"""Gymnasium environments of the puck world.
+
+Observation ``Dict(heightmap=Box(R, R) float32 metres above the table, holding=Discrete(2))``;
+action ``Discrete(R*R)``, the row-major pixel index (``Discrete(C*C)`` cell index in the grid
+world), a pick when the hand is empty and a place while holding. Reward 10 on reaching the goal
+with the hand empty, else 0; the episode ends at the goal or is truncated after ``max_steps``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sim.heightmap import rasterize
+from sim.state import WorldState
+from sim.tasks import TASK_KINDS, Task, TaskError, check_fits, parse_task, sample_start
+from sim.workspace import PUCK_HEIGHT, Workspace
+from skills.executor import make_executor
+
+GOAL_REWARD = 10.0
+GRID_CELL_PX = 28
+"""Pixels per grid-world cell."""
+DEFAULT_PIXEL_SIZE = 0.004
+"""Metres per pixel at the default 0.448 m / 112 px workspace."""
+
+
+class PuckWorldEnv(gym.Env):
+    """Pick and place pucks seen from above.
+
+    Args:
+        task: a :class:`~sim.tasks.Task`, a name such as ``"stack3"``, or a bare kind
+            (``"stack"``, ``"two_stacks"``, ``"component"``, ``"stairs"``) whose size follows
+            ``num_pucks`` (stack and component use all pucks, two stacks half of them each).
+        num_pucks: pucks in the scene (default: the task's minimum).
+        resolution: image side R [px] (pixel envs; the grid world uses 28 px per cell).
+        workspace_size: side of the table square [m]; default keeps 4 mm per pixel.
+        radius_range: (min, max) puck radius [m].
+        executor: ``"kinematic"`` (rules only) or ``"arm"`` (UR5 with physics).
+        executor_options: keyword options of the executor.
+        max_steps: steps before truncation.
+        grid_size: C for the C x C grid world, None for pixel actions.
+        render_mode: ``"rgb_array"`` or None.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        task: Task | str = "stack3",
+        num_pucks: int | None = None,
+        resolution: int = 112,
+        workspace_size: float | None = None,
+        radius_range: tuple[float, float] = (0.028, 0.044),
+        executor: str = "kinematic",
+        executor_options: dict[str, Any] | None = None,
+        max_steps: int = 20,
+        grid_size: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.task = resolve_task(task, num_pucks)
+        if num_pucks is None:
+            num_pucks = self.task.min_pucks
+        if not isinstance(num_pucks, (int, np.integer)) or num_pucks < self.task.min_pucks:
+            raise TaskError(f"num_pucks={num_pucks!r} is too few for task {self.task.name} "
+                            f"(needs {self.task.min_pucks})")
+        if grid_size is not None:
+            if not isinstance(grid_size, (int, np.integer)) or grid_size < 2:
+                raise TaskError(f"grid_size must be an integer >= 2, got {grid_size!r}")
+            if num_pucks > grid_size * grid_size:
+                raise TaskError(f"num_pucks={num_pucks} does not fit a {grid_size}x{grid_size} grid")
+            resolution = GRID_CELL_PX * grid_size
+        if workspace_size is None:
+            workspace_size = DEFAULT_PIXEL_SIZE * resolution
+        if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+            raise TaskError(f"max_steps must be a positive integer, got {max_steps!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unsupported render_mode {render_mode!r}; use 'rgb_array' or None")
+        self.workspace = Workspace(size=float(workspace_size), resolution=int(resolution))
+        radius_range = (float(radius_range[0]), float(radius_range[1]))
+        check_fits(self.workspace, num_pucks, radius_range)
+        if grid_size is not None and 2 * radius_range[1] > self.workspace.size / grid_size:
+            raise TaskError(f"radius range {radius_range} m does not fit grid cells of "
+                            f"{self.workspace.size / grid_size:.3f} m")
+        self.num_pucks = int(num_pucks)
+        self.radius_range = radius_range
+        self.grid_size = grid_size
+        self.max_steps = int(max_steps)
+        self.render_mode = render_mode
+        self.executor_name = executor
+        self.executor = make_executor(executor, self.workspace, self.num_pucks, **(executor_options or {}))
+        res = self.workspace.resolution
+        self.observation_space = spaces.Dict(
+            {
+                "heightmap": spaces.Box(0.0, (self.num_pucks + 1) * PUCK_HEIGHT, (res, res), np.float32),
+                "holding": spaces.Discrete(2),
+            }
+        )
+        num_actions = grid_size * grid_size if grid_size is not None else res * res
+        self.action_space = spaces.Discrete(num_actions)
+        self._action_xy = self._action_table()
+        self.state: WorldState | None = None
+        self._heights = np.zeros((res, res), np.float32)
+        self._top = np.full((res, res), -1, np.int16)
+        self._steps = 0
+
+    def _action_table(self) -> np.ndarray:
+        """(num_actions, 2) table point (x, y) [m] of each action."""
+        ws = self.workspace
+        if self.grid_size is None:
+            xs, ys = ws.pixel_centers()
+            return np.column_stack([xs.ravel(), ys.ravel()])
+        c = self.grid_size
+        cell = np.arange(c * c)
+        row_px = (cell // c + 0.5) * GRID_CELL_PX - 0.5
+        col_px = (cell % c + 0.5) * GRID_CELL_PX - 0.5
+        x, y = ws.pixel_to_world(row_px, col_px)
+        return np.column_stack([x, y])
+
+    def action_to_world(self, action: int) -> tuple[float, float]:
+        """Table point (x, y) [m], world frame, of an action index."""
+        self._check_action(action)
+        x, y = self._action_xy[int(action)]
+        return float(x), float(y)
+
+    def world_to_action(self, x: float, y: float) -> int:
+        """The action whose point is nearest to table point (x, y) [m]."""
+        if self.grid_size is None:
+            r, c = self.workspace.world_to_pixel_index(x, y)
+            return r * self.workspace.resolution + c
+        d2 = ((self._action_xy - (x, y)) ** 2).sum(axis=1)
+        return int(np.argmin(d2))
+
+    def _check_action(self, action: Any) -> None:
+        if not (isinstance(action, (int, np.integer)) and 0 <= action < self.action_space.n):
+            raise ValueError(f"action {action!r} is outside Discrete({self.action_space.n})")
+
+    def _refresh_observation(self) -> None:
+        observed = self.executor.heightmap(self.state)
+        self._heights, self._top = rasterize(self.state, self.workspace)
+        if observed is not None:
+            self._heights = observed
+
+    def _obs(self) -> dict[str, Any]:
+        return {"heightmap": self._heights.copy(), "holding": self.state.holding}
+
+    def _info(self, succeeded: bool, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        info = {
+            "action_succeeded": succeeded,
+            "is_goal": self.task.is_goal(self.state),
+            "puck_poses": self.state.poses(),
+            "held": self.state.held,
+        }
+        if extra:
+            info.update(extra)
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if options and "state" in options:
+            self.state = options["state"].copy()
+        else:
+            self.state = sample_start(
+                self.np_random, self.workspace, self.num_pucks, self.radius_range, self.task, self.grid_size
+            )
+        self.executor.reset(self.state)
+        self._steps = 0
+        self._refresh_observation()
+        return self._obs(), self._info(False)
+
+    def step(self, action: int):
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        self._check_action(action)
+        x, y = self._action_xy[int(action)]
+        outcome = self.executor.execute(self.state, float(x), float(y))
+        if outcome.succeeded:
+            self.state = outcome.state
+            self._refresh_observation()
+        self._steps += 1
+        goal = self.task.is_goal(self.state)
+        reward = GOAL_REWARD if goal else 0.0
+        truncated = (not goal) and self._steps >= self.max_steps
+        extra = {"reason": outcome.reason, **outcome.info}
+        info = self._info(outcome.succeeded, extra)
+        return self._obs(), reward, goal, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        if self.state is None:
+            raise RuntimeError("call reset() before render()")
+        return colour_image(self._heights, self._top, self.num_pucks, self.state.holding)
+
+    def close(self) -> None:
+        self.executor.close()
+
+
+DEFAULT_PUCKS = {"stack": 3, "two_stacks": 4, "component": 3, "stairs": 3}
+
+
+def resolve_task(task: Task | str, num_pucks: int | None) -> Task:
+    """The task an env is asked for; a bare kind takes its size from ``num_pucks``."""
+    if isinstance(task, Task):
+        return task
+    if task in TASK_KINDS:
+        n = DEFAULT_PUCKS[task] if num_pucks is None else num_pucks
+        if not isinstance(n, (int, np.integer)) or n < 2:
+            raise TaskError(f"num_pucks must be an integer >= 2, got {num_pucks!r}")
+        size = {"stack": n, "component": n, "two_stacks": n // 2, "stairs": 3}[task]
+        return Task(task, int(size))
+    return parse_task(task)
+
+
+def colour_image(heights: np.ndarray, top: np.ndarray, num_pucks: int, holding: int) -> np.ndarray:
+    """(R, R, 3) uint8 picture: table brown, pucks in their colours, brighter when higher."""
+    from sim.scene import PUCK_COLOURS  # only the colour table; no renderer is made
+
+    colours = np.vstack([[0.55, 0.45, 0.35], PUCK_COLOURS[np.arange(num_pucks) % len(PUCK_COLOURS), :3]])
+    image = colours[top.astype(np.int64) + 1]
+    shade = 0.6 + 0.4 * np.clip(heights / (3 * PUCK_HEIGHT), 0, 1)
+    image = image * np.where(top >= 0, shade, 1.0)[..., None]
+    if holding:
+        image[:3, :, :] = [0.9, 0.9, 0.9]  # a bar along the top edge shows a puck in the hand
+    return (np.clip(image, 0, 1) * 255).astype(np.uint8)
