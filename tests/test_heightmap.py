@@ -1,0 +1,76 @@
+"""The analytic height map against MuJoCo's depth render, and the pixel <-> world mapping."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from sim import rules
+from sim.heightmap import edge_mask, rasterize
+from sim.scene import PuckScene
+from sim.state import WorldState
+from sim.tasks import Task, sample_start
+from sim.workspace import PUCK_HEIGHT, Workspace
+
+WS = Workspace()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    s = PuckScene(WS, 4)
+    yield s
+    s.close()
+
+
+def test_known_puck_at_known_pixels(scene):
+    # A puck of radius 0.03 m centred on pixel (40, 70), carrying a second puck of radius 0.02 m.
+    x, y = WS.pixel_to_world(40, 70)
+    state = WorldState.on_table([[x, y], [0.15, 0.15], [-0.15, -0.15], [0.15, -0.15]], [0.03, 0.02, 0.03, 0.03])
+    state, ok = rules.pick(state, 0.15, 0.15)
+    assert ok
+    state, ok = rules.place(state, WS, float(x), float(y))
+    assert ok
+    scene.set_pucks(state)
+    rendered = scene.render_heightmap()
+    assert abs(rendered[40, 70] - 2 * PUCK_HEIGHT) < 1e-3
+    # 6 px from the centre (2.4 cm) lies on the lower puck only, 9 px (3.6 cm) on the table
+    assert abs(rendered[40, 76] - PUCK_HEIGHT) < 1e-3
+    assert abs(rendered[40, 79]) < 1e-3
+    analytic, top = rasterize(state, WS)
+    assert top[40, 70] == 1 and top[40, 76] == 0 and top[40, 79] == -1
+
+
+def test_mujoco_and_analytic_agree_on_random_scenes(scene):
+    rng = np.random.default_rng(0)
+    task = Task("stack", 4)
+    for _ in range(25):
+        state = sample_start(rng, WS, 4, (0.028, 0.044), task)
+        for _ in range(int(rng.integers(0, 8))):
+            i = int(rng.integers(4))
+            x, y = state.positions[i] + rng.normal(0, 0.01, 2)
+            state, _ = rules.apply(state, WS, x, y)
+        scene.set_pucks(state)
+        rendered = scene.render_heightmap()
+        analytic, _ = rasterize(state, WS)
+        away = ~edge_mask(state, WS, margin_px=1.0)
+        assert np.abs(rendered - analytic)[away].max() < 1e-3
+
+
+@given(st.floats(0, 111), st.floats(0, 111), st.integers(4, 256), st.floats(0.05, 2.0))
+def test_pixel_world_round_trip(row, col, res, size):
+    ws = Workspace(size=size, resolution=res)
+    row, col = row * (res - 1) / 111, col * (res - 1) / 111
+    x, y = ws.pixel_to_world(row, col)
+    r2, c2 = ws.world_to_pixel(x, y)
+    assert abs(r2 - row) < 1e-9 and abs(c2 - col) < 1e-9
+    ri, ci = int(round(row)), int(round(col))
+    xi, yi = ws.pixel_to_world(ri, ci)
+    assert ws.world_to_pixel_index(float(xi), float(yi)) == (ri, ci)
+
+
+def test_pixel_axes():
+    # rows run along -y, columns along +x, pixel (0, 0) at the (x_min, y_max) corner
+    x0, y0 = WS.pixel_to_world(0, 0)
+    x1, _ = WS.pixel_to_world(0, 1)
+    _, y1 = WS.pixel_to_world(1, 0)
+    assert x1 > x0 and y1 < y0
+    assert abs(x0 - (-0.224 + 0.002)) < 1e-12 and abs(y0 - (0.224 - 0.002)) < 1e-12
