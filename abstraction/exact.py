@@ -199,3 +199,64 @@ def minimize_reference(
     sa_blocks, num_sa = canonicalize(grid)
     state_blocks, num_states = canonicalize(np.asarray(state_block, dtype=np.int64))
     return MinimizationResult(sa_blocks, state_blocks, num_states, num_sa, iterations)
+
+
+# ---------------------------------------------------------------------- example MDPs
+def figure_2_1_mdp() -> tuple[np.ndarray, np.ndarray, list[tuple[str, object]]]:
+    """Thesis Figure 2.1: two identical pucks in a 2x2 grid, 4 pick/place actions (one per cell).
+
+    14 states: ``('apart', {i, j})`` x6, ``('stack', i)`` x4, ``('hand', i)`` x4 (i = cell of the
+    puck on the table). Impossible actions are self-loops; every action taken in a stacked
+    state earns 10, everything else 0; nothing is terminal. Returns (next_state, reward, names).
+    """
+    import itertools
+
+    states: list[tuple[str, object]] = (
+        [("apart", frozenset(p)) for p in itertools.combinations(range(4), 2)]
+        + [("stack", i) for i in range(4)]
+        + [("hand", i) for i in range(4)]
+    )
+    index = {s: k for k, s in enumerate(states)}
+    nxt = np.zeros((len(states), 4), dtype=np.int64)
+    rew = np.zeros((len(states), 4))
+    for s, (kind, where) in enumerate(states):
+        for cell in range(4):
+            if kind == "apart":
+                assert isinstance(where, frozenset)
+                t = ("hand", next(iter(where - {cell}))) if cell in where else states[s]
+            elif kind == "stack":
+                t = ("hand", where) if cell == where else states[s]
+                rew[s, cell] = 10.0
+            else:  # holding one puck; the other lies on cell `where`
+                t = ("stack", where) if cell == where else ("apart", frozenset({where, cell}))
+            nxt[s, cell] = index[t]
+    return nxt, rew, states
+
+
+def planted_symmetry_mdp(
+    rng: np.random.Generator,
+    base_states: int,
+    num_actions: int,
+    copies: int,
+    num_rewards: int = 2,
+    terminal_frac: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A random deterministic base MDP blown up ``copies`` times with per-copy action permutations.
+
+    Copy c of base state s is state ``s * copies + c``; its action ``perm_c[a]`` behaves like base
+    action a and leads to a random copy of the base successor. So the blown-up MDP has a
+    homomorphism onto the base MDP (at least), which exact minimisation and OPI must find.
+    Returns (next_state, reward, terminal).
+    """
+    base_next = rng.integers(0, base_states, (base_states, num_actions))
+    base_rew = rng.integers(0, num_rewards, (base_states, num_actions)).astype(float)
+    base_term = rng.random(base_states) < terminal_frac
+    n = base_states * copies
+    nxt = np.zeros((n, num_actions), dtype=np.int64)
+    rew = np.zeros((n, num_actions))
+    for c in range(copies):
+        perm = rng.permutation(num_actions)
+        rows = np.arange(base_states) * copies + c
+        nxt[rows[:, None], perm[None, :]] = base_next * copies + rng.integers(0, copies, base_next.shape)
+        rew[rows[:, None], perm[None, :]] = base_rew
+    return nxt, rew, np.repeat(base_term, copies)

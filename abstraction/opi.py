@@ -1,0 +1,303 @@
+"""Online Partition Iteration (thesis Algorithms 3-5) over a transition set and a classifier g.
+
+Partition B of the *transitions* (= observed state-action pairs) as labels ``sa_labels[N]``:
+
+1. SplitRewards: one block per distinct reward.
+2. Repeat until no block splits: train g on ``(s_i, a_i) -> sa_labels[i]``; project every next
+   state (Algorithm 4) by scoring all its admissible actions in one batched
+   ``predict_proba`` call; then for each state block c, Split every block b by "next state in
+   c" (Algorithm 5).
+
+Decisions (DESIGN.md section 3, thesis 3.3):
+
+- Split threshold T_a (``size_threshold``): b is split only if *both* parts have more than T_a
+  transitions (T_a = 0 is the plain Algorithm 5). The part whose next state lies in c gets a
+  new id (appended), the rest keeps b's id, so ids are stable.
+- Confidence threshold T_c, applied per prediction: when building a state's block set, actions
+  whose calibrated max-probability is below T_c are ignored (thesis: "exclude all predictions
+  with confidence lower than T_c"). This replaces the original implementation's rule of
+  thresholding the *minimum* confidence over all actions, which a single meaningless pixel
+  could veto. Optionally (``confidence_percentile = q``) a state is used at all only if the
+  q-th percentile of its admissible actions' max-probabilities reaches T_c, and a state whose
+  every prediction was filtered is never used. An unused ("unreliable") next state gets block
+  ``-1``: its transitions are not counted when deciding a split and stay in b's old id.
+- Terminal next states (``dones``) are not projected: they form one absorbing state block, as in
+  :mod:`abstraction.exact` -- store time-limit truncations as ``done=False``.
+- ``max_blocks`` caps the number of state-action blocks; splits beyond it are not applied (in
+  block-id order) and the iteration stops.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from abstraction.classifiers.base import StateActionClassifier
+from abstraction.transitions import StateBatch, Transitions, num_states, take_states
+
+log = logging.getLogger(__name__)
+
+ActionMaskFn = Callable[[StateBatch], np.ndarray]
+
+
+class OPIError(ValueError):
+    """Bad OPI configuration or input."""
+
+
+@dataclass(frozen=True)
+class OPIConfig:
+    """Thresholds and limits of Online Partition Iteration (see the module docstring)."""
+
+    size_threshold: int = 0
+    confidence_threshold: float = 0.0
+    confidence_percentile: float | None = None
+    max_blocks: int = 100
+    max_iterations: int = 100
+    batch_size: int = 1024
+    reward_decimals: int | None = 6
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.size_threshold < 0:
+            raise OPIError(f"size_threshold (T_a) must be >= 0, got {self.size_threshold}")
+        if not 0.0 <= self.confidence_threshold <= 1.0:
+            raise OPIError(f"confidence_threshold (T_c) must be in [0, 1], got {self.confidence_threshold}")
+        if self.confidence_percentile is not None and not 0.0 <= self.confidence_percentile <= 100.0:
+            raise OPIError(f"confidence_percentile must be in [0, 100], got {self.confidence_percentile}")
+        if self.max_blocks < 1:
+            raise OPIError(f"max_blocks must be >= 1, got {self.max_blocks}")
+        if self.max_iterations < 1:
+            raise OPIError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.batch_size < 1:
+            raise OPIError(f"batch_size must be >= 1, got {self.batch_size}")
+
+
+@dataclass
+class Projection:
+    """State blocks of a batch of states (Algorithm 4).
+
+    ``state_blocks[i]`` indexes the rows of ``membership`` / ``terminal`` (``-1`` = unreliable);
+    ``membership[m, k]`` says whether state block m contains state-action block k.
+    """
+
+    state_blocks: np.ndarray
+    membership: np.ndarray
+    terminal: np.ndarray
+
+
+@dataclass
+class OPIResult:
+    """Output of :func:`online_partition_iteration`.
+
+    ``sa_labels[i]``: state-action block of transition i; ``next_state_blocks[i]``: state block
+    of its next state (row of ``membership``; ``-1`` = unreliable); ``membership`` (M, K) and
+    ``terminal`` (M,) describe the state blocks; ``classifier`` is g fitted on the final labels.
+    ``stop_reason`` is ``"converged"``, ``"max_blocks"`` or ``"max_iterations"``.
+    """
+
+    sa_labels: np.ndarray
+    num_sa_blocks: int
+    next_state_blocks: np.ndarray
+    membership: np.ndarray
+    terminal: np.ndarray
+    classifier: StateActionClassifier
+    iterations: int
+    stop_reason: str
+
+    @property
+    def num_state_blocks(self) -> int:
+        return len(self.membership)
+
+
+def split_rewards(rewards: np.ndarray, decimals: int | None = 6) -> tuple[np.ndarray, int]:
+    """SplitRewards: one block per distinct (optionally rounded) reward, ids in reward order."""
+    r = np.asarray(rewards, dtype=np.float64)
+    if decimals is not None:
+        r = np.round(r, decimals)  # float noise in logged rewards must not create blocks
+    uniq, labels = np.unique(r, return_inverse=True)
+    return labels.astype(np.int64).ravel(), len(uniq)
+
+
+def block_sets(
+    proba: np.ndarray,
+    action_mask: np.ndarray | None = None,
+    confidence_threshold: float = 0.0,
+    confidence_percentile: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted block set of each state from ``proba[N, A, K]``.
+
+    Returns ``membership[N, K]`` (block k predicted for some confident admissible action) and
+    ``reliable[N]`` (see the module docstring for the confidence rules).
+    """
+    n, num_a, k = proba.shape
+    pred = proba.argmax(axis=-1)
+    conf = proba.max(axis=-1)
+    mask = np.ones((n, num_a), dtype=bool) if action_mask is None else np.asarray(action_mask, bool)
+    if mask.shape != (n, num_a):
+        raise OPIError(f"action mask has shape {mask.shape}, expected {(n, num_a)}")
+    keep = mask & (conf >= confidence_threshold)
+    membership = np.zeros((n, k), dtype=bool)
+    rows, cols = np.nonzero(keep)
+    membership[rows, pred[rows, cols]] = True
+    # A state with admissible actions whose every prediction was filtered has no usable key.
+    reliable = keep.any(axis=1) | ~mask.any(axis=1)
+    if confidence_percentile is not None:
+        masked = np.where(mask, conf, np.nan)
+        with np.errstate(all="ignore"), _quiet_nanwarnings():
+            pct = np.nanpercentile(masked, confidence_percentile, axis=1)
+        reliable &= ~(pct < confidence_threshold)
+    return membership, reliable
+
+
+class _quiet_nanwarnings:
+    """Silence numpy's 'All-NaN slice' warning (states without admissible actions)."""
+
+    def __enter__(self) -> None:
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc: object) -> None:
+        self._ctx.__exit__(*exc)
+
+
+def project(
+    classifier: StateActionClassifier,
+    states: StateBatch,
+    terminal: np.ndarray,
+    *,
+    action_mask_fn: ActionMaskFn | None = None,
+    confidence_threshold: float = 0.0,
+    confidence_percentile: float | None = None,
+    batch_size: int = 1024,
+) -> Projection:
+    """State Projection (Algorithm 4) of ``states``; ``terminal[i]`` states are not scored."""
+    n = num_states(states)
+    k = classifier.num_classes
+    if k is None:
+        classifier.predict_proba(take_states(states, slice(0, 0)))  # raises NotFittedError
+        raise AssertionError("unreachable")
+    membership = np.zeros((n, k), dtype=bool)
+    reliable = np.ones(n, dtype=bool)
+    todo = np.flatnonzero(~terminal)
+    for start in range(0, len(todo), batch_size):
+        idx = todo[start : start + batch_size]
+        batch = take_states(states, idx)
+        proba = classifier.predict_proba(batch)  # ONE call scores every action of the batch
+        mask = None if action_mask_fn is None else action_mask_fn(batch)
+        membership[idx], reliable[idx] = block_sets(
+            proba, mask, confidence_threshold, confidence_percentile
+        )
+    key = np.concatenate([terminal[:, None].astype(np.uint8), np.packbits(membership, axis=1)], axis=1)
+    state_blocks = np.full(n, -1, dtype=np.int64)
+    ok = np.flatnonzero(reliable)
+    if ok.size == 0:
+        return Projection(state_blocks, np.zeros((0, k), dtype=bool), np.zeros(0, dtype=bool))
+    uniq, first, inv = np.unique(key[ok], axis=0, return_index=True, return_inverse=True)
+    state_blocks[ok] = inv.ravel()
+    rep = ok[first]
+    return Projection(state_blocks, membership[rep], terminal[rep].astype(bool))
+
+
+def split_all(
+    labels: np.ndarray,
+    num_blocks: int,
+    state_blocks: np.ndarray,
+    num_state_blocks: int,
+    size_threshold: int,
+    max_blocks: int,
+) -> tuple[np.ndarray, int, bool]:
+    """Apply Split(b, c, B) for every state block c and every b (Algorithms 3 and 5).
+
+    For a fixed c one vectorised pass splits every b at once: afterwards each part is either
+    entirely in c or entirely out of it, so Split(., c, .) is the identity on it (the inner
+    ``while`` of Algorithm 3 ends). Returns (labels, num_blocks, hit_block_limit).
+    """
+    labels = labels.copy()
+    known = state_blocks >= 0
+    for c in range(num_state_blocks):
+        in_c = state_blocks == c
+        n_in = np.bincount(labels, weights=in_c, minlength=num_blocks)
+        n_out = np.bincount(labels, weights=known & ~in_c, minlength=num_blocks)
+        to_split = np.flatnonzero((n_in > size_threshold) & (n_out > size_threshold))
+        room = max_blocks - num_blocks
+        hit_limit = len(to_split) > room
+        to_split = to_split[: max(room, 0)]
+        if len(to_split):
+            new_id = np.full(num_blocks, -1, dtype=np.int64)
+            new_id[to_split] = num_blocks + np.arange(len(to_split))
+            move = in_c & (new_id[labels] >= 0)
+            labels[move] = new_id[labels[move]]
+            num_blocks += len(to_split)
+        if hit_limit:
+            return labels, num_blocks, True
+    return labels, num_blocks, False
+
+
+def online_partition_iteration(
+    transitions: Transitions,
+    classifier: StateActionClassifier,
+    config: OPIConfig = OPIConfig(),
+    *,
+    action_mask_fn: ActionMaskFn | None = None,
+) -> OPIResult:
+    """Run OPI (Algorithm 3); ``action_mask_fn(states) -> (N, A) bool`` gives admissible actions
+    (default: all ``classifier.num_actions`` actions)."""
+    if len(transitions) == 0:
+        raise OPIError("OPI needs at least one transition")
+    if transitions.actions.max() >= classifier.num_actions:
+        raise OPIError(
+            f"transitions contain action {int(transitions.actions.max())} but the classifier "
+            f"has num_actions={classifier.num_actions}"
+        )
+    labels, k = split_rewards(transitions.rewards, config.reward_decimals)
+    if k > config.max_blocks:
+        raise OPIError(f"{k} distinct rewards already exceed max_blocks={config.max_blocks}")
+    terminal = transitions.dones.astype(bool)
+
+    def fit_and_project(lab: np.ndarray, num: int) -> Projection:
+        classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
+        return project(
+            classifier,
+            transitions.next_states,
+            terminal,
+            action_mask_fn=action_mask_fn,
+            confidence_threshold=config.confidence_threshold,
+            confidence_percentile=config.confidence_percentile,
+            batch_size=config.batch_size,
+        )
+
+    stop_reason = "max_iterations"
+    iterations = 0
+    proj = fit_and_project(labels, k)
+    while iterations < config.max_iterations:
+        iterations += 1
+        new_labels, new_k, hit_limit = split_all(
+            labels, k, proj.state_blocks, len(proj.membership), config.size_threshold, config.max_blocks
+        )
+        log.debug("OPI iteration %d: %d -> %d blocks", iterations, k, new_k)
+        changed = new_k != k
+        if changed:
+            labels, k = new_labels, new_k
+            proj = fit_and_project(labels, k)  # keep g and the projection in step with labels
+        if hit_limit:
+            stop_reason = "max_blocks"
+            break
+        if not changed:
+            stop_reason = "converged"
+            break
+    return OPIResult(
+        sa_labels=labels,
+        num_sa_blocks=k,
+        next_state_blocks=proj.state_blocks,
+        membership=proj.membership,
+        terminal=proj.terminal,
+        classifier=classifier,
+        iterations=iterations,
+        stop_reason=stop_reason,
+    )

@@ -1,0 +1,176 @@
+"""Online Partition Iteration: Theorem 3 against the exact minimiser, thresholds, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from abstraction.classifiers import NearestNeighborClassifier, NotFittedError, TreeClassifier
+from abstraction.exact import figure_2_1_mdp as two_puck_world
+from abstraction.exact import minimize
+from abstraction.exact import planted_symmetry_mdp as planted_mdp
+from abstraction.opi import (
+    OPIConfig,
+    OPIError,
+    block_sets,
+    online_partition_iteration,
+    split_all,
+    split_rewards,
+)
+from abstraction.partition import same_partition
+from abstraction.transitions import Transitions
+
+
+def covering_experience(rng, nxt, rew, term, max_repeats=2, one_hot=False):
+    """Every admissible non-terminal (s, a) at least once, shuffled, states as features."""
+    s, a = np.nonzero((nxt >= 0) & ~term[:, None])
+    reps = rng.integers(1, max_repeats + 1, len(s))
+    s, a = np.repeat(s, reps), np.repeat(a, reps)
+    order = rng.permutation(len(s))
+    s, a = s[order], a[order]
+    ns = nxt[s, a]
+    feat = np.eye(len(nxt), dtype=np.float32) if one_hot else np.arange(len(nxt), dtype=np.float32)[:, None]
+    return Transitions(feat[s], a, rew[s, a], feat[ns], term[ns]), s, a, ns
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), base=st.integers(1, 7), actions=st.integers(1, 4),
+       copies=st.integers(1, 3), terminal_frac=st.floats(0.0, 0.3), one_hot=st.booleans())
+def test_theorem_3_opi_with_1nn_equals_exact_minimisation(seed, base, actions, copies, terminal_frac, one_hot) -> None:
+    rng = np.random.default_rng(seed)
+    nxt, rew, term = planted_mdp(rng, base, actions, copies, num_rewards=2, terminal_frac=terminal_frac)
+    if np.all(term):
+        term[0] = False
+    exact = minimize(nxt, rew, term)
+    data, s, a, ns = covering_experience(rng, nxt, rew, term, one_hot=one_hot)
+    out = online_partition_iteration(data, NearestNeighborClassifier(actions), OPIConfig(max_blocks=10_000))
+    assert out.stop_reason == "converged"
+    assert out.num_sa_blocks == exact.num_sa_blocks
+    assert same_partition(out.sa_labels, exact.sa_blocks[s, a])
+    assert same_partition(out.next_state_blocks, exact.state_blocks[ns])
+    assert np.array_equal(out.terminal[out.next_state_blocks], term[ns])
+
+
+def test_opi_finds_three_state_blocks_in_figure_2_1_world() -> None:
+    nxt, rew, _ = two_puck_world()
+    term = np.zeros(len(nxt), dtype=bool)
+    data, s, a, ns = covering_experience(np.random.default_rng(0), nxt, rew, term, one_hot=True)
+    for clf in (NearestNeighborClassifier(4), TreeClassifier(4)):
+        out = online_partition_iteration(data, clf)
+        assert out.num_state_blocks == 3
+        assert same_partition(out.sa_labels, minimize(nxt, rew).sa_blocks[s, a])
+
+
+def test_split_rewards_groups_equal_rewards_up_to_rounding() -> None:
+    labels, k = split_rewards(np.array([0.0, 1.0, 1.0 + 1e-9, -1.0, 0.0]))
+    assert k == 3 and labels.tolist() == [1, 2, 2, 0, 1]
+    _, k_exact = split_rewards(np.array([1.0, 1.0 + 1e-9]), decimals=None)
+    assert k_exact == 2
+
+
+def test_split_respects_size_threshold_and_keeps_ids_stable() -> None:
+    labels = np.array([0, 0, 0, 0, 1, 1])
+    state_blocks = np.array([0, 0, 1, 1, 0, 1])
+    out, k, hit = split_all(labels, 2, state_blocks, 2, size_threshold=0, max_blocks=10)
+    assert (k, hit) == (4, False)
+    # the part leading into c = 0 gets new ids, the rest keeps the old id
+    assert out.tolist() == [2, 2, 0, 0, 3, 1]
+    out2, k2, _ = split_all(labels, 2, state_blocks, 2, size_threshold=1, max_blocks=10)
+    assert k2 == 3 and out2.tolist() == [2, 2, 0, 0, 1, 1]  # block 1's parts have 1 sample each
+    out3, k3, hit3 = split_all(labels, 2, state_blocks, 2, size_threshold=0, max_blocks=3)
+    assert (k3, hit3) == (3, True)
+    # unreliable next states (-1) are not counted and stay in the old block
+    out4, k4, _ = split_all(np.array([0, 0, 0]), 1, np.array([0, -1, 0]), 1, 0, 10)
+    assert k4 == 1 and out4.tolist() == [0, 0, 0]
+
+
+def test_confidence_threshold_filters_predictions_not_whole_states() -> None:
+    proba = np.zeros((2, 3, 2))
+    proba[0, :, 0] = [0.9, 0.95, 0.55]  # action 2 weakly says block 0, strongly... block 1 0.45
+    proba[0, :, 1] = 1 - proba[0, :, 0]
+    proba[1, :, 1] = [0.6, 0.6, 0.6]
+    proba[1, :, 0] = 0.4
+    members, reliable = block_sets(proba, confidence_threshold=0.7)
+    assert members[0].tolist() == [True, False] and reliable[0]
+    assert not reliable[1]  # every prediction filtered: no usable key
+    _, rel_pct = block_sets(proba, confidence_threshold=0.7, confidence_percentile=50)
+    assert rel_pct.tolist() == [True, False]
+    _, rel_strict = block_sets(proba, confidence_threshold=0.7, confidence_percentile=0)
+    assert rel_strict.tolist() == [False, False]  # the 0th percentile is the minimum 0.55
+    mask = np.array([[True, True, False], [True, True, True]])
+    members_m, _ = block_sets(proba, mask, confidence_threshold=0.0)
+    assert members_m[0].tolist() == [True, False]  # inadmissible action 2 ignored
+
+
+def test_max_blocks_limit_stops_iteration() -> None:
+    rng = np.random.default_rng(3)
+    nxt, rew, term = planted_mdp(rng, 8, 3, 1, num_rewards=2)
+    exact = minimize(nxt, rew, term)
+    assert exact.num_sa_blocks > 4
+    data, *_ = covering_experience(rng, nxt, rew, term)
+    out = online_partition_iteration(data, NearestNeighborClassifier(3), OPIConfig(max_blocks=4))
+    assert out.num_sa_blocks == 4 and out.stop_reason == "max_blocks"
+    assert out.classifier.num_classes == 4  # g refitted on the final labels
+
+
+def test_projection_batches_do_not_change_the_result() -> None:
+    rng = np.random.default_rng(5)
+    nxt, rew, term = planted_mdp(rng, 6, 3, 2, terminal_frac=0.2)
+    data, *_ = covering_experience(rng, nxt, rew, term)
+    a = online_partition_iteration(data, NearestNeighborClassifier(3), OPIConfig(batch_size=1))
+    b = online_partition_iteration(data, NearestNeighborClassifier(3), OPIConfig(batch_size=4096))
+    assert np.array_equal(a.sa_labels, b.sa_labels)
+
+
+def test_bad_opi_inputs() -> None:
+    data = Transitions(np.zeros((3, 1)), np.array([0, 1, 5]), np.zeros(3), np.zeros((3, 1)), np.zeros(3))
+    with pytest.raises(OPIError, match="action 5"):
+        online_partition_iteration(data, NearestNeighborClassifier(2))
+    with pytest.raises(OPIError, match="size_threshold"):
+        OPIConfig(size_threshold=-1)
+    with pytest.raises(OPIError, match="confidence_threshold"):
+        OPIConfig(confidence_threshold=1.5)
+    with pytest.raises(OPIError, match="max_blocks"):
+        OPIConfig(max_blocks=0)
+    many = Transitions(np.zeros((3, 1)), np.zeros(3, dtype=int), [1.0, 2.0, 3.0], np.zeros((3, 1)), np.zeros(3))
+    with pytest.raises(OPIError, match="3 distinct rewards"):
+        online_partition_iteration(many, NearestNeighborClassifier(1), OPIConfig(max_blocks=2))
+
+
+def test_classifiers_reject_bad_input_and_predict_before_fit() -> None:
+    from abstraction.classifiers import ActionOutOfRangeError
+    from abstraction.partition import LabelOutOfRangeError
+    from abstraction.transitions import LengthMismatchError
+
+    for clf in (NearestNeighborClassifier(2), TreeClassifier(2)):
+        with pytest.raises(NotFittedError, match=type(clf).__name__):
+            clf.predict_proba(np.zeros((1, 1)))
+        with pytest.raises(ActionOutOfRangeError, match="action 2"):
+            clf.fit(np.zeros((2, 1)), np.array([0, 2]), np.array([0, 0]), 1)
+        with pytest.raises(LabelOutOfRangeError, match="label 3"):
+            clf.fit(np.zeros((2, 1)), np.array([0, 1]), np.array([0, 3]), 2)
+        with pytest.raises(LengthMismatchError):
+            clf.fit(np.zeros((2, 1)), np.array([0]), np.array([0, 0]), 1)
+
+
+def test_classifiers_accept_dict_states_and_return_normalised_probabilities() -> None:
+    rng = np.random.default_rng(0)
+    states = {"heightmap": rng.integers(0, 40, (50, 4, 4)).astype(np.uint16),
+              "holding": rng.integers(0, 2, 50).astype(np.int8)}
+    actions = rng.integers(0, 16, 50)
+    labels = (states["holding"] + (actions % 2)).astype(int)  # 3 classes
+    for clf in (NearestNeighborClassifier(16), TreeClassifier(16)):
+        clf.fit(states, actions, labels, 4, seed=1)
+        p = clf.predict_proba(states)
+        assert p.shape == (50, 16, 4)
+        np.testing.assert_allclose(p.sum(axis=-1), 1.0, atol=1e-6)
+        assert np.array_equal(clf.predict(states, actions), labels)  # memorised training pairs
+        seen = np.unique(actions)
+        assert np.all(p[:, seen, 3] == 0)  # a class never seen gets no mass
+    unseen = np.setdiff1d(np.arange(16), seen)
+    if unseen.size:  # 1-NN has no evidence for an untried action: uniform
+        p = NearestNeighborClassifier(16)
+        p.fit(states, actions, labels, 4)
+        np.testing.assert_allclose(p.predict_proba(states)[:, unseen], 0.25)

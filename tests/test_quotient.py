@@ -1,0 +1,98 @@
+"""Quotient MDP construction, value iteration and the ground-MDP policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from abstraction.classifiers import NearestNeighborClassifier
+from abstraction.exact import figure_2_1_mdp, minimize
+from abstraction.opi import online_partition_iteration
+from abstraction.quotient import QuotientError, QuotientMDP, QuotientPolicy, finite_q_values
+from abstraction.transitions import Transitions
+
+
+def chain_quotient() -> QuotientMDP:
+    # abstract states: 0 = {b0, b1}, 1 = {b2}, 2 = terminal; b0 stays, b1 -> 1, b2 -> terminal
+    membership = np.array([[1, 1, 0], [0, 0, 1], [0, 0, 0]], dtype=bool)
+    return QuotientMDP(membership, np.array([False, False, True]), np.array([0, 1, 2]),
+                       np.array([0.0, 0.0, 10.0]))
+
+
+def test_value_iteration_on_a_chain() -> None:
+    vals = chain_quotient().value_iteration(0.5)
+    np.testing.assert_allclose(vals.block_q, [2.5, 5.0, 10.0])
+    np.testing.assert_allclose(vals.state_values, [5.0, 10.0, 0.0])
+    # a custom reward (as options use): reward 1 for entering abstract state 1
+    reach = chain_quotient().value_iteration(0.9, block_reward=np.array([0.0, 1.0, 0.0]))
+    assert reach.block_q[1] == pytest.approx(1.0) and reach.block_q[0] == pytest.approx(0.9)
+
+
+def test_majority_vote_picks_the_most_common_next_state() -> None:
+    q = QuotientMDP.from_labels(
+        sa_labels=np.array([0, 0, 0, 1]), num_blocks=2, rewards=np.array([1.0, 1.0, 1.0, 0.0]),
+        next_state_blocks=np.array([1, 0, 1, -1]), membership=np.array([[1, 0], [0, 1]], bool),
+        terminal=np.array([False, False]),
+    )
+    assert q.block_next.tolist() == [1, -1]  # block 1 has no reliable outcome
+    assert q.block_reward.tolist() == [1.0, 0.0]
+
+
+def test_policy_takes_best_block_and_samples_by_confidence() -> None:
+    q = chain_quotient()
+    policy = QuotientPolicy(q, q.value_iteration(0.5))
+    proba = np.zeros((1, 4, 3))
+    proba[0, 0] = [1.0, 0, 0]  # b0 (Q 2.5)
+    proba[0, 1] = [0, 0.9, 0.1]  # b1 (Q 5), confident
+    proba[0, 2] = [0, 0.3, 0.7]  # b2 (Q 10) but only 0.7 sure
+    proba[0, 3] = [0, 0.6, 0.4]  # b1, less confident
+    rng = np.random.default_rng(0)
+    acts = np.concatenate([policy.act(proba, rng) for _ in range(200)])
+    assert set(acts.tolist()) == {2}  # highest-Q block wins
+    strict = QuotientPolicy(q, q.value_iteration(0.5), confidence_threshold=0.8)
+    acts = np.concatenate([strict.act(proba, rng) for _ in range(2000)])
+    assert set(acts.tolist()) == {1}  # b2 prediction filtered; b1 via the 0.9-sure action only
+    loose = QuotientPolicy(q, q.value_iteration(0.5), confidence_threshold=0.5)
+    masked = loose.act(np.repeat(proba, 3000, axis=0), rng, action_mask=np.array([[1, 1, 0, 1]] * 3000, bool))
+    frac = np.mean(masked == 1)
+    assert set(masked.tolist()) == {1, 3} and 0.55 < frac < 0.65  # 0.9 : 0.6 in proportion
+    none = strict.act(np.full((500, 4, 3), 1 / 3), rng)  # nothing confident: random action
+    assert set(none.tolist()) == {0, 1, 2, 3}
+
+
+def test_abstract_states_exact_and_nearest() -> None:
+    q = chain_quotient()
+    policy = QuotientPolicy(q, q.value_iteration(0.5))
+    proba = np.zeros((3, 2, 3))
+    proba[0, :, 0], proba[0, 1] = 1.0, [0, 1.0, 0]  # {b0, b1} -> state 0
+    proba[1, :, 2] = 1.0  # {b2} -> state 1
+    proba[2, 0, 1], proba[2, 1, 2] = 1.0, 1.0  # {b1, b2}: unseen, nearest (Jaccard) is state 0 or 1
+    got = policy.abstract_states(proba)
+    assert got[0] == 0 and got[1] == 1 and got[2] in (0, 1)
+
+
+def test_opi_quotient_policy_is_optimal_in_figure_2_1_world() -> None:
+    nxt, rew, _ = figure_2_1_mdp()
+    s, a = np.nonzero(nxt >= 0)
+    feats = np.eye(14, dtype=np.float32)
+    data = Transitions(feats[s], a, rew[s, a], feats[nxt[s, a]], np.zeros(len(s), bool))
+    out = online_partition_iteration(data, NearestNeighborClassifier(4))
+    q = QuotientMDP.from_opi(out, data.rewards)
+    vals = q.value_iteration(0.9)
+    ground = finite_q_values(nxt, rew, 0.9)
+    # lifted Q of every transition equals the ground optimum (Theorem 2 through OPI)
+    np.testing.assert_allclose(vals.block_q[out.sa_labels], ground[s, a], atol=1e-6)
+    policy = QuotientPolicy(q, vals)
+    acts = policy.act(out.classifier.predict_proba(feats), np.random.default_rng(0))
+    assert np.allclose(ground[np.arange(14), acts], ground.max(axis=1))
+    assert minimize(nxt, rew).num_state_blocks == q.num_states == 3
+
+
+def test_bad_quotient_inputs() -> None:
+    with pytest.raises(QuotientError, match="block_next contains 7"):
+        QuotientMDP(np.ones((2, 2), bool), np.zeros(2, bool), np.array([0, 7]), np.zeros(2))
+    with pytest.raises(QuotientError, match="gamma"):
+        chain_quotient().value_iteration(1.0)
+    q = chain_quotient()
+    with pytest.raises(QuotientError, match=r"\(N, A, 3\)"):
+        QuotientPolicy(q, q.value_iteration(0.5)).act(np.zeros((1, 2, 5)), np.random.default_rng(0))
