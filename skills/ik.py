@@ -35,10 +35,9 @@ ORIENTATION_TOL = np.deg2rad(0.2)
 """Orientation tolerance of a converged solve [rad]."""
 TOOL_YAW = 0.0
 """Rotation of the TCP frame about world z at every top-down target [rad]."""
-TABLE_COLLIDERS = tuple(
-    NAMES.link_geoms[i] for i in (2, 3, 4, 5, 6)
-) + (NAMES.cup_shaft,)
-"""Arm geoms kept clear of the table top (the cup tip is meant to touch)."""
+TABLE_COLLIDERS = tuple(NAMES.link_geoms[i] for i in (2, 3, 4, 5, 6))
+"""Arm link geoms kept clear of the table top (the cup is meant to touch, and its guarded
+descents aim slightly below the surface)."""
 JOINT_SPEED = (3.15, 3.15, 3.15, 3.2, 3.2, 3.2)
 """URDF joint speed limits [rad/s]."""
 

@@ -51,9 +51,12 @@ BASE_POS = (0.0, -0.45, 0.0)
 BASE_YAW = np.pi / 2
 """Rotation of the base about world z [rad]."""
 
-KP = (3000.0, 3000.0, 2000.0, 600.0, 600.0, 400.0)
+KP = (5000.0, 5000.0, 4000.0, 1000.0, 1000.0, 1000.0)
 """Position-actuator stiffness per joint [N m / rad]."""
-DAMPING = (120.0, 120.0, 80.0, 15.0, 15.0, 10.0)
+DAMPING_RATIO = 0.02
+"""Joint damping over stiffness [s], equal for all joints so that velocity feed-forward
+(``ctrl = q_ref + DAMPING_RATIO * qdot_ref``) turns each actuator into a PD tracker."""
+DAMPING = tuple(DAMPING_RATIO * k for k in KP)
 """Joint damping [N m s / rad]."""
 ARMATURE = (0.5, 0.5, 0.3, 0.1, 0.1, 0.1)
 """Joint armature (reflected rotor inertia) [kg m^2]."""
@@ -240,6 +243,8 @@ def add_ur5(
             act.forcerange = [-j.effort, j.effort]
             act.forcelimited = True
         _add_link_geometry(body, j.child, inertials)
+        if arm_joint_index == 0:
+            body.sleep = mujoco.mjtSleepPolicy.mjSLEEP_NEVER  # the arm's tree never sleeps
         bodies[j.child] = body
         link = j.child
         arm_joint_index += 1
