@@ -38,6 +38,8 @@ APPROACH_SPEED = 0.35
 """TCP speed of the fast vertical moves [m/s]."""
 JOINT_SPEED = 1.6
 """Average speed of the fastest joint on travel moves [rad/s]."""
+DESCENT_STEP = 0.01
+"""Spacing of the IK waypoints of a guarded descent [m] (joint targets are linear in between)."""
 SEAL_ANGLE = np.deg2rad(3.0)
 """A contact whose normal is within this angle of vertical seals the cup [rad]."""
 FLAT_ANGLE = np.deg2rad(3.0)
@@ -75,15 +77,21 @@ class _Plan:
         self.z = (z_travel, z_approach, z_bottom)
         self.ok = True
         self.detail = ""
+        pieces = max(int(np.ceil((z_approach - z_bottom) / DESCENT_STEP)), 1)
+        self.descent_z = np.linspace(z_approach, z_bottom, pieces + 1)
         seeds = arm.q_ready
         self.q: list[np.ndarray] = []
-        for z in self.z:
+        self.descent_q: list[np.ndarray] = []
+        for k, z in enumerate((z_travel, *self.descent_z)):
             res = arm.solve_ik(np.array([x, y, z]), seed=seeds)
             if not res.converged:
                 self.ok, self.detail = False, res.reason
                 return
-            self.q.append(res.q)
+            (self.q if k < 2 else self.descent_q).append(res.q)
+            if k == 1:
+                self.descent_q.append(res.q)
             seeds = res.q
+        self.q.append(self.descent_q[-1])
 
 
 def _result(arm: ArmSim, stats0: StepStats, success: bool, reason: FailureReason | None = None,
@@ -108,8 +116,7 @@ def _descend(arm: ArmSim, plan: _Plan, geom: int) -> tuple[int, np.ndarray] | No
             return True
         return False
 
-    length = plan.z[1] - plan.z[2]
-    path = ConstantSpeedPath.through(np.array([plan.q[1], plan.q[2]]), np.array([length]), DESCENT_SPEED)
+    path = ConstantSpeedPath.through(np.array(plan.descent_q), -np.diff(plan.descent_z), DESCENT_SPEED)
     arm.follow(path, stop=touched)
     return first[0] if first else None
 
