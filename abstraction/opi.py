@@ -182,7 +182,8 @@ def project(
     if k is None:
         classifier.predict_proba(take_states(states, slice(0, 0)))  # raises NotFittedError
         raise AssertionError("unreachable")
-    membership = np.zeros((n, k), dtype=bool)
+    # Block sets are kept bit-packed (N x K/8 bytes), never as a dense N x K matrix.
+    packed = np.zeros((n, (k + 7) // 8), dtype=np.uint8)
     reliable = np.ones(n, dtype=bool)
     todo = np.flatnonzero(~terminal)
     for start in range(0, len(todo), batch_size):
@@ -190,18 +191,18 @@ def project(
         batch = take_states(states, idx)
         proba = classifier.predict_proba(batch)  # ONE call scores every action of the batch
         mask = None if action_mask_fn is None else action_mask_fn(batch)
-        membership[idx], reliable[idx] = block_sets(
-            proba, mask, confidence_threshold, confidence_percentile
-        )
-    key = np.concatenate([terminal[:, None].astype(np.uint8), np.packbits(membership, axis=1)], axis=1)
+        members, reliable[idx] = block_sets(proba, mask, confidence_threshold, confidence_percentile)
+        packed[idx] = np.packbits(members, axis=1)
+    key = np.concatenate([terminal[:, None].astype(np.uint8), packed], axis=1)
     state_blocks = np.full(n, -1, dtype=np.int64)
     ok = np.flatnonzero(reliable)
     if ok.size == 0:
         return Projection(state_blocks, np.zeros((0, k), dtype=bool), np.zeros(0, dtype=bool))
-    uniq, first, inv = np.unique(key[ok], axis=0, return_index=True, return_inverse=True)
+    _, first, inv = np.unique(key[ok], axis=0, return_index=True, return_inverse=True)
     state_blocks[ok] = inv.ravel()
     rep = ok[first]
-    return Projection(state_blocks, membership[rep], terminal[rep].astype(bool))
+    membership = np.unpackbits(packed[rep], axis=1, count=k).astype(bool)
+    return Projection(state_blocks, membership, terminal[rep].astype(bool))
 
 
 def split_all(
@@ -212,31 +213,38 @@ def split_all(
     size_threshold: int,
     max_blocks: int,
 ) -> tuple[np.ndarray, int, bool]:
-    """Apply Split(b, c, B) for every state block c and every b (Algorithms 3 and 5).
+    """Apply Split(b, c, B) for every state block c (in id order) and every b (Algorithms 3, 5).
 
-    For a fixed c one vectorised pass splits every b at once: afterwards each part is either
-    entirely in c or entirely out of it, so Split(., c, .) is the identity on it (the inner
-    ``while`` of Algorithm 3 ends). Returns (labels, num_blocks, hit_block_limit).
+    Equivalent to the nested loop "for c: for b: split b by next-state-in-c", computed on the
+    (b, c) groups instead of scanning all transitions once per c: after b is split by c, the
+    part in c is never split again, and the rest of b ("remaining") shrinks by that part, so
+    group (b, c) splits off iff it and b's remaining reliable transitions outside c both exceed
+    T_a. New ids are handed out in (c, b) order, the order of the nested loop.
+    Returns (labels, num_blocks, hit_block_limit).
     """
     labels = labels.copy()
-    known = state_blocks >= 0
-    for c in range(num_state_blocks):
-        in_c = state_blocks == c
-        n_in = np.bincount(labels, weights=in_c, minlength=num_blocks)
-        n_out = np.bincount(labels, weights=known & ~in_c, minlength=num_blocks)
-        to_split = np.flatnonzero((n_in > size_threshold) & (n_out > size_threshold))
-        room = max_blocks - num_blocks
-        hit_limit = len(to_split) > room
-        to_split = to_split[: max(room, 0)]
-        if len(to_split):
-            new_id = np.full(num_blocks, -1, dtype=np.int64)
-            new_id[to_split] = num_blocks + np.arange(len(to_split))
-            move = in_c & (new_id[labels] >= 0)
-            labels[move] = new_id[labels[move]]
-            num_blocks += len(to_split)
-        if hit_limit:
-            return labels, num_blocks, True
-    return labels, num_blocks, False
+    known = np.flatnonzero(state_blocks >= 0)
+    if known.size == 0:
+        return labels, num_blocks, False
+    key = state_blocks[known] * num_blocks + labels[known]  # sorted by (c, b)
+    groups, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    group_b = groups % num_blocks
+    remaining = np.bincount(labels[known], minlength=num_blocks)
+    new_label = np.full(len(groups), -1, dtype=np.int64)
+    hit_limit = False
+    # One Python step per (b, c) group -- far fewer than transitions -- because whether a group
+    # splits depends on the splits of the same b before it.
+    for g, (b, cnt) in enumerate(zip(group_b.tolist(), counts.tolist())):
+        if cnt > size_threshold and remaining[b] - cnt > size_threshold:
+            if num_blocks >= max_blocks:
+                hit_limit = True
+                break
+            new_label[g] = num_blocks
+            num_blocks += 1
+            remaining[b] -= cnt
+    moved = new_label[inverse.ravel()]
+    labels[known] = np.where(moved >= 0, moved, labels[known])
+    return labels, num_blocks, hit_limit
 
 
 def online_partition_iteration(

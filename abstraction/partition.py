@@ -87,19 +87,24 @@ def block_sizes(labels: np.ndarray, num_blocks: int) -> np.ndarray:
 def combine_keys(columns: list[np.ndarray]) -> tuple[np.ndarray, int]:
     """Dense ids for the distinct rows of ``columns`` (each a 1-D non-negative int array).
 
-    Exact (no hashing): two columns at a time are fused into ``id * (max + 1) + col`` and
-    re-densified with ``np.unique``, so the intermediate key never exceeds ``n * (max + 1)``
-    and cannot overflow int64 for any realistic size. Ids are in sorted-key order.
+    Exact (no hashing): columns are folded into one mixed-radix int64 key
+    ``((c0 * w1 + c1) * w2 + c2) ...`` while the key's bound stays below 2**62; only when the
+    next column would overflow is the key re-densified with ``np.unique`` (ids < n). So a few
+    columns cost one sort, and no size can overflow. Ids are in sorted-key order.
     """
     if not columns:
         raise PartitionError("combine_keys needs at least one column")
-    ids = np.zeros(len(columns[0]), dtype=np.int64)
-    count = 1
+    limit = 1 << 62
+    key = np.zeros(len(columns[0]), dtype=np.int64)
+    bound = 1  # key < bound
     for col in columns:
         col = np.asarray(col, dtype=np.int64)
         width = int(col.max()) + 1 if col.size else 1
-        fused = ids * width + col
-        uniq, ids = np.unique(fused, return_inverse=True)
-        ids = ids.astype(np.int64, copy=False).ravel()
-        count = len(uniq)
-    return ids, count
+        if bound * width >= limit:
+            uniq, key = np.unique(key, return_inverse=True)
+            key = key.astype(np.int64, copy=False).ravel()
+            bound = max(len(uniq), 1)
+        key = key * width + col
+        bound *= width
+    uniq, ids = np.unique(key, return_inverse=True)
+    return ids.astype(np.int64, copy=False).ravel(), len(uniq)

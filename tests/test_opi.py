@@ -174,3 +174,32 @@ def test_classifiers_accept_dict_states_and_return_normalised_probabilities() ->
         p = NearestNeighborClassifier(16)
         p.fit(states, actions, labels, 4)
         np.testing.assert_allclose(p.predict_proba(states)[:, unseen], 0.25)
+
+
+def naive_split(labels, k, state_blocks, m, t_a, max_blocks):
+    """Algorithm 3's nested loop with Algorithm 5 spelled out, one block at a time."""
+    labels = labels.copy()
+    for c in range(m):
+        for b in range(k):  # blocks created for this c are entirely in c: never split again
+            members = np.flatnonzero(labels == b)
+            inside = members[state_blocks[members] == c]
+            outside = members[(state_blocks[members] != c) & (state_blocks[members] >= 0)]
+            if len(inside) > t_a and len(outside) > t_a:
+                if k >= max_blocks:
+                    return labels, k, True
+                labels[inside] = k
+                k += 1
+    return labels, k, False
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 60), k=st.integers(1, 5), m=st.integers(1, 5),
+       t_a=st.integers(0, 3), max_blocks=st.integers(1, 30))
+def test_vectorised_split_equals_nested_loop(seed, n, k, m, t_a, max_blocks) -> None:
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, k, n)
+    state_blocks = rng.integers(-1, m, n)
+    k0 = max(k, int(labels.max()) + 1)
+    want = naive_split(labels, k0, state_blocks, m, t_a, max(max_blocks, k0))
+    got = split_all(labels, k0, state_blocks, m, t_a, max(max_blocks, k0))
+    assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
