@@ -104,9 +104,10 @@ class ArmExecutor(Executor):
         result = skill(arm, x, y, hm)
         wall = time.perf_counter() - t0
         self.last_result = result
+        self.last_wall_time = wall
         info: dict[str, Any] = {
             "decided_by": "physics", "sim_time": result.sim_time, "physics_steps": result.physics_steps,
-            "ik_solves": result.ik_solves, "ik_time": result.ik_time, "wall_time": wall,
+            "ik_solves": result.ik_solves,
             "placement_error": result.placement_error,
         }
         if result.success:
