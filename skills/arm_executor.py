@@ -108,8 +108,9 @@ class ArmExecutor(Executor):
         info: dict[str, Any] = {
             "decided_by": "physics", "sim_time": result.sim_time, "physics_steps": result.physics_steps,
             "ik_solves": result.ik_solves,
-            "placement_error": result.placement_error,
         }
+        if np.isfinite(result.placement_error):
+            info["placement_error"] = result.placement_error
         if result.success:
             try:
                 new = read_state(result.puck_positions, result.puck_quaternions, state.radii, arm.held,

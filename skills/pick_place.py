@@ -100,7 +100,7 @@ def _result(arm: ArmSim, stats0: StepStats, success: bool, reason: FailureReason
     return SkillResult(
         success=success, reason=reason, detail=detail,
         puck_positions=arm.scene.puck_positions().copy(), puck_quaternions=arm.scene.puck_quaternions().copy(),
-        held=arm.held, sim_time=s.sim_time - stats0.sim_time, physics_steps=s.steps - stats0.steps,
+        held=arm.held, sim_time=(s.steps - stats0.steps) * arm.model.opt.timestep, physics_steps=s.steps - stats0.steps,
         ik_solves=s.ik_solves - stats0.ik_solves, ik_time=s.ik_time - stats0.ik_time, **extra,
     )
 
