@@ -76,10 +76,10 @@ def scripted_point(state: WorldState, task: Task, ws: Workspace, rng: np.random.
         if holding:
             point = _onto_stack(state, ws, target, snap)
             if point is None:
-                # the second stack's base is too close to the first: start a new base far away
-                if done is None:
-                    raise SolverError("no allowed point on the target stack")
-                point = _free_spot(state, ws, state.radii[state.held], None, rng, 0.0, snap, away_from=done[0])
+                # blocked (for two stacks: the second base is too close to the first): put the
+                # puck down on the table, clear of the finished stack, and try again from there
+                away = done[0] if done is not None else None
+                point = _free_spot(state, ws, state.radii[state.held], None, rng, 0.0, snap, away_from=away)
             return point
         # pick the top of the smallest stack that is not a target
         keep = {target[0]}
@@ -87,6 +87,8 @@ def scripted_point(state: WorldState, task: Task, ws: Workspace, rng: np.random.
             full = [s for s in stacks if len(s) >= task.size]
             keep |= {s[0] for s in full[:2]}
         donors = [s for s in stacks if s[0] not in keep]
+        if not donors:  # a finished stack taller than needed gives its top puck
+            donors = [s for s in stacks if len(s) > task.size]
         if not donors:
             raise SolverError("no puck left to move")
         donor = min(donors, key=lambda s: (len(s), s[0]))

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sim.heightmap import rasterize
+from sim.heightmap import puck_box, rasterize, repaint
 from sim.state import WorldState
 from sim.tasks import TASK_KINDS, Task, TaskError, check_fits, parse_task, sample_start
 from sim.workspace import PUCK_HEIGHT, Workspace
@@ -100,7 +100,8 @@ class PuckWorldEnv(gym.Env):
         )
         num_actions = grid_size * grid_size if grid_size is not None else res * res
         self.action_space = spaces.Discrete(num_actions)
-        self._action_xy = self._action_table()
+        self._num_actions = num_actions
+        self._action_xy = self._action_table().tolist()  # Python floats: cheaper to index per step
         self.state: WorldState | None = None
         self._heights = np.zeros((res, res), np.float32)
         self._top = np.full((res, res), -1, np.int16)
@@ -130,32 +131,43 @@ class PuckWorldEnv(gym.Env):
         if self.grid_size is None:
             r, c = self.workspace.world_to_pixel_index(x, y)
             return r * self.workspace.resolution + c
-        d2 = ((self._action_xy - (x, y)) ** 2).sum(axis=1)
+        d2 = ((np.asarray(self._action_xy) - (x, y)) ** 2).sum(axis=1)
         return int(np.argmin(d2))
 
     def _check_action(self, action: Any) -> None:
-        if not (isinstance(action, (int, np.integer)) and 0 <= action < self.action_space.n):
-            raise ValueError(f"action {action!r} is outside Discrete({self.action_space.n})")
+        if not (isinstance(action, (int, np.integer)) and 0 <= action < self._num_actions):
+            raise ValueError(f"action {action!r} is outside Discrete({self._num_actions})")
 
-    def _refresh_observation(self) -> None:
+    def _on_state_change(self, moved: int | None = None) -> None:
+        """Recompute what depends on the state; no-op steps reuse it (no rendering).
+
+        ``moved`` names the one puck a kinematic pick or place moved: only its pixels change.
+        """
         observed = self.executor.heightmap(self.state)
-        self._heights, self._top = rasterize(self.state, self.workspace)
+        if observed is None and moved is not None:
+            box = puck_box(self._previous, self.workspace, moved)
+            if self.state.levels[moved] >= 0:
+                box = puck_box(self.state, self.workspace, moved)
+            repaint(self.state, self.workspace, self._heights, self._top, box)
+        else:
+            self._heights, self._top = rasterize(self.state, self.workspace)
         if observed is not None:
-            self._heights = observed
+            self._heights = observed.astype(np.float32, copy=False)
+        self._poses = self.state.poses()
+        self._is_goal = self.task.is_goal(self.state)
+        self._holding = self.state.holding
 
     def _obs(self) -> dict[str, Any]:
-        return {"heightmap": self._heights.copy(), "holding": self.state.holding}
+        # gymnasium's contract: every call returns data the caller may keep and modify
+        return {"heightmap": self._heights.copy(), "holding": self._holding}
 
-    def _info(self, succeeded: bool, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        info = {
+    def _info(self, succeeded: bool) -> dict[str, Any]:
+        return {
             "action_succeeded": succeeded,
-            "is_goal": self.task.is_goal(self.state),
-            "puck_poses": self.state.poses(),
+            "is_goal": self._is_goal,
+            "puck_poses": self._poses.copy(),
             "held": self.state.held,
         }
-        if extra:
-            info.update(extra)
-        return info
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -167,25 +179,28 @@ class PuckWorldEnv(gym.Env):
             )
         self.executor.reset(self.state)
         self._steps = 0
-        self._refresh_observation()
+        self._on_state_change()
         return self._obs(), self._info(False)
 
     def step(self, action: int):
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         self._check_action(action)
-        x, y = self._action_xy[int(action)]
-        outcome = self.executor.execute(self.state, float(x), float(y))
+        x, y = self._action_xy[action]
+        outcome = self.executor.execute(self.state, x, y)
         if outcome.succeeded:
-            self.state = outcome.state
-            self._refresh_observation()
+            self._previous, self.state = self.state, outcome.state
+            moved = self._previous.held if self._previous.held >= 0 else self.state.held
+            self._on_state_change(moved if self.executor_name == "kinematic" else None)
         self._steps += 1
-        goal = self.task.is_goal(self.state)
-        reward = GOAL_REWARD if goal else 0.0
+        goal = self._is_goal
         truncated = (not goal) and self._steps >= self.max_steps
-        extra = {"reason": outcome.reason, **outcome.info}
-        info = self._info(outcome.succeeded, extra)
-        return self._obs(), reward, goal, truncated, info
+        info = self._info(outcome.succeeded)
+        if outcome.reason:
+            info["reason"] = outcome.reason
+        if outcome.info:
+            info.update(outcome.info)
+        return self._obs(), GOAL_REWARD if goal else 0.0, goal, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":

@@ -25,12 +25,11 @@ class RuleError(RuntimeError):
 
 def surface_puck_at(state: WorldState, x: float, y: float) -> int:
     """Index of the puck whose top face is the highest surface at (x, y) [m], or -1 (table)."""
-    d2 = (state.positions[:, 0] - x) ** 2 + (state.positions[:, 1] - y) ** 2
-    covers = (d2 <= state.radii**2) & (state.levels >= 0)
+    d = state.positions - (x, y)
+    covers = ((d * d).sum(axis=1) <= state.radii * state.radii) & (state.levels >= 0)
     if not covers.any():
         return -1
-    candidates = np.flatnonzero(covers)
-    return int(candidates[np.argmax(state.levels[candidates])])
+    return int(np.argmax(np.where(covers, state.levels, -2)))
 
 
 def can_pick(state: WorldState, x: float, y: float) -> int:
@@ -38,7 +37,7 @@ def can_pick(state: WorldState, x: float, y: float) -> int:
     if state.held != NOT_HELD:
         raise RuleError("pick while holding a puck")
     top = surface_puck_at(state, x, y)
-    if top < 0 or np.any(state.support == top):
+    if top < 0 or top in state.support:
         return -1
     return top
 

@@ -74,3 +74,22 @@ def test_pixel_axes():
     _, y1 = WS.pixel_to_world(1, 0)
     assert x1 > x0 and y1 < y0
     assert abs(x0 - (-0.224 + 0.002)) < 1e-12 and abs(y0 - (0.224 - 0.002)) < 1e-12
+
+
+@pytest.mark.parametrize("env_id", ["pucks/Stack-v0", "pucks/TwoStacks-v0", "pucks/Stairs-v0"])
+def test_incremental_repaint_equals_full_rasterisation(env_id):
+    import gymnasium as gym
+
+    import sim  # noqa: F401  (registers the envs)
+    from agents.scripted import scripted_action
+
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=1)
+    rng = np.random.default_rng(1)
+    for i in range(1500):
+        action = scripted_action(env, rng) if i % 3 == 0 else int(rng.integers(env.action_space.n))
+        obs, _, term, trunc, _ = env.step(action)
+        full, _ = rasterize(env.state, env.workspace)
+        assert np.array_equal(obs["heightmap"], full)
+        if term or trunc:
+            env.reset()
