@@ -98,9 +98,12 @@ def scripted_point(state: WorldState, task: Task, ws: Workspace, rng: np.random.
     gap = COMPONENT_GAP
     if task.kind == "component":
         if holding:
-            placed = [s[0] for s in stacks]
-            anchor = placed[int(rng.integers(len(placed)))] if placed else None
-            return _free_spot(state, ws, state.radii[state.held], anchor, rng, gap, snap)
+            for anchor in rng.permutation([s[0] for s in stacks]):
+                try:
+                    return _free_spot(state, ws, state.radii[state.held], int(anchor), rng, gap, snap)
+                except SolverError:  # every spot beside this puck is taken or outside
+                    continue
+            return _free_spot(state, ws, state.radii[state.held], None, rng, gap, snap)
         stacked = [s for s in stacks if len(s) > 1]
         if stacked:
             return tuple(state.positions[stacked[0][-1]])
