@@ -1,0 +1,701 @@
+"""Fully convolutional DQN (thesis 4.3) with prioritized replay, checkpoints and a training loop.
+
+Networks (input: height map [m] times ``height_scale``, one channel):
+
+* pixel actions (``Discrete(R*R)``): conv (32, 8, 4, pad 2), (64, 8, 2, pad 3), (64, 3, 1, pad 1),
+  (32, 1, 1), each with ReLU, then a 1x1 conv to two Q-maps (hand empty, hand full) at R/8
+  (14 x 14 for 112 px). The hand state selects a map, which is upsampled bilinearly to R x R and
+  flattened row-major, so output ``r * R + c`` is the Q-value of pixel (r, c). Selecting before
+  upsampling is exact (interpolation is linear) and halves the upsampling work.
+* grid actions (``Discrete(C*C)``, R = 28 C): the same conv trunk, adaptive average pooling of
+  the 32 feature maps to C x C (one feature vector per cell), then a fully connected layer
+  (``grid_hidden`` units, ReLU) and a linear layer to 2 x C*C Q-values. The pooled cells keep the
+  trunk's spatial inductive bias; the fully connected layer gives every cell's value a view of
+  the whole board, which a receptive field of 52 px does not (3-puck stacks need it). This is
+  the thesis's grid-world design (a small CNN with fully connected layers) on the shared trunk.
+
+Learning: Huber loss weighted by importance weights, target network copied every
+``target_update_interval`` env steps, optional double DQN, epsilon linear from
+``epsilon_start`` to ``epsilon_end`` over ``exploration_steps`` env steps, beta linear from
+``beta_start`` to 1 over ``beta_anneal_steps``. Time-limit truncation bootstraps; only goal
+termination is absorbing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from agents.replay import HEIGHT_QUANTUM_M, PrioritizedReplay, quantize_heightmap
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_FORMAT = "fcdqn-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that is missing, corrupt, or not an FC-DQN checkpoint."""
+
+
+class CheckpointMismatchError(CheckpointError):
+    """A checkpoint made for a different network or buffer layout than the agent loading it."""
+
+
+# ---------------------------------------------------------------------------------- config
+@dataclass
+class DQNConfig:
+    """FC-DQN hyperparameters; defaults follow the thesis's continuous pucks world (4.3)."""
+
+    gamma: float = 0.9
+    """Discount factor."""
+    learning_rate: float = 1e-4
+    """Optimiser step size."""
+    optimizer: str = "sgd_momentum"
+    """'sgd_momentum' (thesis 'Momentum optimizer') or 'adam'."""
+    momentum: float = 0.9
+    """Momentum of 'sgd_momentum' (ignored by Adam)."""
+    weight_decay: float = 0.0
+    """L2 weight decay of the optimiser."""
+    max_grad_norm: float | None = 10.0
+    """Gradient-norm clip per update (None: no clipping)."""
+    batch_size: int = 32
+    """Transitions per gradient update."""
+    replay_capacity: int = 10_000
+    """Transitions the replay holds (thesis: 10,000)."""
+    frames_per_transition: float = 1.5
+    """Replay frame-ring size as a multiple of replay_capacity (see agents.replay)."""
+    learning_starts: int = 1_000
+    """Env steps collected before the first gradient update."""
+    train_frequency: int = 1
+    """Env steps per gradient update."""
+    target_update_interval: int = 100
+    """Env steps between copies of the online network into the target network."""
+    double_dqn: bool = False
+    """Choose the bootstrap action with the online network (van Hasselt et al. 2016)."""
+    epsilon_start: float = 1.0
+    """Exploration rate at step 0."""
+    epsilon_end: float = 0.1
+    """Exploration rate after exploration_steps."""
+    exploration_steps: int = 40_000
+    """Env steps over which epsilon falls linearly (thesis: 40,000 pixels, 5,000 grid)."""
+    priority_alpha: float = 0.6
+    """Prioritized replay exponent alpha."""
+    beta_start: float = 0.4
+    """Initial importance-sampling exponent beta (annealed linearly to 1)."""
+    beta_anneal_steps: int = 100_000
+    """Env steps over which beta rises from beta_start to 1."""
+    priority_eps: float = 1e-6
+    """Added to |TD error| to form a priority."""
+    height_scale: float = 50.0
+    """Network input = height [m] * height_scale (50 /m: one 2 cm puck layer -> 1.0)."""
+    grid_hidden: int = 256
+    """Hidden units of the grid-world head."""
+    device: str = "auto"
+    """'auto' (cuda when available), 'cpu', 'cuda' or 'cuda:N'."""
+    checkpoint_interval: int = 1_000
+    """Env steps between checkpoints (written at the next episode end) when a path is given."""
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in ("sgd_momentum", "adam"):
+            raise ValueError(f"optimizer must be 'sgd_momentum' or 'adam', got {self.optimizer!r}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1], got {self.gamma}")
+        for name in ("batch_size", "replay_capacity", "train_frequency", "target_update_interval",
+                     "grid_hidden", "checkpoint_interval"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("learning_starts", "exploration_steps", "beta_anneal_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @classmethod
+    def grid(cls, **overrides: Any) -> DQNConfig:
+        """Thesis 4.1 grid-world settings (lr 1e-4, epsilon over 5,000 steps, 10k replay)."""
+        return dataclasses.replace(cls(exploration_steps=5_000, beta_anneal_steps=20_000), **overrides)
+
+    @classmethod
+    def tiny(cls, **overrides: Any) -> DQNConfig:
+        """Small, fast settings for tests (Adam, short schedules, small buffer)."""
+        base = cls(
+            learning_rate=1e-3,
+            optimizer="adam",
+            replay_capacity=2_000,
+            learning_starts=200,
+            train_frequency=1,
+            exploration_steps=1_000,
+            beta_anneal_steps=2_000,
+            grid_hidden=64,
+            double_dqn=True,
+            checkpoint_interval=200,
+            device="cpu",
+        )
+        return dataclasses.replace(base, **overrides)
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device for a config's ``device`` field."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} requested but CUDA is not available")
+    return device
+
+
+# ---------------------------------------------------------------------------------- spec
+@dataclass(frozen=True)
+class ActionSpec:
+    """What the network must fit: image side, action count, and grid or pixel actions.
+
+    Attributes:
+        resolution: height-map side R [px].
+        num_actions: R*R for pixel actions, C*C for a grid world.
+        grid_size: C for a grid world, None for pixel actions.
+    """
+
+    resolution: int
+    num_actions: int
+    grid_size: int | None
+
+    def __post_init__(self) -> None:
+        if self.resolution < 8:
+            raise ValueError(f"resolution must be >= 8 px, got {self.resolution}")
+        if self.grid_size is None:
+            if self.num_actions != self.resolution**2:
+                raise ValueError(f"pixel actions need num_actions = R*R = {self.resolution**2}, "
+                                 f"got {self.num_actions}")
+        elif self.num_actions != self.grid_size**2:
+            raise ValueError(f"grid actions need num_actions = C*C = {self.grid_size**2}, "
+                             f"got {self.num_actions}")
+
+    @property
+    def kind(self) -> str:
+        return "pixel" if self.grid_size is None else "grid"
+
+    @classmethod
+    def from_env(cls, env: Any) -> ActionSpec:
+        """Read R and the action count from ``env``'s spaces; a non-R*R count means a grid."""
+        shape = env.observation_space["heightmap"].shape
+        if len(shape) != 2 or shape[0] != shape[1]:
+            raise ValueError(f"expected a square (R, R) height map, got shape {shape}")
+        resolution, n = int(shape[0]), int(env.action_space.n)
+        if n == resolution * resolution:
+            return cls(resolution, n, None)
+        side = math.isqrt(n)
+        if side * side != n:
+            raise ValueError(f"{n} actions is neither R*R = {resolution**2} nor a square grid")
+        return cls(resolution, n, side)
+
+
+# ---------------------------------------------------------------------------------- network
+class FCQNetwork(nn.Module):
+    """The FC-DQN: conv trunk + pixel Q-maps (grid_size None) or per-cell Q-values."""
+
+    def __init__(self, spec: ActionSpec, height_scale: float, grid_hidden: int = 256) -> None:
+        super().__init__()
+        self.spec = spec
+        self.input_scale = float(height_scale) * HEIGHT_QUANTUM_M  # uint8 mm -> scaled input
+        # Padding chosen so that R = 112 gives 28 then 14 (R/8) feature maps.
+        self.trunk = nn.Sequential(
+            nn.Conv2d(1, 32, 8, stride=4, padding=2), nn.ReLU(),
+            nn.Conv2d(32, 64, 8, stride=2, padding=3), nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=1, padding=1), nn.ReLU(),
+            nn.Conv2d(64, 32, 1), nn.ReLU(),
+        )
+        if spec.grid_size is None:
+            self.head: nn.Module = nn.Conv2d(32, 2, 1)
+        else:
+            c = spec.grid_size
+            self.head = nn.Sequential(
+                nn.AdaptiveAvgPool2d((c, c)), nn.Flatten(),
+                nn.Linear(32 * c * c, grid_hidden), nn.ReLU(),
+                nn.Linear(grid_hidden, 2 * c * c),
+            )
+
+    def forward(self, heightmap_mm: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
+        """Q-values (B, num_actions) for uint8-mm height maps (B, R, R) and holding (B,)."""
+        x = heightmap_mm.unsqueeze(1).to(torch.float32) * self.input_scale
+        features = self.trunk(x)
+        batch = torch.arange(x.shape[0], device=x.device)
+        hand = holding.to(torch.long)
+        if self.spec.grid_size is None:
+            maps = self.head(features)  # (B, 2, R/8, R/8)
+            chosen = maps[batch, hand].unsqueeze(1)
+            r = self.spec.resolution
+            up = F.interpolate(chosen, size=(r, r), mode="bilinear", align_corners=False)
+            return up.flatten(1)
+        q = self.head(features).view(x.shape[0], 2, self.spec.num_actions)
+        return q[batch, hand]
+
+
+# ---------------------------------------------------------------------------------- agent
+@dataclass
+class TrainingHistory:
+    """Per-episode records of a training run (lists, one entry per finished episode)."""
+
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    successes: list[bool] = field(default_factory=list)
+    end_steps: list[int] = field(default_factory=list)
+    """Env step count at each episode's end."""
+
+    def to_state(self) -> dict[str, Any]:
+        return {"returns": list(self.returns), "lengths": list(self.lengths),
+                "successes": list(self.successes), "end_steps": list(self.end_steps)}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> TrainingHistory:
+        return cls(list(state["returns"]), list(state["lengths"]),
+                   list(state["successes"]), list(state["end_steps"]))
+
+
+class DQNAgent:
+    """FC-DQN agent: acting, replay, learning, weight transfer and checkpoints.
+
+    Args:
+        spec: the action layout (use :meth:`for_env`).
+        config: hyperparameters.
+        seed: seeds network initialisation (torch, locally) and the agent's numpy generator
+            (exploration and replay sampling).
+    """
+
+    def __init__(self, spec: ActionSpec, config: DQNConfig, *, seed: int) -> None:
+        self.spec = spec
+        self.config = config
+        self.device = resolve_device(config.device)
+        with torch.random.fork_rng(devices=[]):  # initialise without touching global RNG state
+            torch.manual_seed(seed)
+            self.online = FCQNetwork(spec, config.height_scale, config.grid_hidden)
+        self.online.to(self.device)
+        self.target = FCQNetwork(spec, config.height_scale, config.grid_hidden).to(self.device)
+        self.target.load_state_dict(self.online.state_dict())
+        self.target.requires_grad_(False)
+        self.optimizer = self._make_optimizer()
+        self.replay = PrioritizedReplay(
+            config.replay_capacity, spec.resolution, alpha=config.priority_alpha,
+            frames_per_transition=config.frames_per_transition, priority_eps=config.priority_eps,
+        )
+        self.rng = np.random.default_rng(seed)
+        self.env_steps = 0
+        self.grad_steps = 0
+        self.episodes = 0
+        self.history = TrainingHistory()
+        self.last_loss: float | None = None
+
+    @classmethod
+    def for_env(cls, env: Any, config: DQNConfig, *, seed: int) -> DQNAgent:
+        """An agent shaped for ``env``'s observation and action spaces."""
+        return cls(ActionSpec.from_env(env), config, seed=seed)
+
+    def _make_optimizer(self) -> torch.optim.Optimizer:
+        c = self.config
+        if c.optimizer == "adam":
+            return torch.optim.Adam(self.online.parameters(), lr=c.learning_rate,
+                                    weight_decay=c.weight_decay)
+        return torch.optim.SGD(self.online.parameters(), lr=c.learning_rate, momentum=c.momentum,
+                               weight_decay=c.weight_decay)
+
+    # ------------------------------------------------------------------ schedules
+    def epsilon(self, step: int | None = None) -> float:
+        """Scheduled exploration rate at env step ``step`` (default: the current step)."""
+        c = self.config
+        t = self.env_steps if step is None else step
+        frac = 1.0 if c.exploration_steps == 0 else min(1.0, t / c.exploration_steps)
+        return c.epsilon_start + frac * (c.epsilon_end - c.epsilon_start)
+
+    def beta(self, step: int | None = None) -> float:
+        """Scheduled importance-sampling exponent at env step ``step``."""
+        c = self.config
+        t = self.env_steps if step is None else step
+        frac = 1.0 if c.beta_anneal_steps == 0 else min(1.0, t / c.beta_anneal_steps)
+        return c.beta_start + frac * (1.0 - c.beta_start)
+
+    # ------------------------------------------------------------------ acting
+    def _obs_tensors(self, obs: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
+        heightmap = quantize_heightmap(obs["heightmap"])
+        if heightmap.shape != (self.spec.resolution, self.spec.resolution):
+            raise ValueError(f"height map shape {heightmap.shape} does not match the network's "
+                             f"{(self.spec.resolution, self.spec.resolution)}")
+        hm = torch.from_numpy(heightmap).unsqueeze(0).to(self.device)
+        hold = torch.tensor([int(obs["holding"])], device=self.device)
+        return hm, hold
+
+    @torch.no_grad()
+    def q_values(self, obs: dict[str, Any]) -> np.ndarray:
+        """Online-network Q-values of every action, float32 (num_actions,).
+
+        The height map is quantised exactly as in replay, so acting and learning see the same
+        input.
+        """
+        hm, hold = self._obs_tensors(obs)
+        return self.online(hm, hold)[0].float().cpu().numpy()
+
+    def act(self, obs: dict[str, Any], epsilon: float | None = None) -> int:
+        """Epsilon-greedy action (``epsilon`` None: the scheduled value); ties go to the first."""
+        eps = self.epsilon() if epsilon is None else float(epsilon)
+        if self.rng.random() < eps:
+            return int(self.rng.integers(self.spec.num_actions))
+        return int(np.argmax(self.q_values(obs)))
+
+    # ------------------------------------------------------------------ experience
+    def push(self, obs: dict[str, Any], action: int, reward: float, next_obs: dict[str, Any],
+             terminated: bool, truncated: bool = False) -> None:
+        """Store a transition without learning (e.g. option steps as ordinary actions)."""
+        if not 0 <= int(action) < self.spec.num_actions:
+            raise ValueError(f"action {action} outside Discrete({self.spec.num_actions})")
+        self.replay.push(obs["heightmap"], int(obs["holding"]), int(action), float(reward),
+                         next_obs["heightmap"], int(next_obs["holding"]), terminated, truncated)
+
+    def observe(self, obs: dict[str, Any], action: int, reward: float, next_obs: dict[str, Any],
+                terminated: bool, truncated: bool = False) -> float | None:
+        """Store a transition, count one env step, and learn / sync on schedule.
+
+        Use this for every env step the agent should count (its own and option steps).
+        Returns the loss of the update made at this step, or None.
+        """
+        self.push(obs, action, reward, next_obs, terminated, truncated)
+        self.env_steps += 1
+        c = self.config
+        loss = None
+        if self.env_steps >= c.learning_starts and self.env_steps % c.train_frequency == 0:
+            loss = self.learn_step()
+        if self.env_steps % c.target_update_interval == 0:
+            self.sync_target()
+        return loss
+
+    def last_transitions(self, n: int) -> dict[str, Any]:
+        """The newest ``n`` stored transitions as plain arrays (see PrioritizedReplay)."""
+        return self.replay.last_transitions(n)
+
+    # ------------------------------------------------------------------ learning
+    def sync_target(self) -> None:
+        """Copy the online weights into the target network."""
+        self.target.load_state_dict(self.online.state_dict())
+
+    def learn_step(self) -> float | None:
+        """One prioritized gradient update; None while the buffer has fewer than a batch."""
+        c = self.config
+        if len(self.replay) < c.batch_size:
+            return None
+        batch = self.replay.sample(c.batch_size, self.beta(), self.rng)
+        dev = self.device
+        obs = torch.from_numpy(batch.heightmaps).to(dev)
+        nxt = torch.from_numpy(batch.next_heightmaps).to(dev)
+        hold = torch.from_numpy(batch.holding).to(dev)
+        next_hold = torch.from_numpy(batch.next_holding).to(dev)
+        actions = torch.from_numpy(batch.actions).to(dev)
+        rewards = torch.from_numpy(batch.rewards).to(dev)
+        not_done = torch.from_numpy(~batch.terminated).to(dev, torch.float32)
+        weights = torch.from_numpy(batch.weights).to(dev)
+        q = self.online(obs, hold).gather(1, actions[:, None]).squeeze(1)
+        with torch.no_grad():
+            q_next = self.target(nxt, next_hold)
+            if c.double_dqn:
+                best = self.online(nxt, next_hold).argmax(1, keepdim=True)
+                bootstrap = q_next.gather(1, best).squeeze(1)
+            else:
+                bootstrap = q_next.max(1).values
+            target = rewards + c.gamma * not_done * bootstrap
+        td = q - target
+        loss = (weights * F.smooth_l1_loss(q, target, reduction="none")).mean()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if c.max_grad_norm is not None:
+            nn.utils.clip_grad_norm_(self.online.parameters(), c.max_grad_norm)
+        self.optimizer.step()
+        self.replay.update_priorities(batch.indices, td.detach().cpu().numpy())
+        self.grad_steps += 1
+        self.last_loss = float(loss.detach())
+        return self.last_loss
+
+    # ------------------------------------------------------------------ transfer
+    def copy_weights_from(self, other: DQNAgent | str | os.PathLike[str]) -> None:
+        """Load online (and target) weights from another agent or a checkpoint file.
+
+        Optimiser, replay and counters are left as they are (the 'shared weights' baseline).
+        Raises :class:`CheckpointMismatchError` when the layouts differ.
+        """
+        if isinstance(other, DQNAgent):
+            _check_compatible(self, _spec_dict(other.spec), _structural(other.config), "agent")
+            state = other.online.state_dict()
+        else:
+            ckpt = _read_checkpoint(other, self.device)
+            _check_compatible(self, ckpt["spec"], ckpt["structure"], str(other))
+            state = ckpt["online"]
+        self.online.load_state_dict(state)
+        self.sync_target()
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume exactly (networks, optimiser, replay, counters, RNGs)."""
+        rng_state: dict[str, Any] = {
+            "numpy": self.rng.bit_generator.state,
+            "torch": torch.get_rng_state(),
+        }
+        if self.device.type == "cuda":
+            rng_state["cuda"] = torch.cuda.get_rng_state(self.device)
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "spec": _spec_dict(self.spec),
+            "structure": _structural(self.config),
+            "config": dataclasses.asdict(self.config),
+            "online": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "replay": self.replay.state_dict(),
+            "counters": {"env_steps": self.env_steps, "grad_steps": self.grad_steps,
+                         "episodes": self.episodes},
+            "history": self.history.to_state(),
+            "rng": rng_state,
+        }
+
+    def save_checkpoint(self, path: str | os.PathLike[str]) -> None:
+        """Write :meth:`state_dict` atomically (temporary file, fsync, ``os.replace``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        try:
+            with open(tmp, "wb") as f:
+                torch.save(self.state_dict(), f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+
+    def load_checkpoint(self, path: str | os.PathLike[str]) -> None:
+        """Restore a checkpoint written by :meth:`save_checkpoint`.
+
+        Raises :class:`CheckpointMismatchError` naming the field when the checkpoint's
+        resolution, action count, grid/pixel kind or buffer layout differ from this agent's;
+        other hyperparameters are taken from this agent's config.
+        """
+        ckpt = _read_checkpoint(path, self.device)
+        _check_compatible(self, ckpt["spec"], ckpt["structure"], str(path))
+        self.online.load_state_dict(ckpt["online"])
+        self.target.load_state_dict(ckpt["target"])
+        self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.replay.load_state_dict(ckpt["replay"])
+        counters = ckpt["counters"]
+        self.env_steps = int(counters["env_steps"])
+        self.grad_steps = int(counters["grad_steps"])
+        self.episodes = int(counters["episodes"])
+        self.history = TrainingHistory.from_state(ckpt["history"])
+        self.rng.bit_generator.state = ckpt["rng"]["numpy"]
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        if "cuda" in ckpt["rng"] and self.device.type == "cuda":
+            torch.cuda.set_rng_state(ckpt["rng"]["cuda"], self.device)
+
+
+def _spec_dict(spec: ActionSpec) -> dict[str, Any]:
+    return {"kind": spec.kind, "resolution": spec.resolution, "num_actions": spec.num_actions,
+            "grid_size": spec.grid_size}
+
+
+_STRUCTURAL_FIELDS = ("grid_hidden", "replay_capacity", "frames_per_transition", "priority_alpha",
+                      "optimizer")
+"""Config fields that shape the saved tensors; a checkpoint must agree on them."""
+
+
+def _structural(config: DQNConfig) -> dict[str, Any]:
+    return {name: getattr(config, name) for name in _STRUCTURAL_FIELDS}
+
+
+def _read_checkpoint(path: str | os.PathLike[str], device: torch.device) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # torch raises several types for truncated or foreign files
+        raise CheckpointError(f"checkpoint {path} could not be read: {exc}") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path} is not an FC-DQN checkpoint")
+    if ckpt.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path} has checkpoint version {ckpt.get('version')}, "
+                              f"this code reads version {CHECKPOINT_VERSION}")
+    return ckpt
+
+
+def _check_compatible(agent: DQNAgent, spec: dict[str, Any], structure: dict[str, Any],
+                      source: str) -> None:
+    mine = _spec_dict(agent.spec)
+    for key in ("kind", "resolution", "num_actions", "grid_size"):
+        if spec.get(key) != mine[key]:
+            raise CheckpointMismatchError(
+                f"checkpoint {source} is incompatible: {key} is {spec.get(key)!r} there but "
+                f"{mine[key]!r} here ({spec.get('kind')} {spec.get('resolution')} px, "
+                f"{spec.get('num_actions')} actions vs {mine['kind']} {mine['resolution']} px, "
+                f"{mine['num_actions']} actions)"
+            )
+    here = _structural(agent.config)
+    for key in _STRUCTURAL_FIELDS:
+        if structure.get(key) != here[key]:
+            raise CheckpointMismatchError(
+                f"checkpoint {source} is incompatible: config.{key} is {structure.get(key)!r} "
+                f"there but {here[key]!r} here"
+            )
+
+
+# ---------------------------------------------------------------------------------- training
+@dataclass(frozen=True)
+class EpisodeStats:
+    """What the training callback sees at the end of each episode.
+
+    Attributes:
+        episode: index of the finished episode (0-based).
+        env_steps: env steps taken so far (all episodes).
+        episode_return: undiscounted return of the episode.
+        length: env steps in the episode.
+        success: whether the episode reached the goal.
+        epsilon: exploration rate used for the episode's last step.
+        loss: the most recent update's loss (None before learning starts).
+    """
+
+    episode: int
+    env_steps: int
+    episode_return: float
+    length: int
+    success: bool
+    epsilon: float
+    loss: float | None
+
+
+@dataclass
+class DQNResult:
+    """Outcome of :func:`train_dqn`.
+
+    Attributes:
+        agent: the trained agent (weights, replay, counters).
+        history: per-episode returns, lengths, successes and end steps (whole run, including
+            any part before a resume).
+        env_steps: env steps taken in total.
+        stopped_early: True when the callback asked to stop.
+    """
+
+    agent: DQNAgent
+    history: TrainingHistory
+    env_steps: int
+    stopped_early: bool
+
+    def success_rate(self, last: int = 50) -> float:
+        """Fraction of the last ``last`` episodes that reached the goal (0 with none)."""
+        tail = self.history.successes[-last:]
+        return float(np.mean(tail)) if tail else 0.0
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """Reset seed of episode ``episode`` of a run with ``seed`` (independent streams)."""
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+
+
+def train_dqn(
+    env: Any,
+    config: DQNConfig,
+    *,
+    seed: int,
+    steps: int,
+    checkpoint_path: str | os.PathLike[str] | None = None,
+    callback: Callable[[EpisodeStats], bool | None] | None = None,
+    agent: DQNAgent | None = None,
+) -> DQNResult:
+    """Train an FC-DQN on ``env`` for ``steps`` env steps (the last episode is completed).
+
+    Each episode ``e`` starts with ``env.reset(seed=episode_seed(seed, e))``, so a run is a
+    function of ``seed`` alone and needs no env state in its checkpoints. With
+    ``checkpoint_path``: an existing checkpoint there is loaded and the run continues from it;
+    a checkpoint is written at the first episode end after every ``config.checkpoint_interval``
+    steps and at the end. A resumed run ends exactly as an uninterrupted one.
+
+    Args:
+        env: a gymnasium env with the puck-world observation dict.
+        config: hyperparameters.
+        seed: run seed (network init, exploration, replay sampling, episode starts).
+        steps: total env-step budget of the run (including steps before a resume).
+        checkpoint_path: file to resume from / write to.
+        callback: called with :class:`EpisodeStats` after every episode; returning True stops.
+        agent: an agent to continue training (e.g. with copied weights); default: a fresh one.
+    """
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    if agent is None:
+        agent = DQNAgent.for_env(env, config, seed=seed)
+    elif agent.config is not config:
+        agent.config = config  # schedules follow the config this run was asked for
+    if checkpoint_path is not None and Path(checkpoint_path).is_file():
+        agent.load_checkpoint(checkpoint_path)
+        log.info("resumed from %s at step %d", checkpoint_path, agent.env_steps)
+    next_checkpoint = (agent.env_steps // config.checkpoint_interval + 1) * config.checkpoint_interval
+    stopped = False
+    while agent.env_steps < steps and not stopped:
+        obs, _ = env.reset(seed=episode_seed(seed, agent.episodes))
+        ret, length, success, done = 0.0, 0, False, False
+        while not done:
+            eps = agent.epsilon()
+            action = agent.act(obs, eps)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+            ret += float(reward)
+            length += 1
+            success = success or bool(info.get("is_goal", terminated))
+            done = bool(terminated or truncated)
+            obs = next_obs
+        agent.history.returns.append(ret)
+        agent.history.lengths.append(length)
+        agent.history.successes.append(success)
+        agent.history.end_steps.append(agent.env_steps)
+        stats = EpisodeStats(agent.episodes, agent.env_steps, ret, length, success, eps,
+                             agent.last_loss)
+        agent.episodes += 1
+        if checkpoint_path is not None and (agent.env_steps >= next_checkpoint
+                                            or agent.env_steps >= steps):
+            agent.save_checkpoint(checkpoint_path)
+            next_checkpoint = (agent.env_steps // config.checkpoint_interval + 1) * config.checkpoint_interval
+        if callback is not None and callback(stats) is True:
+            stopped = True
+            if checkpoint_path is not None:
+                agent.save_checkpoint(checkpoint_path)
+    return DQNResult(agent, agent.history, agent.env_steps, stopped)
+
+
+def evaluate(agent: DQNAgent, env: Any, *, episodes: int, seed: int, epsilon: float = 0.0
+             ) -> dict[str, float]:
+    """Success rate, mean return and mean length of ``episodes`` epsilon-greedy episodes.
+
+    Uses a separate generator for exploration so that evaluation leaves the agent's RNG (and
+    hence a resumed training run) untouched.
+    """
+    saved = agent.rng
+    agent.rng = np.random.default_rng(np.random.SeedSequence([seed, 2**31 - 1]))
+    try:
+        returns, lengths, successes = [], [], []
+        for e in range(episodes):
+            obs, _ = env.reset(seed=episode_seed(seed, 1_000_000 + e))
+            ret, n, done, success = 0.0, 0, False, False
+            while not done:
+                obs, reward, terminated, truncated, info = env.step(agent.act(obs, epsilon))
+                ret += float(reward)
+                n += 1
+                success = success or bool(info.get("is_goal", terminated))
+                done = bool(terminated or truncated)
+            returns.append(ret)
+            lengths.append(n)
+            successes.append(success)
+    finally:
+        agent.rng = saved
+    return {"success_rate": float(np.mean(successes)), "mean_return": float(np.mean(returns)),
+            "mean_length": float(np.mean(lengths))}

@@ -1,0 +1,162 @@
+"""FC-DQN: network shapes, learning the 2x2 grid world, exact resume, checkpoint errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import sim  # noqa: F401  (registers the pucks/* ids)
+from agents.dqn import (
+    ActionSpec,
+    CheckpointError,
+    CheckpointMismatchError,
+    DQNAgent,
+    DQNConfig,
+    EpisodeStats,
+    FCQNetwork,
+    evaluate,
+    train_dqn,
+)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """One intra-op thread: on a shared 2-core machine two spinning OpenMP threads run an
+    update up to 17x slower than one (measured), and these tests are CPU-bound."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _grid_env() -> gym.Env:
+    return gym.make("pucks/GridStack-v0", num_pucks=2, grid_size=2)
+
+
+def test_pixel_network_shapes_and_hand_selection() -> None:
+    spec = ActionSpec(112, 112 * 112, None)
+    net = FCQNetwork(spec, height_scale=50.0)
+    hm = torch.zeros(3, 112, 112, dtype=torch.uint8)
+    hm[:, 40:60, 40:60] = 20
+    assert net.trunk(hm[:, None].float()).shape[-2:] == (14, 14)  # R/8
+    q_empty = net(hm, torch.zeros(3, dtype=torch.long))
+    q_full = net(hm, torch.ones(3, dtype=torch.long))
+    assert q_empty.shape == (3, 112 * 112)
+    maps = net.head(net.trunk(hm[:, None].float() * net.input_scale))
+    up = torch.nn.functional.interpolate(maps, size=(112, 112), mode="bilinear")
+    assert torch.allclose(q_empty, up[:, 0].flatten(1), atol=1e-6)
+    assert torch.allclose(q_full, up[:, 1].flatten(1), atol=1e-6)
+
+
+def test_grid_network_shapes() -> None:
+    spec = ActionSpec(84, 9, 3)
+    net = FCQNetwork(spec, height_scale=50.0, grid_hidden=16)
+    q = net(torch.zeros(5, 84, 84, dtype=torch.uint8), torch.tensor([0, 1, 0, 1, 1]))
+    assert q.shape == (5, 9)
+    with pytest.raises(ValueError, match="C\\*C"):
+        ActionSpec(84, 10, 3)
+
+
+def test_spec_from_env_and_act() -> None:
+    env = _grid_env()
+    agent = DQNAgent.for_env(env, DQNConfig.tiny(), seed=0)
+    assert agent.spec == ActionSpec(56, 4, 2)
+    obs, _ = env.reset(seed=0)
+    q = agent.q_values(obs)
+    assert q.shape == (4,) and agent.act(obs, 0.0) == int(np.argmax(q))
+    assert {agent.act(obs, 1.0) for _ in range(200)} == {0, 1, 2, 3}
+
+
+def test_learns_grid_two_puck_stack() -> None:
+    """2x2 grid, 2 pucks: >= 90% greedy success after 700 env steps (seed 0)."""
+    env = _grid_env()
+    config = DQNConfig.tiny(exploration_steps=400, learning_starts=100)
+    result = train_dqn(env, config, seed=0, steps=700)
+    assert result.env_steps >= 700 and not result.stopped_early
+    scores = evaluate(result.agent, env, episodes=100, seed=123)
+    assert scores["success_rate"] >= 0.9, scores
+
+
+def test_push_external_transitions_and_export() -> None:
+    env = _grid_env()
+    agent = DQNAgent.for_env(env, DQNConfig.tiny(), seed=0)
+    obs, _ = env.reset(seed=1)
+    for action in range(4):  # option steps enter replay as ordinary cell actions
+        nxt, reward, terminated, truncated, _ = env.step(action)
+        agent.push(obs, action, reward, nxt, terminated, truncated)
+        obs = nxt
+    out = agent.last_transitions(3)
+    assert out["actions"].tolist() == [1, 2, 3]
+    assert out["states"]["heightmap"].shape == (3, 56, 56)
+    assert out["states"]["heightmap"].dtype == np.uint8
+    assert out["states"]["holding"].dtype == np.int8
+    assert agent.env_steps == 0  # push does not count steps or learn
+    with pytest.raises(ValueError, match="outside Discrete"):
+        agent.push(obs, 4, 0.0, obs, False)
+
+
+def _snapshot(agent: DQNAgent) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in agent.online.state_dict().items()}
+
+
+def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    config = DQNConfig.tiny(learning_starts=50, checkpoint_interval=100, exploration_steps=200)
+    steps = 300
+    full = train_dqn(_grid_env(), config, seed=7, steps=steps)
+
+    class Crash(RuntimeError):
+        pass
+
+    ckpt = tmp_path / "run.pt"
+    seen: list[EpisodeStats] = []
+
+    def crash_after_checkpoint(stats: EpisodeStats) -> None:
+        seen.append(stats)
+        if stats.env_steps > 180:  # a checkpoint exists (>= 100 steps), and progress since
+            raise Crash
+
+    with pytest.raises(Crash):
+        train_dqn(_grid_env(), config, seed=7, steps=steps, checkpoint_path=ckpt,
+                  callback=crash_after_checkpoint)
+    assert ckpt.is_file()
+    resumed = train_dqn(_grid_env(), config, seed=7, steps=steps, checkpoint_path=ckpt)
+    assert resumed.agent.grad_steps == full.agent.grad_steps > 0
+    assert resumed.history == full.history
+    a, b = _snapshot(full.agent), _snapshot(resumed.agent)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert np.array_equal(full.agent.replay.probabilities(), resumed.agent.replay.probabilities())
+    assert full.agent.rng.random() == resumed.agent.rng.random()
+
+
+def test_incompatible_checkpoint_raises(tmp_path: Path) -> None:
+    grid = DQNAgent(ActionSpec(56, 4, 2), DQNConfig.tiny(), seed=0)
+    path = tmp_path / "grid.pt"
+    grid.save_checkpoint(path)
+    with pytest.raises(CheckpointMismatchError, match="kind is 'grid' there but 'pixel' here"):
+        DQNAgent(ActionSpec(56, 56 * 56, None), DQNConfig.tiny(), seed=0).load_checkpoint(path)
+    with pytest.raises(CheckpointMismatchError, match="resolution is 56 there but 84 here"):
+        DQNAgent(ActionSpec(84, 4, 2), DQNConfig.tiny(), seed=0).load_checkpoint(path)
+    with pytest.raises(CheckpointMismatchError, match="num_actions is 4 there but 9 here"):
+        DQNAgent(ActionSpec(56, 9, 3), DQNConfig.tiny(), seed=0).copy_weights_from(path)
+    with pytest.raises(CheckpointMismatchError, match="replay_capacity"):
+        DQNAgent(ActionSpec(56, 4, 2), DQNConfig.tiny(replay_capacity=50), seed=0).load_checkpoint(path)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="could not be read"):
+        grid.load_checkpoint(bad)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        grid.load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_copy_weights_keeps_counters(tmp_path: Path) -> None:
+    src = DQNAgent(ActionSpec(56, 4, 2), DQNConfig.tiny(), seed=1)
+    dst = DQNAgent(ActionSpec(56, 4, 2), DQNConfig.tiny(), seed=2)
+    dst.env_steps = 5
+    dst.copy_weights_from(src)
+    a, b, t = _snapshot(src), _snapshot(dst), dst.target.state_dict()
+    assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], t[k]) for k in a)
+    assert dst.env_steps == 5 and len(dst.replay) == 0
