@@ -4,9 +4,11 @@
   it; on the bare table, or on the exposed rim of a puck that carries another: no-op.
 - place at p holding a puck of radius r: the footprint disc (p, r) must lie inside the
   workspace. If it touches no puck, the puck goes on the table at p. If p lies on the top disc
-  of a stack, the placement is stable (p within the radius of every puck of that stack) and the
-  footprint collides with no puck at the new puck's level or above, it goes on top of that
-  stack at p. Anything else is a no-op.
+  of a stack, the placement is stable and the footprint collides with no puck at the new
+  puck's level or above, it goes on top of that stack at p. Stable means p lies at least
+  ``STABILITY_MARGIN`` (2 mm) inside the rim of every puck under it: a puck balanced on the
+  very rim is a knife-edge equilibrium that physics tips over (the arm executor's agreement
+  test found it). Anything else is a no-op.
 
 A no-op returns the input state unchanged (the same object) and ``False``.
 """
@@ -17,6 +19,10 @@ import numpy as np
 
 from sim.state import NOT_HELD, ON_TABLE, WorldState
 from sim.workspace import Workspace
+
+
+STABILITY_MARGIN = 0.002
+"""How far inside the rim of every puck below a placed puck's centre must lie [m]."""
 
 
 class RuleError(RuntimeError):
@@ -67,7 +73,7 @@ def placement_target(state: WorldState, workspace: Workspace, x: float, y: float
         return None
     below = top
     while below != ON_TABLE:
-        if d2[below] > state.radii[below] ** 2:
+        if d2[below] > (state.radii[below] - STABILITY_MARGIN) ** 2:
             return None
         below = int(state.support[below])
     return top

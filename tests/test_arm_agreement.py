@@ -98,10 +98,10 @@ def random_place(rng: np.random.Generator, state: WorldState) -> tuple[str, floa
 def near_rim(state: WorldState, x: float, y: float, holding: bool) -> bool:
     """Whether (x, y) lies within KNIFE_EDGE of the rim of a puck that decides the outcome.
 
-    The rules' stability test (centre within the support radius) has zero margin: a puck
-    placed with its centre < 1 mm inside the support's rim is a knife-edge equilibrium that
-    MuJoCo's soft contacts tip over; a pick within a fraction of a mm of a rim depends on the
-    cup's 0.1 mm tracking error. These are reported disagreements, not hidden ones.
+    A pick within a fraction of a mm of a rim depends on the cup's 0.1 mm tracking error, so
+    disagreements there are expected to be rare; they are reported, never excused. (A puck
+    placed < 1 mm inside its support's rim used to tip over in physics while the rules
+    called it stable; the rules now require ``rules.STABILITY_MARGIN``.)
     """
     d = np.hypot(state.positions[:, 0] - x, state.positions[:, 1] - y)
     present = state.levels >= 0
@@ -158,5 +158,4 @@ def test_arm_agrees_with_kinematic(executors) -> None:
     for d in disagreements:
         print("DISAGREEMENT pair %d %s at (%.4f, %.4f): arm %s (%s) kinematic %s, err %s mm" % d)
     print(f"{edge} of {len(disagreements)} disagreements lie within {KNIFE_EDGE * 1000:.0f} mm of a rim")
-    assert agree + edge >= 0.99 * NUM_PAIRS, disagreements
-    assert agree >= 0.98 * NUM_PAIRS, disagreements
+    assert agree >= 0.99 * NUM_PAIRS, disagreements

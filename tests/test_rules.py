@@ -65,7 +65,8 @@ def test_place_rules():
     assert rules.place(held, WS, 0.0, 0.065)[1] is False  # touches puck 0 from the side: collision
     assert rules.place(held, WS, 0.22, 0.0)[1] is False  # footprint leaves the workspace
     assert rules.place(held, WS, 0.1, 0.15)[1] is True  # free table
-    on, ok = rules.place(held, WS, 0.039, 0.0)  # centre just inside the radius: stable
+    assert rules.place(held, WS, 0.0385, 0.0)[1] is False  # 1.5 mm inside the rim: knife edge
+    on, ok = rules.place(held, WS, 0.0375, 0.0)  # 2.5 mm inside the rim: stable
     assert ok and on.levels[1] == 1
     # third puck on top of the two: needs its centre within the radius of both below
     p, _ = rules.pick(on, -0.15, 0.0)
