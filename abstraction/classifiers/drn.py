@@ -1,0 +1,145 @@
+"""Fully convolutional dilated residual network g for pixel actions (thesis 4.3, DRN-C-26-like).
+
+Layout after Yu, Koltun and Funkhouser, "Dilated Residual Networks" (2017), variant C with 26
+layers, with the thesis's two changes: at most 32 channels, and only two stride-2 stages, so the
+feature maps stay at ``R/4`` (28 x 28 for 112 px):
+
+=========  =======================================  ========  ==========
+level      layers                                   channels  resolution
+=========  =======================================  ========  ==========
+stem       conv 7x7                                 16        R
+1          conv 3x3                                 16        R
+2          conv 3x3, stride 2                       32        R/2
+3          2 residual blocks, the first stride 2    32        R/4
+4          2 residual blocks (DRN-C: stride 2 here, removed)   32   R/4
+5          2 residual blocks, dilation 2            32        R/4
+6          2 residual blocks, dilation 4            32        R/4
+7          conv 3x3 dilation 2 (no residual)        32        R/4
+8          conv 3x3 dilation 1 (no residual)        32        R/4
+head       conv 1x1 -> 2K, bilinear x4              2K        R
+=========  =======================================  ========  ==========
+
+Every conv is followed by batch norm and ReLU (inside a residual block ReLU comes after the
+sum). The head gives ``K`` logits per pixel for each of the two hand states; the state's hand
+state selects one group before upsampling, so one forward pass scores all ``R*R`` pixel actions.
+Levels 7 and 8 are DRN-C's "degridding" layers against dilation artefacts.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from abstraction.classifiers.base import ClassifierError
+from abstraction.classifiers.training import TorchClassifier, TrainConfig
+
+MAX_CHANNELS = 32
+"""Channel cap of the thesis's DRN (the original grows to 512)."""
+
+
+def _conv_bn_relu(cin: int, cout: int, k: int = 3, stride: int = 1, dilation: int = 1) -> nn.Sequential:
+    pad = dilation * (k - 1) // 2
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, k, stride=stride, padding=pad, dilation=dilation, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class BasicBlock(nn.Module):
+    """Two 3x3 convs with a skip connection (1x1 strided projection when the shape changes)."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1, dilation: int = 1) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride=stride, padding=dilation, dilation=dilation, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, padding=dilation, dilation=dilation, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.skip: nn.Module = nn.Identity()
+        if stride != 1 or cin != cout:
+            self.skip = nn.Sequential(nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = F.relu(self.bn1(self.conv1(x)), inplace=True)
+        y = self.bn2(self.conv2(y))
+        return F.relu(y + self.skip(x), inplace=True)
+
+
+class DRN(nn.Module):
+    """``(images (B,1,R,R), holding (B,)) -> logits (B, R*R, K)`` (row-major pixels); ``R % 4 == 0``."""
+
+    def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1) -> None:
+        super().__init__()
+        if not 1 <= channels <= MAX_CHANNELS:
+            raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
+        if num_classes < 1:
+            raise ClassifierError(f"num_classes must be >= 1, got {num_classes}")
+        self.num_classes = num_classes
+        c1 = min(16, channels)
+        c = channels
+        self.stem = _conv_bn_relu(in_channels, c1, k=7)
+        self.level1 = _conv_bn_relu(c1, c1)
+        self.level2 = _conv_bn_relu(c1, c, stride=2)
+        self.level3 = nn.Sequential(BasicBlock(c, c, stride=2), BasicBlock(c, c))
+        self.level4 = nn.Sequential(BasicBlock(c, c), BasicBlock(c, c))
+        self.level5 = nn.Sequential(BasicBlock(c, c, dilation=2), BasicBlock(c, c, dilation=2))
+        self.level6 = nn.Sequential(BasicBlock(c, c, dilation=4), BasicBlock(c, c, dilation=4))
+        self.level7 = _conv_bn_relu(c, c, dilation=2)
+        self.level8 = _conv_bn_relu(c, c)
+        self.head = nn.Conv2d(c, 2 * num_classes, 1)
+
+    def score_maps(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
+        """``(B, K, R, R)`` logit maps of the state's hand state."""
+        b, _, r, w = images.shape
+        if r % 4 or w % 4:
+            raise ClassifierError(f"DRN input side must be divisible by 4, got {r}x{w}")
+        x = self.stem(images)
+        for level in (self.level1, self.level2, self.level3, self.level4,
+                      self.level5, self.level6, self.level7, self.level8):
+            x = level(x)
+        z = self.head(x).view(b, 2, self.num_classes, x.shape[-2], x.shape[-1])
+        z = z[torch.arange(b, device=z.device), holding.long()]  # (B, K, R/4, R/4)
+        return F.interpolate(z, size=(r, w), mode="bilinear", align_corners=False)
+
+    def forward(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
+        z = self.score_maps(images, holding)
+        return z.flatten(2).transpose(1, 2)  # (B, R*R, K), action = row * R + col
+
+
+class DRNClassifier(TorchClassifier):
+    """Pixel-action classifier g: :class:`DRN` trained by :func:`train_pairs`.
+
+    Args:
+        num_actions: ``R*R`` for ``R x R`` height maps (row-major pixel actions).
+        config: training settings (default :meth:`default_config`; thesis scale is
+            ``TrainConfig.thesis_drn()``, or pass ``thesis_scale=True``).
+        channels: channel cap (<= 32).
+        thesis_scale: use ``TrainConfig.thesis_drn()`` when ``config`` is None.
+    """
+
+    def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
+                 channels: int = MAX_CHANNELS, thesis_scale: bool = False) -> None:
+        if config is None and thesis_scale:
+            config = TrainConfig.thesis_drn()
+        super().__init__(num_actions, config)
+        if not 1 <= channels <= MAX_CHANNELS:
+            raise ClassifierError(f"channels must be in [1, {MAX_CHANNELS}], got {channels}")
+        self.channels = channels
+
+    @classmethod
+    def default_config(cls) -> TrainConfig:
+        return TrainConfig(steps=200, batch_size=32, optimizer="adam", lr=2e-3, eval_every=50,
+                           eval_batch_states=16)
+
+    def check_resolution(self, resolution: int) -> None:
+        if resolution * resolution != self.num_actions:
+            raise ClassifierError(
+                f"DRNClassifier with {self.num_actions} actions needs R*R = {self.num_actions}, "
+                f"got {resolution} x {resolution} height maps"
+            )
+        if resolution % 4:
+            raise ClassifierError(f"height map side must be divisible by 4, got {resolution}")
+
+    def build_model(self, resolution: int, num_classes: int) -> nn.Module:
+        return DRN(num_classes, channels=self.channels)

@@ -1,0 +1,483 @@
+"""Shared torch machinery of the neural classifiers g (CNN for the grid world, DRN for pucks).
+
+* :class:`TrainConfig` -- every knob of the training loop, tiny CPU-friendly defaults, and the
+  thesis settings one call away (:meth:`TrainConfig.thesis_drn`, :meth:`TrainConfig.thesis_cnn`).
+* :func:`oversample_indices` -- class balancing: every minority class is over-sampled (with
+  replacement) to exactly the size of the majority class (thesis 3.3).
+* :func:`stratified_holdout` -- the 20% held-out split, stratified so rare blocks appear in it.
+* :func:`train_pairs` -- the loop: balanced mini-batches, momentum SGD or Adam with weight decay,
+  a step-wise learning-rate schedule, held-out balanced accuracy every ``eval_every`` steps, the
+  best weights kept.
+* :class:`TorchClassifier` -- the :class:`StateActionClassifier` both nets share: input
+  conversion, state de-duplication, training, temperature calibration
+  (:mod:`abstraction.classifiers.calibration`) fitted on the held-out logits, and batched
+  scoring of all actions of a state in one forward pass.
+
+A network used here maps ``(images (B, 1, R, R), holding (B,))`` to logits ``(B, A, K)`` for all
+``A`` actions of every state (the hand state selects which of its two heads is used), so a
+training pair ``(s, a)`` costs one forward pass of ``s`` shared by all pairs of ``s`` in the batch.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+import time
+from abc import abstractmethod
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from abstraction.classifiers.base import ClassifierError, StateActionClassifier
+from abstraction.classifiers.calibration import fit_temperature
+from abstraction.transitions import StateBatch, num_states
+from sim.seeding import make_rng
+from sim.workspace import PUCK_HEIGHT
+
+INTEGER_HEIGHT_UNIT_M = 0.001
+"""Integer (compact uint16 / uint8) height maps are millimetres."""
+
+
+class TrainingError(ClassifierError):
+    """Bad training configuration or data."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Settings of :func:`train_pairs` (defaults: a short run that finishes on a CPU)."""
+
+    steps: int = 300
+    """Optimiser steps (mini-batches) per fit."""
+    batch_size: int = 32
+    """State-action pairs per mini-batch."""
+    optimizer: str = "adam"
+    """``"adam"`` or ``"sgd"`` (SGD with ``momentum``)."""
+    lr: float = 1e-3
+    """Initial learning rate."""
+    momentum: float = 0.9
+    """Momentum of SGD (ignored by Adam)."""
+    weight_decay: float = 1e-4
+    """L2 weight decay on all parameters."""
+    lr_milestones: tuple[int, ...] = ()
+    """Steps at which the learning rate is multiplied by ``lr_gamma``."""
+    lr_gamma: float = 0.1
+    """Learning-rate factor at each milestone."""
+    holdout_fraction: float = 0.2
+    """Fraction of the pairs held out (stratified) for model selection and calibration."""
+    balance: bool = True
+    """Over-sample minority blocks to the majority block's size."""
+    calibrate: bool = True
+    """Fit a softmax temperature on the held-out logits after training."""
+    eval_every: int = 50
+    """Evaluate held-out balanced accuracy every this many steps (and at the last step)."""
+    patience: int | None = None
+    """Stop after this many steps without a held-out improvement (None: run all steps)."""
+    max_eval_pairs: int = 2000
+    """Cap on held-out pairs used for model selection (a fixed random subset; all for calibration)."""
+    eval_batch_states: int = 64
+    """States per forward pass when evaluating or predicting."""
+    device: str | None = None
+    """Torch device (``"cpu"``, ``"cuda"``, ...); None picks CUDA when available."""
+
+    def __post_init__(self) -> None:
+        if self.steps < 1:
+            raise TrainingError(f"steps must be >= 1, got {self.steps}")
+        if self.batch_size < 1:
+            raise TrainingError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.optimizer not in ("adam", "sgd"):
+            raise TrainingError(f"optimizer must be 'adam' or 'sgd', got {self.optimizer!r}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise TrainingError(f"lr must be a positive number, got {self.lr}")
+        if not 0.0 <= self.momentum < 1.0:
+            raise TrainingError(f"momentum must be in [0, 1), got {self.momentum}")
+        if self.weight_decay < 0:
+            raise TrainingError(f"weight_decay must be >= 0, got {self.weight_decay}")
+        if not 0.0 <= self.holdout_fraction < 1.0:
+            raise TrainingError(f"holdout_fraction must be in [0, 1), got {self.holdout_fraction}")
+        if self.eval_every < 1:
+            raise TrainingError(f"eval_every must be >= 1, got {self.eval_every}")
+        if self.patience is not None and self.patience < 1:
+            raise TrainingError(f"patience must be >= 1 or None, got {self.patience}")
+        if self.max_eval_pairs < 1 or self.eval_batch_states < 1:
+            raise TrainingError(
+                f"max_eval_pairs and eval_batch_states must be >= 1, got "
+                f"{self.max_eval_pairs} and {self.eval_batch_states}"
+            )
+        if list(self.lr_milestones) != sorted(self.lr_milestones):
+            raise TrainingError(f"lr_milestones must be increasing, got {self.lr_milestones}")
+
+    @classmethod
+    def thesis_drn(cls, **overrides: Any) -> "TrainConfig":
+        """Thesis 4.3: 1500 steps, batch 64, momentum 0.9, lr 0.1 divided by 10 at 500 and 1000."""
+        base = cls(steps=1500, batch_size=64, optimizer="sgd", lr=0.1, momentum=0.9,
+                   weight_decay=1e-4, lr_milestones=(500, 1000), lr_gamma=0.1, eval_every=100)
+        return replace(base, **overrides)
+
+    @classmethod
+    def thesis_cnn(cls, **overrides: Any) -> "TrainConfig":
+        """Thesis 4.1: lr 0.001, batch 32, weight decay 1e-4, early stopping after 1000 steps."""
+        base = cls(steps=10000, batch_size=32, optimizer="adam", lr=1e-3, weight_decay=1e-4,
+                   eval_every=100, patience=1000)
+        return replace(base, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (for logs)."""
+        return asdict(self)
+
+
+def resolve_device(device: str | None) -> torch.device:
+    """``device`` as a :class:`torch.device`; None gives CUDA when available, else CPU."""
+    if device is None:
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        return torch.device(device)
+    except RuntimeError as exc:
+        raise TrainingError(f"unknown torch device {device!r}: {exc}") from exc
+
+
+# ---------------------------------------------------------------------- data helpers
+def oversample_indices(labels: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Indices into ``labels`` in which every present class occurs exactly ``max count`` times.
+
+    Each class keeps all of its examples once and draws the shortfall with replacement; the
+    result is shuffled.
+    """
+    labels = np.asarray(labels)
+    if labels.ndim != 1:
+        raise TrainingError(f"labels must be 1-D, got shape {labels.shape}")
+    if len(labels) == 0:
+        return np.zeros(0, dtype=np.int64)
+    classes, counts = np.unique(labels, return_counts=True)
+    target = int(counts.max())
+    parts = []
+    for c, n in zip(classes, counts):
+        members = np.flatnonzero(labels == c)
+        extra = rng.choice(members, size=target - int(n), replace=True) if n < target else members[:0]
+        parts.append(np.concatenate([members, extra]))
+    out = np.concatenate(parts).astype(np.int64)
+    rng.shuffle(out)
+    return out
+
+
+def stratified_holdout(
+    labels: np.ndarray, fraction: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(train, held_out)`` index arrays; each class with >= 2 examples gives
+    ``max(1, round(fraction * n))`` of them (never all) to the held-out part."""
+    labels = np.asarray(labels)
+    if not 0.0 <= fraction < 1.0:
+        raise TrainingError(f"holdout fraction must be in [0, 1), got {fraction}")
+    train, held = [], []
+    for c in np.unique(labels):
+        members = rng.permutation(np.flatnonzero(labels == c))
+        k = 0 if (fraction == 0.0 or len(members) < 2) else min(
+            len(members) - 1, max(1, int(round(fraction * len(members))))
+        )
+        held.append(members[:k])
+        train.append(members[k:])
+    cat = lambda xs: np.sort(np.concatenate(xs)).astype(np.int64) if xs else np.zeros(0, np.int64)  # noqa: E731
+    return cat(train), cat(held)
+
+
+def balanced_accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
+    """Mean per-class recall over the classes present in ``y_true`` (1.0 for an empty set)."""
+    y_true = np.asarray(y_true)
+    y_pred = np.asarray(y_pred)
+    if y_true.shape != y_pred.shape:
+        raise TrainingError(f"y_true {y_true.shape} and y_pred {y_pred.shape} differ in shape")
+    if len(y_true) == 0:
+        return 1.0
+    recalls = [float(np.mean(y_pred[y_true == c] == c)) for c in np.unique(y_true)]
+    return float(np.mean(recalls))
+
+
+def heightmaps_to_metres(heightmap: np.ndarray) -> np.ndarray:
+    """Height maps as float32 metres: floats pass through, integers are millimetres."""
+    h = np.asarray(heightmap)
+    if np.issubdtype(h.dtype, np.integer):
+        return h.astype(np.float32) * np.float32(INTEGER_HEIGHT_UNIT_M)
+    if np.issubdtype(h.dtype, np.floating):
+        return h.astype(np.float32, copy=False)
+    raise ClassifierError(f"heightmap must be a float or integer array, got dtype {h.dtype}")
+
+
+def unpack_states(states: StateBatch) -> tuple[np.ndarray, np.ndarray]:
+    """``(heightmaps (N, R, R) float32 metres, holding (N,) int64 in {0, 1})`` of a state dict."""
+    if not isinstance(states, Mapping) or "heightmap" not in states or "holding" not in states:
+        got = sorted(states) if isinstance(states, Mapping) else type(states).__name__
+        raise ClassifierError(
+            f"neural classifiers need states as a dict with 'heightmap' and 'holding', got {got}"
+        )
+    n = num_states(states)
+    h = heightmaps_to_metres(states["heightmap"])
+    if h.ndim != 3 or h.shape[1] != h.shape[2]:
+        raise ClassifierError(f"heightmap must be (N, R, R), got shape {h.shape}")
+    hold = np.asarray(states["holding"]).reshape(n).astype(np.int64)
+    if np.any((hold != 0) & (hold != 1)):
+        bad = int(hold[(hold != 0) & (hold != 1)][0])
+        raise ClassifierError(f"holding must be 0 or 1, got {bad}")
+    return h, hold
+
+
+def deduplicate_states(heightmaps: np.ndarray, holding: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(first, inverse)``: index of one representative per distinct state, and for every
+    state the position of its representative in ``first`` (exact bytes, 128-bit digests)."""
+    keys = np.empty(len(heightmaps), dtype="S16")
+    for i in range(len(heightmaps)):
+        d = hashlib.blake2b(np.ascontiguousarray(heightmaps[i]).tobytes(), digest_size=15)
+        keys[i] = d.digest() + bytes([int(holding[i])])
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    return first.astype(np.int64), inverse.astype(np.int64).reshape(-1)
+
+
+# ---------------------------------------------------------------------- the loop
+@dataclass
+class TrainReport:
+    """What one :func:`train_pairs` run did."""
+
+    steps_run: int
+    best_step: int
+    best_balanced_accuracy: float
+    seconds: float
+    num_train: int
+    num_heldout: int
+    history: list[tuple[int, float, float]] = field(default_factory=list)
+    """(step, held-out balanced accuracy, mean training loss since the last evaluation)."""
+
+
+def pair_logits(
+    model: nn.Module,
+    images: torch.Tensor,
+    holding: torch.Tensor,
+    state_index: torch.Tensor,
+    actions: torch.Tensor,
+) -> torch.Tensor:
+    """Logits ``(B, K)`` of pairs ``(images[state_index[i]], actions[i])``; one forward per
+    distinct state in the batch."""
+    uniq, inv = torch.unique(state_index, return_inverse=True)
+    all_logits = model(images[uniq], holding[uniq])  # (U, A, K)
+    return all_logits[inv, actions]
+
+
+@torch.no_grad()
+def eval_logits(
+    model: nn.Module,
+    images: torch.Tensor,
+    holding: torch.Tensor,
+    state_index: np.ndarray,
+    actions: np.ndarray,
+    batch_states: int,
+) -> np.ndarray:
+    """Logits ``(M, K)`` of many pairs, grouped by state, ``batch_states`` states per forward."""
+    was_training = model.training
+    model.eval()
+    device = images.device
+    uniq, inv = np.unique(state_index, return_inverse=True)
+    out: np.ndarray | None = None
+    for start in range(0, len(uniq), batch_states):
+        sel = np.flatnonzero((inv >= start) & (inv < start + batch_states))
+        s = torch.as_tensor(uniq[start : start + batch_states], device=device)
+        logits = model(images[s], holding[s])
+        rows = torch.as_tensor(inv[sel] - start, device=device)
+        acts = torch.as_tensor(actions[sel], device=device)
+        got = logits[rows, acts].float().cpu().numpy()
+        if out is None:
+            out = np.empty((len(state_index), got.shape[1]), dtype=np.float32)
+        out[sel] = got
+    model.train(was_training)
+    return out if out is not None else np.zeros((0, 0), dtype=np.float32)
+
+
+def train_pairs(
+    model: nn.Module,
+    images: torch.Tensor,
+    holding: torch.Tensor,
+    state_index: np.ndarray,
+    actions: np.ndarray,
+    labels: np.ndarray,
+    config: TrainConfig,
+    *,
+    seed: int = 0,
+) -> tuple[TrainReport, np.ndarray, np.ndarray]:
+    """Train ``model`` in place on pairs ``(images[state_index[i]], actions[i]) -> labels[i]``.
+
+    Returns ``(report, held-out logits, held-out labels)`` computed with the best weights (by
+    held-out balanced accuracy, ties to the later step), which are left loaded in ``model``.
+    Without a held-out set (too little data) the last weights are kept and the logits are empty.
+    """
+    rng = make_rng(seed)
+    torch.manual_seed(seed)
+    device = images.device
+    labels = np.asarray(labels, dtype=np.int64)
+    train_idx, held_idx = stratified_holdout(labels, config.holdout_fraction, rng)
+    pool = train_idx[oversample_indices(labels[train_idx], rng)] if config.balance else train_idx
+    select_idx = held_idx
+    if len(select_idx) > config.max_eval_pairs:
+        select_idx = np.sort(rng.choice(held_idx, size=config.max_eval_pairs, replace=False))
+
+    params = [p for p in model.parameters() if p.requires_grad]
+    if config.optimizer == "sgd":
+        opt: torch.optim.Optimizer = torch.optim.SGD(
+            params, lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay
+        )
+    else:
+        opt = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, list(config.lr_milestones), config.lr_gamma)
+
+    t0 = time.perf_counter()
+    st_all = torch.as_tensor(state_index, device=device)
+    act_all = torch.as_tensor(actions, device=device)
+    lab_all = torch.as_tensor(labels, device=device)
+    best_acc, best_step, best_state = -1.0, 0, None
+    history: list[tuple[int, float, float]] = []
+    losses: list[float] = []
+    order = rng.permutation(len(pool))
+    cursor = 0
+    step = 0
+    model.train()
+    for step in range(1, config.steps + 1):
+        if cursor + config.batch_size > len(order):  # new epoch over the balanced pool
+            order = rng.permutation(len(pool))
+            cursor = 0
+        batch = torch.as_tensor(pool[order[cursor : cursor + config.batch_size]], device=device)
+        cursor += config.batch_size
+        logits = pair_logits(model, images, holding, st_all[batch], act_all[batch])
+        loss = F.cross_entropy(logits.float(), lab_all[batch])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if len(select_idx) and (step % config.eval_every == 0 or step == config.steps):
+            z = eval_logits(model, images, holding, state_index[select_idx], actions[select_idx],
+                            config.eval_batch_states)
+            acc = balanced_accuracy(labels[select_idx], z.argmax(axis=1))
+            history.append((step, acc, float(np.mean(losses))))
+            losses = []
+            if acc >= best_acc:
+                best_acc, best_step = acc, step
+                best_state = copy.deepcopy(model.state_dict())
+            elif config.patience is not None and step - best_step >= config.patience:
+                break
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    else:
+        best_step = step
+    model.eval()
+    if len(held_idx):
+        z_held = eval_logits(model, images, holding, state_index[held_idx], actions[held_idx],
+                             config.eval_batch_states)
+    else:
+        z_held = np.zeros((0, 0), dtype=np.float32)
+    report = TrainReport(
+        steps_run=step,
+        best_step=best_step,
+        best_balanced_accuracy=float(best_acc) if best_acc >= 0 else float("nan"),
+        seconds=time.perf_counter() - t0,
+        num_train=len(train_idx),
+        num_heldout=len(held_idx),
+        history=history,
+    )
+    return report, z_held, labels[held_idx]
+
+
+# ---------------------------------------------------------------------- the classifier base
+class TorchClassifier(StateActionClassifier):
+    """A :class:`StateActionClassifier` backed by a torch network that scores all actions.
+
+    Subclasses implement :meth:`build_model` (a fresh network for resolution ``R`` and ``K``
+    blocks, called at every fit since OPI's block count grows) and :meth:`check_resolution`.
+    After :meth:`fit`, ``temperature`` holds the calibrated softmax temperature and
+    ``train_report`` the :class:`TrainReport`.
+    """
+
+    def __init__(self, num_actions: int, config: TrainConfig | None = None) -> None:
+        super().__init__(num_actions)
+        self.config = config if config is not None else self.default_config()
+        if not isinstance(self.config, TrainConfig):
+            raise TrainingError(f"config must be a TrainConfig, got {type(self.config).__name__}")
+        self.device = resolve_device(self.config.device)
+        self.model: nn.Module | None = None
+        self.resolution: int | None = None
+        self.temperature: float = 1.0
+        self.train_report: TrainReport | None = None
+
+    # -------------------------------------------------------------- for subclasses
+    @classmethod
+    def default_config(cls) -> TrainConfig:
+        """Training settings used when none are given."""
+        return TrainConfig()
+
+    @abstractmethod
+    def build_model(self, resolution: int, num_classes: int) -> nn.Module:
+        """A new network mapping ``(images (B,1,R,R), holding (B,))`` to ``(B, A, K)`` logits."""
+
+    def check_resolution(self, resolution: int) -> None:
+        """Raise :class:`ClassifierError` if images of side ``resolution`` do not fit."""
+
+    # -------------------------------------------------------------- tensors
+    def _images(self, heightmaps_m: np.ndarray) -> torch.Tensor:
+        x = torch.as_tensor(heightmaps_m, device=self.device).unsqueeze(1)
+        return x * (1.0 / PUCK_HEIGHT)  # heights in puck levels (~0..num_pucks)
+
+    def _prepare(self, states: StateBatch) -> tuple[np.ndarray, np.ndarray]:
+        h, hold = unpack_states(states)
+        self.check_resolution(h.shape[1])
+        if self.resolution is not None and self.model is not None and h.shape[1] != self.resolution:
+            raise ClassifierError(
+                f"{type(self).__name__} was fitted on {self.resolution} px states, got "
+                f"{h.shape[1]} px"
+            )
+        return h, hold
+
+    # -------------------------------------------------------------- interface
+    def _fit(
+        self, states: StateBatch, actions: np.ndarray, labels: np.ndarray, num_classes: int, *, seed: int
+    ) -> None:
+        h, hold = unpack_states(states)
+        self.check_resolution(h.shape[1])
+        first, inverse = deduplicate_states(h, hold)
+        torch.manual_seed(seed)
+        self.resolution = int(h.shape[1])
+        self.model = self.build_model(self.resolution, num_classes).to(self.device)
+        self.temperature = 1.0
+        images = self._images(h[first])
+        holding = torch.as_tensor(hold[first], device=self.device)
+        if num_classes == 1:  # one block: every network output is certain, nothing to learn
+            self.train_report = TrainReport(0, 0, 1.0, 0.0, len(labels), 0)
+            return
+        self.train_report, z_held, y_held = train_pairs(
+            self.model, images, holding, inverse, actions, labels, self.config, seed=seed
+        )
+        if self.config.calibrate and len(y_held) and num_classes > 1:
+            self.temperature = fit_temperature(z_held, y_held)
+
+    @torch.no_grad()
+    def logits(self, states: StateBatch) -> np.ndarray:
+        """Uncalibrated logits ``(N, num_actions, K)`` of every action of every state."""
+        if self.model is None:
+            raise ClassifierError(f"{type(self).__name__} has no model; call fit first")
+        return self._forward_all(states, temperature=None)
+
+    @torch.no_grad()
+    def _predict_proba(self, states: StateBatch) -> np.ndarray:
+        return self._forward_all(states, temperature=self.temperature)
+
+    def _forward_all(self, states: StateBatch, temperature: float | None) -> np.ndarray:
+        assert self.model is not None and self.num_classes is not None
+        h, hold = self._prepare(states)
+        self.model.eval()
+        out = np.empty((len(h), self.num_actions, self.num_classes), dtype=np.float32)
+        bs = self.config.eval_batch_states
+        for start in range(0, len(h), bs):
+            x = self._images(h[start : start + bs])
+            z = self.model(x, torch.as_tensor(hold[start : start + bs], device=self.device)).float()
+            if temperature is not None:
+                z = torch.softmax(z / temperature, dim=-1)
+            out[start : start + bs] = z.cpu().numpy()
+        return out

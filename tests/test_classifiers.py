@@ -1,0 +1,235 @@
+"""Neural classifiers g: the training helpers, the grid-world CNN and the pixel DRN."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import sim  # noqa: F401  (registers the gymnasium ids)
+from abstraction.classifiers.base import ClassifierError, NotFittedError
+from abstraction.classifiers.cnn import CNNClassifier
+from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier
+from abstraction.classifiers.training import (
+    TrainConfig,
+    TrainingError,
+    balanced_accuracy,
+    deduplicate_states,
+    heightmaps_to_metres,
+    oversample_indices,
+    stratified_holdout,
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """One intra-op thread: on 2 shared cores oversubscription slows torch by up to 10x."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)
+
+
+def env_states(env_id: str, n: int, seed: int = 0, **kwargs) -> dict[str, np.ndarray]:
+    """``n`` start states of an env (holding alternates 0/1 so both heads are exercised)."""
+    env = gymnasium.make(env_id, **kwargs)
+    maps = [env.reset(seed=seed + i)[0]["heightmap"] for i in range(n)]
+    env.close()
+    return {"heightmap": np.stack(maps), "holding": np.arange(n) % 2}
+
+
+def take(states: dict[str, np.ndarray], idx) -> dict[str, np.ndarray]:
+    return {k: v[idx] for k, v in states.items()}
+
+
+FAST = TrainConfig(steps=3, batch_size=8, eval_every=3, eval_batch_states=8)
+
+
+# ---------------------------------------------------------------------- training helpers
+@settings(max_examples=50, deadline=None)
+@given(counts=st.lists(st.integers(1, 40), min_size=1, max_size=6), seed=st.integers(0, 2**31 - 1))
+def test_oversampling_equalises_class_counts_exactly(counts: list[int], seed: int) -> None:
+    labels = np.repeat(np.arange(len(counts)) * 3, counts)  # non-contiguous class ids
+    np.random.default_rng(seed).shuffle(labels)
+    idx = oversample_indices(labels, np.random.default_rng(seed))
+    classes, got = np.unique(labels[idx], return_counts=True)
+    assert np.array_equal(classes, np.unique(labels))
+    assert np.all(got == max(counts))
+    assert set(idx.tolist()) == set(range(len(labels)))  # every original example is kept
+
+
+def test_stratified_holdout_takes_a_fifth_of_each_class_and_never_a_whole_class() -> None:
+    labels = np.repeat([0, 1, 2, 3], [100, 10, 2, 1])
+    train, held = stratified_holdout(labels, 0.2, np.random.default_rng(0))
+    assert np.intersect1d(train, held).size == 0
+    assert np.array_equal(np.sort(np.concatenate([train, held])), np.arange(len(labels)))
+    assert np.bincount(labels[held], minlength=4).tolist() == [20, 2, 1, 0]
+    assert set(labels[train].tolist()) == {0, 1, 2, 3}
+
+
+def test_balanced_accuracy_weights_classes_equally() -> None:
+    y = np.array([0] * 98 + [1, 1])
+    assert balanced_accuracy(y, np.zeros(100, dtype=int)) == pytest.approx(0.5)
+    assert balanced_accuracy(y, y) == 1.0
+
+
+def test_heightmaps_in_millimetres_become_metres() -> None:
+    mm = np.array([[[0, 20], [40, 60]]], dtype=np.uint16)
+    assert np.allclose(heightmaps_to_metres(mm), [[[0, 0.02], [0.04, 0.06]]])
+    assert np.allclose(heightmaps_to_metres(mm.astype(np.uint8)), heightmaps_to_metres(mm))
+    assert heightmaps_to_metres(mm.astype(np.float32) / 1000).dtype == np.float32
+    with pytest.raises(ClassifierError, match="bool"):
+        heightmaps_to_metres(np.zeros((1, 2, 2), dtype=bool))
+
+
+def test_deduplicate_states_groups_identical_states() -> None:
+    h = np.zeros((5, 4, 4), np.float32)
+    h[1, 0, 0] = h[3, 0, 0] = 0.02
+    first, inv = deduplicate_states(h, np.array([0, 0, 1, 0, 0]))
+    assert len(first) == 3  # empty/0, bump/0, empty/1
+    assert inv[0] == inv[4] and inv[1] == inv[3] and len({inv[0], inv[1], inv[2]}) == 3
+
+
+def test_config_validation_and_thesis_presets() -> None:
+    with pytest.raises(TrainingError, match="'rmsprop'"):
+        TrainConfig(optimizer="rmsprop")
+    with pytest.raises(TrainingError, match="1.5"):
+        TrainConfig(holdout_fraction=1.5)
+    drn = TrainConfig.thesis_drn()
+    assert (drn.steps, drn.batch_size, drn.lr, drn.lr_milestones, drn.optimizer) == (
+        1500, 64, 0.1, (500, 1000), "sgd")
+    assert drn.momentum == 0.9 and drn.weight_decay == 1e-4
+    assert DRNClassifier(64, thesis_scale=True).config == drn
+    cnn = TrainConfig.thesis_cnn()
+    assert (cnn.lr, cnn.batch_size, cnn.weight_decay, cnn.patience) == (1e-3, 32, 1e-4, 1000)
+
+
+# ---------------------------------------------------------------------- CNN (grid world)
+@pytest.fixture(scope="module")
+def grid_states() -> dict[str, np.ndarray]:
+    return env_states("pucks/GridStack-v0", 60, grid_size=2, num_pucks=2)
+
+
+def occupied_cells(heightmaps: np.ndarray, c: int) -> np.ndarray:
+    """(N, C*C) whether a cell's centre pixel is on a puck."""
+    r = heightmaps.shape[1]
+    centres = ((np.arange(c) + 0.5) * (r // c)).astype(int)
+    return (heightmaps[:, centres][:, :, centres] > 0).reshape(len(heightmaps), c * c)
+
+
+def test_cnn_predict_proba_shape_and_errors(grid_states) -> None:
+    clf = CNNClassifier(4, FAST)
+    with pytest.raises(NotFittedError):
+        clf.predict_proba(take(grid_states, slice(0, 2)))
+    n = 12
+    actions = np.arange(n) % 4
+    clf.fit(take(grid_states, slice(0, n)), actions, np.arange(n) % 3, 3)
+    p = clf.predict_proba(take(grid_states, slice(0, 5)))
+    assert p.shape == (5, 4, 3) and p.dtype == np.float32
+    assert np.all(p >= 0) and np.allclose(p.sum(-1), 1.0, atol=1e-5)
+    # compact uint16 millimetres give the same scores as float metres
+    mm = {"heightmap": np.round(grid_states["heightmap"][:5] * 1000).astype(np.uint16),
+          "holding": grid_states["holding"][:5]}
+    assert np.allclose(clf.predict_proba(mm), p, atol=1e-4)
+    with pytest.raises(ClassifierError, match="num_actions = C\\*C"):
+        CNNClassifier(5)
+    with pytest.raises(ClassifierError, match="'heightmap' and 'holding'"):
+        clf.predict_proba(grid_states["heightmap"][:2])
+    with pytest.raises(ClassifierError, match="divisible by 8"):
+        clf.predict_proba({"heightmap": np.zeros((1, 60, 60), np.float32), "holding": np.zeros(1)})
+
+
+def test_cnn_fit_is_reproducible_under_a_seed(grid_states) -> None:
+    s, a, y = take(grid_states, slice(0, 16)), np.arange(16) % 4, np.arange(16) % 2
+    probs = []
+    for _ in range(2):
+        clf = CNNClassifier(4, FAST)
+        clf.fit(s, a, y, 2, seed=7)
+        probs.append(clf.predict_proba(s))
+    assert np.array_equal(probs[0], probs[1])
+
+
+def test_cnn_learns_occupancy_and_hand_state_blocks(grid_states) -> None:
+    """Block = 2 * holding + (cell occupied): the blocks of grid-world stacking, roughly."""
+    h, hold = grid_states["heightmap"], grid_states["holding"]
+    occ = occupied_cells(h, 2)
+    train, test = np.arange(40), np.arange(40, 60)
+    s_idx = np.repeat(train, 4)
+    a = np.tile(np.arange(4), len(train))
+    y = 2 * hold[s_idx] + occ[s_idx, a]
+    clf = CNNClassifier(4, TrainConfig(steps=150, batch_size=32, eval_every=50))
+    clf.fit(take(grid_states, s_idx), a, y, 4, seed=0)
+    assert clf.train_report is not None and clf.train_report.num_heldout > 0
+    assert clf.train_report.best_balanced_accuracy == max(acc for _, acc, _ in clf.train_report.history)
+    pred = clf.predict_proba(take(grid_states, test)).argmax(-1)
+    true = 2 * hold[test][:, None] + occ[test]
+    assert balanced_accuracy(true.ravel(), pred.ravel()) >= 0.95
+
+
+# ---------------------------------------------------------------------- DRN (pixel actions)
+def test_drn_scores_all_112px_pixels_for_both_hand_states_in_one_forward_pass() -> None:
+    states = env_states("pucks/Stack-v0", 6, num_pucks=3)
+    r = 112
+    clf = DRNClassifier(r * r, TrainConfig(steps=2, batch_size=4, eval_every=2, eval_batch_states=8))
+    with pytest.raises(NotFittedError):
+        clf.predict_proba(states)
+    rng = np.random.default_rng(0)
+    clf.fit(states, rng.integers(0, r * r, 6), np.array([0, 1, 2, 0, 1, 2]), 3)
+    assert isinstance(clf.model, DRN)
+
+    calls: list[int] = []
+    head_out: list[torch.Tensor] = []
+    clf.model.register_forward_hook(lambda m, inp, out: calls.append(inp[0].shape[0]))
+    clf.model.head.register_forward_hook(lambda m, inp, out: head_out.append(out))
+    same = {"heightmap": np.repeat(states["heightmap"][:1], 2, 0), "holding": np.array([0, 1])}
+    p = clf.predict_proba(same)
+    assert calls == [2]  # one forward pass for both states: 2 x 12,544 pairs scored
+    assert p.shape == (2, r * r, 3) and np.allclose(p.sum(-1), 1.0, atol=1e-5)
+    assert head_out[0].shape[1] == 2 * 3  # K logits per pixel for each hand state
+    # the hand state selects its head: holding=1 uses channels K..2K of the same feature map
+    for hand in (0, 1):
+        z = head_out[0][hand : hand + 1, 3 * hand : 3 * hand + 3]
+        up = torch.nn.functional.interpolate(z, size=(r, r), mode="bilinear", align_corners=False)
+        expect = torch.softmax(up.flatten(2).transpose(1, 2) / clf.temperature, -1)[0].numpy()
+        assert np.allclose(p[hand], expect, atol=1e-5)
+    assert not np.allclose(p[0], p[1])
+    with pytest.raises(ClassifierError, match="R\\*R = 12544"):
+        clf.predict_proba({"heightmap": np.zeros((1, 56, 56), np.float32), "holding": np.zeros(1)})
+
+
+def test_drn_architecture_is_capped_at_32_channels_and_downsamples_twice() -> None:
+    net = DRN(4)
+    widths = [m.out_channels for m in net.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert max(widths[:-1]) == MAX_CHANNELS and widths[-1] == 8
+    strides = [m.stride[0] for m in net.modules() if isinstance(m, torch.nn.Conv2d) and m.stride[0] > 1
+               and m.kernel_size[0] > 1]
+    assert strides == [2, 2]
+    assert any(m.dilation[0] == 4 for m in net.modules() if isinstance(m, torch.nn.Conv2d))
+    with pytest.raises(ClassifierError, match="64"):
+        DRN(4, channels=64)
+
+
+def test_drn_learns_pixel_on_puck_versus_table() -> None:
+    """Label each pixel action 'on a puck' / 'table'; check all pixels of unseen states."""
+    r = 56
+    states = env_states("pucks/Stack-v0", 40, seed=100, num_pucks=3, resolution=r)
+    flat = states["heightmap"].reshape(40, -1) > 0
+    rng = np.random.default_rng(0)
+    s_idx, acts, labels = [], [], []
+    for i in range(30):  # 30 training states, 4 puck + 12 table pixels each
+        on = rng.choice(np.flatnonzero(flat[i]), 4)
+        off = rng.choice(np.flatnonzero(~flat[i]), 12)
+        s_idx += [i] * 16
+        acts += [*on, *off]
+        labels += [1] * 4 + [0] * 12
+    s_idx = np.array(s_idx)
+    train = take(states, s_idx)
+    train["heightmap"] = np.round(train["heightmap"] * 1000).astype(np.uint16)  # compact storage
+    clf = DRNClassifier(r * r, TrainConfig(steps=80, batch_size=32, lr=5e-3, eval_every=40,
+                                           eval_batch_states=16))
+    clf.fit(train, np.array(acts), np.array(labels), 2, seed=0)
+    pred = clf.predict_proba(take(states, slice(30, 40))).argmax(-1)
+    assert balanced_accuracy(flat[30:].astype(int).ravel(), pred.ravel()) >= 0.9
