@@ -101,6 +101,7 @@ class PuckWorldEnv(gym.Env):
         num_actions = grid_size * grid_size if grid_size is not None else res * res
         self.action_space = spaces.Discrete(num_actions)
         self._num_actions = num_actions
+        self._pick_shortcut = executor == "kinematic" and grid_size is None
         self._action_xy = self._action_table().tolist()  # Python floats: cheaper to index per step
         self.state: WorldState | None = None
         self._heights = np.zeros((res, res), np.float32)
@@ -186,6 +187,12 @@ class PuckWorldEnv(gym.Env):
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         self._check_action(action)
+        if self._bare_table_pick(action):
+            # Shortcut of the pick rule: the top-puck map is drawn with the rule's own disc
+            # test, so a pick on a pixel that shows the bare table is a no-op (tested).
+            self._steps += 1
+            truncated = (not self._is_goal) and self._steps >= self.max_steps
+            return self._obs(), GOAL_REWARD if self._is_goal else 0.0, self._is_goal, truncated, self._info(False)
         x, y = self._action_xy[action]
         outcome = self.executor.execute(self.state, x, y)
         if outcome.succeeded:
@@ -201,6 +208,12 @@ class PuckWorldEnv(gym.Env):
         if outcome.info:
             info.update(outcome.info)
         return self._obs(), GOAL_REWARD if goal else 0.0, goal, truncated, info
+
+    def _bare_table_pick(self, action: int) -> bool:
+        if not self._pick_shortcut or self._holding:
+            return False
+        res = self.workspace.resolution
+        return self._top[action // res, action % res] < 0
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":

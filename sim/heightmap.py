@@ -7,6 +7,9 @@ it to the MuJoCo render on random scenes (within 1 mm away from puck edges).
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+
 import numpy as np
 
 from sim.state import WorldState
@@ -27,15 +30,35 @@ def rasterize(state: WorldState, workspace: Workspace) -> tuple[np.ndarray, np.n
     return heights, top
 
 
+@lru_cache(maxsize=8)
+def _pixel_axes(workspace: Workspace) -> tuple[np.ndarray, np.ndarray]:
+    """x of every column centre and y of every row centre [m]."""
+    idx = np.arange(workspace.resolution)
+    x, _ = workspace.pixel_to_world(0, idx)
+    _, y = workspace.pixel_to_world(idx, 0)
+    return x, y
+
+
+@lru_cache(maxsize=8)
+def _grid(workspace: Workspace) -> tuple[float, float, float, int]:
+    return workspace.x_min, workspace.y_max, workspace.pixel_size, workspace.resolution
+
+
+def _box(cx: float, cy: float, r: float, workspace: Workspace) -> tuple[int, int, int, int]:
+    # Plain float arithmetic (the inverse of Workspace.pixel_to_world): this runs for every
+    # puck on every state change.
+    x_min, y_max, p, res = _grid(workspace)
+    col = (cx - x_min) / p - 0.5
+    row = (y_max - cy) / p - 0.5
+    span = r / p
+    return (max(math.floor(row - span), 0), min(math.ceil(row + span) + 1, res),
+            max(math.floor(col - span), 0), min(math.ceil(col + span) + 1, res))
+
+
 def puck_box(state: WorldState, workspace: Workspace, i: int) -> tuple[int, int, int, int]:
     """Pixel box (row0, row1, col0, col1), end-exclusive and clipped, that holds puck ``i``'s disc."""
-    res = workspace.resolution
     x, y = state.positions[i]
-    row_c, col_c = workspace.world_to_pixel(x, y)
-    span = state.radii[i] / workspace.pixel_size
-    r0, r1 = max(int(np.floor(row_c - span)), 0), min(int(np.ceil(row_c + span)) + 1, res)
-    c0, c1 = max(int(np.floor(col_c - span)), 0), min(int(np.ceil(col_c + span)) + 1, res)
-    return r0, r1, c0, c1
+    return _box(float(x), float(y), float(state.radii[i]), workspace)
 
 
 def repaint(
@@ -48,24 +71,26 @@ def repaint(
     """Redraw the pixels of ``box`` (row0, row1, col0, col1) in place from ``state``.
 
     After a pick or a place only the moved puck's box changes, so the env repaints just that.
+    A pixel shows a puck when its centre lies in the puck's disc, the same test as the rules'.
     """
     b0, b1, d0, d1 = box
     heights[b0:b1, d0:d1] = 0.0
     top[b0:b1, d0:d1] = -1
+    xs, ys = _pixel_axes(workspace)
+    levels = state.levels.tolist()
+    positions = state.positions.tolist()
+    radii = state.radii.tolist()
     # Paint bottom-up so that higher pucks overwrite lower ones.
-    for i in np.argsort(state.levels, kind="stable"):
-        if state.levels[i] < 0:
-            continue
-        r0, r1, c0, c1 = puck_box(state, workspace, i)
+    for i in sorted((i for i in range(len(levels)) if levels[i] >= 0), key=levels.__getitem__):
+        (x, y), r = positions[i], radii[i]
+        r0, r1, c0, c1 = _box(x, y, r, workspace)
         r0, r1, c0, c1 = max(r0, b0), min(r1, b1), max(c0, d0), min(c1, d1)
         if r0 >= r1 or c0 >= c1:
             continue
-        row_c, col_c = workspace.world_to_pixel(*state.positions[i])
-        span = state.radii[i] / workspace.pixel_size
-        rows = np.arange(r0, r1, dtype=np.float64)[:, None] - row_c
-        cols = np.arange(c0, c1, dtype=np.float64)[None, :] - col_c
-        inside = rows * rows + cols * cols <= span * span
-        heights[r0:r1, c0:c1][inside] = np.float32((state.levels[i] + 1) * state.puck_height)
+        dx = xs[c0:c1] - x
+        dy = ys[r0:r1] - y
+        inside = dy[:, None] ** 2 + dx[None, :] ** 2 <= r * r
+        heights[r0:r1, c0:c1][inside] = (levels[i] + 1) * state.puck_height
         top[r0:r1, c0:c1][inside] = i
 
 

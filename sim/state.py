@@ -83,8 +83,9 @@ class WorldState:
 
     def poses(self) -> np.ndarray:
         """(N, 3) puck centres (x, y, z) [m] above the table; NaN rows for the held puck."""
-        z = (self.levels + 0.5) * self.puck_height
-        out = np.column_stack([self.positions, z]).astype(np.float64)
+        out = np.empty((len(self.radii), 3))
+        out[:, :2] = self.positions
+        out[:, 2] = (self.levels + 0.5) * self.puck_height
         if self.held != NOT_HELD:
             out[self.held] = np.nan
         return out

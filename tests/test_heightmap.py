@@ -93,3 +93,22 @@ def test_incremental_repaint_equals_full_rasterisation(env_id):
         assert np.array_equal(obs["heightmap"], full)
         if term or trunc:
             env.reset()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10**6))
+def test_top_map_is_the_pick_rule(seed):
+    # The env answers bare-table picks from the top-puck map; it must equal the rule everywhere.
+    rng = np.random.default_rng(seed)
+    state = sample_start(rng, WS, 4, (0.028, 0.044), Task("stack", 4))
+    for _ in range(6):
+        i = int(rng.integers(4))
+        state, _ = rules.apply(state, WS, *(state.positions[i] + rng.normal(0, 0.01, 2)))
+    if state.held >= 0:
+        state, _ = rules.place(state, WS, *state.positions[state.held])
+    _, top = rasterize(state, WS)
+    xs, ys = WS.pixel_centers()
+    rows = rng.integers(0, WS.resolution, 300)
+    cols = rng.integers(0, WS.resolution, 300)
+    for r, c in zip(rows, cols):
+        assert top[r, c] == rules.surface_puck_at(state, float(xs[r, c]), float(ys[r, c]))
