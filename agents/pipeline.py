@@ -1,0 +1,374 @@
+"""Library side of the experiment scripts: task specs, experience collection and partitioning.
+
+``scripts/collect.py``, ``scripts/partition.py``, ``scripts/transfer.py`` and ``scripts/demo.py``
+are thin command lines over the functions here:
+
+* :func:`collect` -- a DQN (optionally mixed with scripted-solver episodes) acts in a task; its
+  last N transitions become a :class:`~abstraction.transitions.Transitions` dataset whose
+  metadata names the task, the number of pucks, the grid size and the resolution.
+* :func:`partition` -- OPI on a dataset (CNN classifier for grid worlds, DRN for pixels), the
+  quotient MDP, and the quotient policy's success rate over seeded evaluation episodes.
+
+Everything written to disk goes through :func:`atomic_write` (temporary file + ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import gymnasium
+import numpy as np
+
+import sim  # noqa: F401  (registers the gymnasium ids)
+from abstraction.classifiers.base import StateActionClassifier
+from abstraction.classifiers.cnn import CNNClassifier
+from abstraction.classifiers.drn import DRNClassifier
+from abstraction.classifiers.training import TrainConfig
+from abstraction.opi import OPIConfig, OPIResult, online_partition_iteration
+from abstraction.transitions import Transitions, check_metadata
+from agents.dqn import DQNAgent, DQNConfig, episode_seed
+from agents.quotient_agent import QuotientAgent, QuotientEvaluation, StepHook, evaluate_quotient_agent
+from agents.scripted import scripted_action
+from sim.registration import PUCK_IDS
+from sim.seeding import make_rng, seed_everything
+
+
+class PipelineError(ValueError):
+    """Bad input to an experiment (the CLIs print its message and exit non-zero)."""
+
+
+class UnknownTaskError(PipelineError):
+    """A task name that is neither a registered env id nor a known alias."""
+
+
+TASK_ALIASES = {
+    "stack": "pucks/Stack-v0",
+    "two-stacks": "pucks/TwoStacks-v0",
+    "component": "pucks/Component-v0",
+    "stairs": "pucks/Stairs-v0",
+    "grid-stack": "pucks/GridStack-v0",
+    "grid-two-stacks": "pucks/GridTwoStacks-v0",
+}
+"""Short names of the puck-world env ids."""
+
+
+# ---------------------------------------------------------------------------------- tasks
+@dataclass(frozen=True)
+class TaskSpec:
+    """Which env to make: an env id (or alias) plus the overrides of its defaults."""
+
+    env_id: str
+    """Registered gymnasium id, e.g. ``pucks/GridStack-v0``, or an alias from TASK_ALIASES."""
+    num_pucks: int | None = None
+    """Pucks in the scene (None: the id's default)."""
+    grid_size: int | None = None
+    """C of the C x C grid world (None: the id's default; pixel ids have none)."""
+    resolution: int | None = None
+    """Height-map side R for pixel tasks (None: the id's default, 112)."""
+    max_steps: int = 20
+    """Steps before an episode is truncated (thesis: 20)."""
+
+    def __post_init__(self) -> None:
+        env_id = TASK_ALIASES.get(self.env_id, self.env_id)
+        if env_id not in PUCK_IDS:
+            known = ", ".join(sorted(TASK_ALIASES) + sorted(PUCK_IDS))
+            raise UnknownTaskError(f"unknown task {self.env_id!r}; known tasks: {known}")
+        object.__setattr__(self, "env_id", env_id)
+
+    @property
+    def is_grid(self) -> bool:
+        return self.grid_size is not None or "grid_size" in PUCK_IDS[self.env_id]
+
+    def make(self, executor: str = "kinematic", **kwargs: Any) -> gymnasium.Env:
+        """The env (``executor`` "kinematic" or "arm")."""
+        opts: dict[str, Any] = {"executor": executor, "max_steps": self.max_steps, **kwargs}
+        if self.num_pucks is not None:
+            opts["num_pucks"] = self.num_pucks
+        if self.grid_size is not None:
+            opts["grid_size"] = self.grid_size
+        if self.resolution is not None and not self.is_grid:
+            opts["resolution"] = self.resolution
+        return gymnasium.make(self.env_id, **opts)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def env_metadata(env: gymnasium.Env) -> dict[str, Any]:
+    """What a dataset must record to be refused by another task: task, pucks, grid, resolution."""
+    u = env.unwrapped
+    return {
+        "task": u.task.name,
+        "num_pucks": int(u.num_pucks),
+        "grid_size": None if u.grid_size is None else int(u.grid_size),
+        "resolution": int(u.workspace.resolution),
+    }
+
+
+def load_dataset(path: str | os.PathLike[str], expect: dict[str, Any] | None = None) -> Transitions:
+    """Load a dataset, refusing one recorded for another task / resolution (MetadataMismatchError)."""
+    return Transitions.load(path, expect_metadata=expect)
+
+
+def make_classifier(env: gymnasium.Env, train: TrainConfig) -> StateActionClassifier:
+    """g for ``env``: the grid-world CNN for grid actions, the DRN for pixel actions."""
+    u = env.unwrapped
+    n = int(env.action_space.n)
+    if u.grid_size is not None:
+        return CNNClassifier(n, train)
+    return DRNClassifier(n, train)
+
+
+# ---------------------------------------------------------------------------------- output
+def atomic_write(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` via a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
+    """Atomically write ``obj`` as indented JSON (numpy scalars converted)."""
+    return atomic_write(path, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def save_figure(fig: Any, path: str | os.PathLike[str]) -> Path:
+    """Atomically save a matplotlib figure as PNG and close it."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return atomic_write(path, buf.getvalue())
+
+
+def plot_curve(path: str | os.PathLike[str], series: dict[str, tuple[list[float], list[float]]],
+               xlabel: str, ylabel: str, title: str, window: int = 20) -> Path:
+    """A PNG of one or more (x, y) series with a running mean over ``window`` points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, (x, y) in series.items():
+        y = np.asarray(y, dtype=float)
+        if len(y) == 0:
+            continue
+        w = max(1, min(window, len(y)))
+        smooth = np.convolve(y, np.ones(w) / w, mode="valid")
+        ax.plot(np.asarray(x)[w - 1:], smooth, label=name)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if series:
+        ax.legend()
+    return save_figure(fig, path)
+
+
+# ---------------------------------------------------------------------------------- collect
+@dataclass
+class CollectConfig:
+    """How experience is gathered for partitioning."""
+
+    steps: int = 5_000
+    """Env steps of DQN training / collection."""
+    num_transitions: int = 5_000
+    """Newest transitions kept as the dataset (<= the DQN's replay capacity)."""
+    scripted_fraction: float = 0.0
+    """Fraction of episodes played by the scripted solver instead of the DQN (their steps still
+    train the DQN); 0 is the thesis's pure DQN collection."""
+    dqn: DQNConfig = field(default_factory=DQNConfig.grid)
+    """The collecting DQN's hyperparameters."""
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.num_transitions < 1:
+            raise PipelineError(f"steps and num_transitions must be >= 1, got {self.steps}, "
+                                f"{self.num_transitions}")
+        if self.num_transitions > self.dqn.replay_capacity:
+            raise PipelineError(f"num_transitions={self.num_transitions} exceeds the replay "
+                                f"capacity {self.dqn.replay_capacity}")
+        if not 0.0 <= self.scripted_fraction <= 1.0:
+            raise PipelineError(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction}")
+
+    @classmethod
+    def tiny(cls) -> "CollectConfig":
+        """Seconds-long settings for tests."""
+        return cls(steps=150, num_transitions=150, scripted_fraction=0.3,
+                   dqn=DQNConfig.tiny(learning_starts=50, train_frequency=4, replay_capacity=500))
+
+
+@dataclass
+class CollectResult:
+    """Output of :func:`collect`."""
+
+    transitions: Transitions
+    agent: DQNAgent
+    summary: dict[str, Any]
+
+
+def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
+            progress: Callable[[int], None] | None = None) -> CollectResult:
+    """Train a DQN on ``env`` for ``config.steps`` steps and return its newest transitions.
+
+    Episode ``e`` resets with ``episode_seed(seed, e)``; with probability
+    ``scripted_fraction`` an episode is played by the scripted solver. Every step goes
+    through ``agent.observe`` (replay + learning on schedule). ``progress(n)`` gets the steps
+    of each finished episode.
+    """
+    seed_everything(seed)
+    agent = DQNAgent.for_env(env, config.dqn, seed=seed)
+    rng = make_rng(seed)
+    scripted_rng = make_rng(seed + 1)
+    behaviours: list[str] = []
+    while agent.env_steps < config.steps:
+        obs, _ = env.reset(seed=episode_seed(seed, agent.episodes))
+        scripted = bool(rng.random() < config.scripted_fraction)
+        ret, length, success, done = 0.0, 0, False, False
+        while not done:
+            action = scripted_action(env.unwrapped, scripted_rng) if scripted else agent.act(obs)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+            ret += float(reward)
+            length += 1
+            success = success or bool(info.get("is_goal", terminated))
+            done = bool(terminated or truncated)
+            obs = next_obs
+        h = agent.history
+        h.returns.append(ret)
+        h.lengths.append(length)
+        h.successes.append(success)
+        h.end_steps.append(agent.env_steps)
+        behaviours.append("scripted" if scripted else "dqn")
+        agent.episodes += 1
+        if progress is not None:
+            progress(length)
+    raw = agent.last_transitions(config.num_transitions)
+    meta = {**env_metadata(env), "source": "dqn", "scripted_fraction": config.scripted_fraction,
+            "seed": seed}
+    data = Transitions(raw["states"], raw["actions"], raw["rewards"], raw["next_states"],
+                       raw["dones"], meta)
+    dqn_eps = [s for s, b in zip(agent.history.successes, behaviours) if b == "dqn"]
+    summary = {
+        "metadata": meta,
+        "env_steps": agent.env_steps,
+        "episodes": agent.episodes,
+        "num_transitions": len(data),
+        "goal_transitions": int(data.dones.sum()),
+        "dqn_episodes": len(dqn_eps),
+        "dqn_success_rate_last50": float(np.mean(dqn_eps[-50:])) if dqn_eps else 0.0,
+        "curve": {"end_steps": list(agent.history.end_steps),
+                  "returns": list(agent.history.returns),
+                  "behaviour": behaviours},
+    }
+    return CollectResult(data, agent, summary)
+
+
+# ---------------------------------------------------------------------------------- partition
+@dataclass
+class PartitionConfig:
+    """OPI, classifier training and evaluation settings of :func:`partition`."""
+
+    opi: OPIConfig = field(default_factory=lambda: OPIConfig(max_blocks=10, size_threshold=10))
+    """OPI thresholds (thesis pucks: at most 10 blocks)."""
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=150, batch_size=32, eval_every=50))
+    """Classifier g's training per OPI iteration."""
+    gamma: float = 0.9
+    """Discount of the quotient MDP's value iteration."""
+    eval_episodes: int = 50
+    """Evaluation episodes of the quotient policy (thesis: 50)."""
+
+    @classmethod
+    def tiny(cls) -> "PartitionConfig":
+        """Seconds-long settings for tests."""
+        return cls(opi=OPIConfig(max_blocks=6, size_threshold=5, max_iterations=3),
+                   train=TrainConfig(steps=20, batch_size=16, eval_every=10),
+                   eval_episodes=3)
+
+
+@dataclass
+class PartitionResult:
+    """Output of :func:`partition`."""
+
+    opi: OPIResult
+    agent: QuotientAgent
+    evaluation: QuotientEvaluation
+    summary: dict[str, Any]
+
+
+def quotient_summary(result: OPIResult, agent: QuotientAgent) -> dict[str, Any]:
+    """Abstract states (their blocks, terminal flag, how many next states fell in) and abstract
+    actions (their transition counts, reward, next abstract state, Q-value)."""
+    q = agent.quotient
+    state_sizes = np.bincount(result.next_state_blocks[result.next_state_blocks >= 0],
+                              minlength=q.num_states)
+    block_sizes = np.bincount(result.sa_labels, minlength=q.num_blocks)
+    states = [{"id": m, "blocks": np.flatnonzero(q.membership[m]).tolist(),
+               "terminal": bool(q.terminal[m]), "size": int(state_sizes[m]),
+               "value": float(agent.values.state_values[m])} for m in range(q.num_states)]
+    actions = [{"id": k, "size": int(block_sizes[k]), "reward": float(q.block_reward[k]),
+                "next_state": int(q.block_next[k]), "q": float(agent.values.block_q[k])}
+               for k in range(q.num_blocks)]
+    return {"num_states": q.num_states, "num_blocks": q.num_blocks, "states": states,
+            "actions": actions, "iterations": result.iterations, "stop_reason": result.stop_reason,
+            "unreliable_next_states": int((result.next_state_blocks < 0).sum())}
+
+
+def format_quotient(summary: dict[str, Any]) -> str:
+    """The quotient MDP as text lines (for the demo's console output)."""
+    lines = [f"quotient MDP: {summary['num_states']} abstract states, {summary['num_blocks']} "
+             f"abstract actions (state-action blocks); OPI {summary['iterations']} iterations, "
+             f"stopped: {summary['stop_reason']}"]
+    for s in summary["states"]:
+        kind = "terminal" if s["terminal"] else f"actions {s['blocks']}"
+        lines.append(f"  state {s['id']}: {s['size']:5d} next states, {kind}, V={s['value']:.2f}")
+    for a in summary["actions"]:
+        lines.append(f"  action {a['id']}: {a['size']:5d} transitions, reward {a['reward']:.1f}, "
+                     f"-> state {a['next_state']}, Q={a['q']:.2f}")
+    return "\n".join(lines)
+
+
+def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *, seed: int,
+              hook: StepHook | None = None,
+              progress: Callable[[], None] | None = None) -> PartitionResult:
+    """OPI on ``data`` (which must match ``env``'s task / resolution), then evaluate the
+    quotient policy in ``env`` for ``config.eval_episodes`` seeded episodes."""
+    check_metadata(data.metadata, env_metadata(env), source="dataset")
+    seed_everything(seed)
+    classifier = make_classifier(env, config.train)
+    opi_config = dataclasses.replace(config.opi, seed=seed)
+    result = online_partition_iteration(data, classifier, opi_config)
+    agent = QuotientAgent.from_opi(result, data.rewards, gamma=config.gamma,
+                                   confidence_threshold=opi_config.confidence_threshold, seed=seed)
+    evaluation = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=seed,
+                                         hook=hook, progress=progress)
+    summary = {"quotient": quotient_summary(result, agent), "evaluation": evaluation.to_dict(),
+               "metadata": dict(data.metadata), "num_transitions": len(data)}
+    return PartitionResult(result, agent, evaluation, summary)

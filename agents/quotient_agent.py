@@ -1,0 +1,137 @@
+"""A quotient-MDP agent: acts in the ground puck world through an OPI partition (thesis 3.2).
+
+Each step the classifier g scores **every** action of the observation in one
+``predict_proba`` call; :class:`~abstraction.quotient.QuotientPolicy` takes the block with the
+highest quotient Q-value and samples one of its actions in proportion to g's confidence.
+
+    agent = QuotientAgent.from_opi(result, transitions.rewards, gamma=0.9)
+    stats = evaluate_quotient_agent(agent, env, episodes=50, seed=0)
+    stats.success_rate, stats.mean_reward
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from abstraction.classifiers.base import StateActionClassifier
+from abstraction.opi import OPIResult
+from abstraction.quotient import QuotientMDP, QuotientPolicy, QuotientValues
+from agents.dqn import episode_seed
+from sim.seeding import make_rng
+
+StepHook = Callable[[int, dict[str, Any], int, np.ndarray], None]
+"""``hook(step, obs, action, proba[A, K])`` called before every env step (e.g. a recorder)."""
+
+
+def obs_batch(observations: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Observations as a compact state batch (uint16 millimetres), as datasets store them."""
+    return {
+        "heightmap": np.round(np.stack([o["heightmap"] for o in observations]) * 1000.0).astype(np.uint16),
+        "holding": np.array([int(o["holding"]) for o in observations], dtype=np.int8),
+    }
+
+
+@dataclass
+class QuotientAgent:
+    """Acts greedily in a solved quotient MDP through classifier ``classifier``.
+
+    Attributes:
+        classifier: g, fitted by OPI on the final partition.
+        quotient: the quotient MDP built from the partition.
+        values: its value-iteration solution.
+        confidence_threshold: predictions below this confidence are ignored (T_c).
+        seed: seeds the sampling of an action within the chosen block.
+    """
+
+    classifier: StateActionClassifier
+    quotient: QuotientMDP
+    values: QuotientValues
+    confidence_threshold: float = 0.0
+    seed: int = 0
+    policy: QuotientPolicy = field(init=False)
+    rng: np.random.Generator = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.policy = QuotientPolicy(self.quotient, self.values, self.confidence_threshold)
+        self.rng = make_rng(self.seed)
+
+    @classmethod
+    def from_opi(cls, result: OPIResult, rewards: np.ndarray, *, gamma: float = 0.9,
+                 confidence_threshold: float = 0.0, seed: int = 0) -> "QuotientAgent":
+        """Quotient of ``result`` (``rewards`` of the partitioned transitions), solved with ``gamma``."""
+        quotient = QuotientMDP.from_opi(result, rewards)
+        values = quotient.value_iteration(gamma)
+        return cls(result.classifier, quotient, values, confidence_threshold, seed)
+
+    def proba(self, obs: dict[str, Any]) -> np.ndarray:
+        """``(A, K)`` block probabilities of every action of ``obs`` (one classifier call)."""
+        return self.classifier.predict_proba(obs_batch([obs]))[0]
+
+    def act_from_proba(self, proba: np.ndarray) -> int:
+        """The quotient policy's action given ``proba[A, K]``."""
+        return int(self.policy.act(proba[None], self.rng)[0])
+
+    def act(self, obs: dict[str, Any]) -> int:
+        """The quotient policy's action in ``obs``."""
+        return self.act_from_proba(self.proba(obs))
+
+    def action_q(self, proba: np.ndarray) -> np.ndarray:
+        """Quotient Q-value of every action: ``Q'(predicted block)`` (a "Q-map", shape (A,))."""
+        return self.values.block_q[proba.argmax(axis=-1)]
+
+
+@dataclass
+class QuotientEvaluation:
+    """Outcome of :func:`evaluate_quotient_agent` over ``episodes`` seeded episodes."""
+
+    episodes: int
+    success_rate: float
+    """Fraction of episodes that reached the goal."""
+    mean_reward: float
+    """Mean undiscounted reward per episode (the goal gives 10)."""
+    mean_length: float
+    """Mean steps per episode."""
+    rewards: list[float]
+    """Per-episode rewards."""
+    successes: list[bool]
+    """Per-episode goal flags."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def evaluate_quotient_agent(agent: QuotientAgent, env: Any, *, episodes: int, seed: int,
+                            hook: StepHook | None = None,
+                            progress: Callable[[], None] | None = None) -> QuotientEvaluation:
+    """Run ``episodes`` episodes (reset seeds from ``seed``); ``hook`` sees every step."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    agent.rng = make_rng(seed)
+    rewards: list[float] = []
+    successes: list[bool] = []
+    lengths: list[int] = []
+    step = 0
+    for e in range(episodes):
+        obs, _ = env.reset(seed=episode_seed(seed, 2_000_000 + e))
+        total, n, done, success = 0.0, 0, False, False
+        while not done:
+            proba = agent.proba(obs)
+            action = agent.act_from_proba(proba)
+            if hook is not None:
+                hook(step, obs, action, proba)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            n += 1
+            step += 1
+            success = success or bool(info.get("is_goal", terminated))
+            done = bool(terminated or truncated)
+        rewards.append(total)
+        successes.append(success)
+        lengths.append(n)
+        if progress is not None:
+            progress()
+    return QuotientEvaluation(episodes, float(np.mean(successes)), float(np.mean(rewards)),
+                              float(np.mean(lengths)), rewards, successes)

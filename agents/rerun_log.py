@@ -1,0 +1,93 @@
+"""Rerun recordings of agents acting in the puck world (rerun-sdk 0.41, written headlessly).
+
+Per step on the ``step`` timeline: ``world/heightmap`` (depth image [m]), ``world/q_map`` (the
+agent's Q-value of every action as an image), ``world/blocks`` (the predicted state-action block
+of every action as a segmentation image; grid cells are painted over their pixels),
+``world/action`` (the chosen action as a point on the image) and ``scalars/action``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+
+def action_image(values: np.ndarray, resolution: int) -> np.ndarray:
+    """Per-action values ``(A,)`` as an ``(R, R)`` image: pixels directly, grid cells blown up."""
+    values = np.asarray(values)
+    a = values.shape[0]
+    if a == resolution * resolution:
+        return values.reshape(resolution, resolution)
+    c = int(round(np.sqrt(a)))
+    if c * c != a or resolution % c:
+        raise ValueError(f"{a} actions fit neither {resolution}x{resolution} pixels nor a square grid")
+    cell = resolution // c
+    return np.repeat(np.repeat(values.reshape(c, c), cell, axis=0), cell, axis=1)
+
+
+def action_pixel(action: int, num_actions: int, resolution: int) -> tuple[float, float]:
+    """Image position (x = column, y = row) [px] of an action's centre."""
+    if num_actions == resolution * resolution:
+        return float(action % resolution), float(action // resolution)
+    c = int(round(np.sqrt(num_actions)))
+    cell = resolution / c
+    return float((action % c + 0.5) * cell), float((action // c + 0.5) * cell)
+
+
+class StepRecorder:
+    """Logs height map, Q-map, predicted blocks and action of each step to an ``.rrd`` file.
+
+    Args:
+        path: output ``.rrd`` (its folder is created).
+        application_id: rerun application id.
+        num_blocks: number of state-action blocks (segmentation classes), if known.
+    """
+
+    def __init__(self, path: str | Path, application_id: str = "pucks_agent",
+                 num_blocks: int | None = None) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self.path = Path(path)
+        self.stream = rr.RecordingStream(application_id)
+        self.stream.save(str(path))
+        if num_blocks is not None:
+            self.stream.log("world/blocks", rr.AnnotationContext(
+                [(k, f"block {k}") for k in range(num_blocks)]), static=True)
+
+    def log(self, step: int, heightmap: np.ndarray, action: int, *, q_values: np.ndarray | None = None,
+            blocks: np.ndarray | None = None, prefix: str = "world") -> None:
+        """Log one step (``q_values`` / ``blocks``: per-action arrays of shape (A,))."""
+        s = self.stream
+        s.set_time("step", sequence=int(step))
+        h = np.asarray(heightmap, dtype=np.float32)
+        r = h.shape[0]
+        s.log(f"{prefix}/heightmap", rr.DepthImage(h, meter=1.0))
+        num_actions = None
+        if q_values is not None:
+            num_actions = len(q_values)
+            s.log(f"{prefix}/q_map", rr.Image(_normalise(action_image(q_values, r))))
+        if blocks is not None:
+            num_actions = len(blocks)
+            s.log(f"{prefix}/blocks", rr.SegmentationImage(action_image(blocks, r).astype(np.uint16)))
+        if num_actions is not None:
+            s.log(f"{prefix}/action", rr.Points2D([action_pixel(action, num_actions, r)], radii=2.0,
+                                                   colors=[[255, 40, 40]]))
+        s.log("scalars/action", rr.Scalars([float(action)]))
+
+    def log_scalar(self, step: int, name: str, value: float) -> None:
+        """Log one scalar series value on the ``step`` timeline."""
+        self.stream.set_time("step", sequence=int(step))
+        self.stream.log(f"scalars/{name}", rr.Scalars([float(value)]))
+
+    def close(self) -> None:
+        """Flush the recording to disk and close the file."""
+        self.stream.flush()
+        self.stream.disconnect()
+
+
+def _normalise(img: np.ndarray) -> np.ndarray:
+    img = np.asarray(img, dtype=np.float32)
+    lo, hi = float(img.min()), float(img.max())
+    out = (img - lo) / (hi - lo) if hi > lo else np.zeros_like(img)
+    return (out * 255).astype(np.uint8)

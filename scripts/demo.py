@@ -1,0 +1,249 @@
+"""The demo: experience -> OPI -> quotient MDP -> a policy that stacks pucks, kinematic and UR5.
+
+    python -m scripts.demo                    # defaults below, a few minutes on 2 CPU cores
+    python -m scripts.demo --tiny --out /tmp/d   # seconds, kinematic world only (tests)
+
+Task: the 3 x 3 grid world with 2 pucks and the stack goal (``pucks/GridStack-v0``, 84 x 84 px
+height maps). Experience: an FC-DQN trained for ``--steps`` steps (epsilon annealed over all of
+them, one gradient update every 8 steps to fit the time budget), with 20% of the episodes
+played by the scripted solver so that goal transitions are frequent; all steps, scripted ones
+included, enter the DQN's replay and its newest transitions are the dataset. OPI with the
+grid-world CNN partitions them; the quotient MDP is printed and its policy is evaluated for 50
+episodes in the kinematic world, then executed with the simulated UR5 (``executor="arm"``,
+same task and resolution) for a few episodes.
+
+Writes ``OUT/`` (default ``runs/demo``): ``summary.json``, ``partition.png`` (example states
+with the predicted block of every action), ``collect.png`` (the collection's learning curve),
+``demo.rrd`` (rerun: height map, Q-map, block segmentation and action of every evaluation
+step). Everything is written into a temporary folder next to ``OUT`` which replaces ``OUT``
+only at the end, so Ctrl-C never leaves half-written files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.pipeline import (CollectConfig, PartitionConfig, PipelineError, TaskSpec, collect,
+                             format_quotient, partition, plot_curve, save_figure, write_json)
+from scripts._cli import cli_errors, progress_bar, set_threads
+
+
+@dataclass
+class DemoConfig:
+    """Embedded defaults of the demo."""
+
+    task: TaskSpec = field(default_factory=lambda: TaskSpec("grid-stack", num_pucks=2, grid_size=3))
+    """The stacking task (kinematic and arm)."""
+    collect: CollectConfig = field(default_factory=lambda: _default_collect(3000))
+    """Experience collection."""
+    partition: PartitionConfig = field(default_factory=PartitionConfig)
+    """OPI and the kinematic evaluation (50 episodes)."""
+    arm_episodes: int = 3
+    """Episodes executed with the UR5 (0: skip the arm)."""
+
+    @classmethod
+    def tiny(cls) -> "DemoConfig":
+        """Seconds-long settings for tests (kinematic world only)."""
+        return cls(collect=CollectConfig.tiny(), partition=PartitionConfig.tiny(), arm_episodes=0)
+
+
+def _default_collect(steps: int) -> CollectConfig:
+    from agents.dqn import DQNConfig
+
+    dqn = DQNConfig.grid(optimizer="adam", learning_rate=1e-3, learning_starts=300, train_frequency=8,
+                         exploration_steps=steps, grid_hidden=64, replay_capacity=steps, device="cpu")
+    return CollectConfig(steps=steps, num_transitions=steps, scripted_fraction=0.2, dqn=dqn)
+
+
+def plot_partition(path: Path, result: Any, data: Any, agent: Any, max_states: int = 6) -> Path:
+    """Example next states of each abstract state with every action coloured by its predicted block."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents.rerun_log import action_image
+
+    blocks = result.next_state_blocks
+    live = [m for m in range(result.num_state_blocks) if not result.terminal[m] and np.any(blocks == m)]
+    shown = live[:max_states] or [0]
+    fig, axes = plt.subplots(2, len(shown), figsize=(2.6 * len(shown), 5.4), squeeze=False)
+    cmap = plt.get_cmap("tab10", max(result.num_sa_blocks, 1))
+    for j, m in enumerate(shown):
+        idx = np.flatnonzero(blocks == m)
+        i = int(idx[0]) if idx.size else 0
+        state = {k: v[i:i + 1] for k, v in data.next_states.items()}
+        hm = np.asarray(state["heightmap"][0], dtype=np.float32) / 1000.0
+        pred = agent.classifier.predict_proba(state)[0].argmax(axis=-1)
+        seg = action_image(pred, hm.shape[0])
+        axes[0, j].imshow(hm, cmap="viridis")
+        axes[0, j].set_title(f"state {m} ({idx.size})\nholding={int(state['holding'][0])}", fontsize=8)
+        axes[1, j].imshow(seg, cmap=cmap, vmin=-0.5, vmax=result.num_sa_blocks - 0.5)
+        axes[1, j].set_title("block of each action", fontsize=8)
+        for ax in axes[:, j]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.suptitle(f"OPI partition: {result.num_state_blocks} abstract states, "
+                 f"{result.num_sa_blocks} state-action blocks", fontsize=9)
+    return save_figure(fig, path)
+
+
+def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
+             progress: bool = True) -> dict[str, Any]:
+    """Run the demo into a temporary folder and move it to ``out``; returns the summary."""
+    from agents.rerun_log import StepRecorder
+
+    start = time.perf_counter()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    os.chmod(tmp, 0o755)  # mkdtemp makes 0700 folders
+    recorder: StepRecorder | None = None
+    try:
+        env = config.task.make("kinematic")
+        meta_line = f"task {env.unwrapped.task.name}, {env.unwrapped.num_pucks} pucks, " \
+                    f"{env.unwrapped.grid_size}x{env.unwrapped.grid_size} grid"
+        print(f"[demo] {meta_line}; collecting {config.collect.steps} steps "
+              f"(DQN, {config.collect.scripted_fraction:.0%} scripted episodes)", flush=True)
+        with progress_bar(config.collect.steps, "collect", progress) as bar:
+            col = collect(env, config.collect, seed=seed, progress=bar.update)
+        t_collect = time.perf_counter() - start
+        data = col.transitions
+        print(f"[demo] {len(data)} transitions, {int(data.dones.sum())} reach the goal; "
+              f"running OPI", flush=True)
+        plot_curve(tmp / "collect.png", {"episode return": (col.summary["curve"]["end_steps"],
+                                                            col.summary["curve"]["returns"])},
+                   "env steps", "return (goal = 10)", "experience collection (DQN + scripted)")
+
+        if rerun:
+            recorder = StepRecorder(tmp / "demo.rrd", application_id="pucks_demo")
+        t0 = time.perf_counter()
+        with progress_bar(config.partition.eval_episodes, "evaluate (kinematic)", progress) as bar:
+            part = partition(data, env, config.partition, seed=seed,
+                             progress=lambda: bar.update(1))
+        t_partition = time.perf_counter() - t0
+        agent = part.agent
+        steps_logged = [0]
+
+        def hook_for(prefix: str) -> Any:
+            def hook(step: int, obs: dict, action: int, proba: np.ndarray) -> None:
+                if recorder is not None:
+                    recorder.log(steps_logged[0], obs["heightmap"], action,
+                                 q_values=agent.action_q(proba), blocks=proba.argmax(axis=-1),
+                                 prefix=prefix)
+                steps_logged[0] += 1
+            return hook
+
+        print(format_quotient(part.summary["quotient"]))
+        kin = part.evaluation
+        print(f"[demo] quotient policy, kinematic world: success {kin.success_rate:.0%} over "
+              f"{kin.episodes} episodes, mean reward {kin.mean_reward:.2f}", flush=True)
+        # record a few kinematic episodes (the evaluation above is not slowed by logging)
+        from agents.quotient_agent import evaluate_quotient_agent
+
+        if recorder is not None:
+            evaluate_quotient_agent(part.agent, env, episodes=min(5, config.partition.eval_episodes),
+                                    seed=seed + 1, hook=hook_for("kinematic"))
+        env.close()
+        plot_partition(tmp / "partition.png", part.opi, data, part.agent)
+
+        arm: dict[str, Any] | None = None
+        t_arm = 0.0
+        if config.arm_episodes > 0:
+            t0 = time.perf_counter()
+            arm_env = config.task.make("arm")
+            try:
+                with progress_bar(config.arm_episodes, "UR5 episodes", progress) as bar:
+                    ev = evaluate_quotient_agent(part.agent, arm_env, episodes=config.arm_episodes,
+                                                 seed=seed, hook=hook_for("arm"),
+                                                 progress=lambda: bar.update(1))
+            finally:
+                arm_env.close()
+            t_arm = time.perf_counter() - t0
+            arm = ev.to_dict()
+            print(f"[demo] quotient policy, UR5 (arm executor): success {ev.success_rate:.0%} over "
+                  f"{ev.episodes} episodes, mean reward {ev.mean_reward:.2f}", flush=True)
+        if recorder is not None:
+            recorder.close()
+            recorder = None
+        summary = {
+            "seed": seed,
+            "task": config.task.to_dict(),
+            "metadata": dict(data.metadata),
+            "collect": {k: v for k, v in col.summary.items() if k != "curve"},
+            "quotient": part.summary["quotient"],
+            "kinematic": kin.to_dict(),
+            "arm": arm,
+            "wall_time_s": {"collect": t_collect, "partition_and_eval": t_partition, "arm": t_arm,
+                            "total": time.perf_counter() - start},
+            "files": sorted(p.name for p in tmp.iterdir()) + ["summary.json"],
+        }
+        write_json(tmp / "summary.json", summary)
+        _replace_dir(tmp, out)
+        print(f"[demo] wrote {out}/ ({', '.join(summary['files'])}) in "
+              f"{summary['wall_time_s']['total']:.0f} s", flush=True)
+        return summary
+    except BaseException:
+        if recorder is not None:
+            recorder.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _replace_dir(src: Path, dst: Path) -> None:
+    """Move the finished folder ``src`` to ``dst``, replacing an old ``dst`` as a whole."""
+    old = None
+    if dst.exists():
+        old = Path(tempfile.mkdtemp(dir=dst.parent, prefix=f".{dst.name}.old-"))
+        os.rmdir(old)
+        os.rename(dst, old)
+    os.rename(src, dst)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m scripts.demo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    p.add_argument("--tiny", action="store_true", help="seconds-long configuration (kinematic only)")
+    p.add_argument("--steps", type=int, default=None, help="collection steps (default 3000)")
+    p.add_argument("--arm-episodes", type=int, default=None, help="UR5 episodes (default 3)")
+    p.add_argument("--no-rerun", action="store_true", help="skip the .rrd recording")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    with cli_errors():
+        set_threads(args.threads)
+        config = DemoConfig.tiny() if args.tiny else DemoConfig()
+        if args.steps is not None:
+            if args.steps < 1:
+                raise PipelineError(f"--steps must be >= 1, got {args.steps}")
+            config = dataclasses.replace(config, collect=_default_collect(args.steps))
+        if args.arm_episodes is not None:
+            if args.arm_episodes < 0:
+                raise PipelineError(f"--arm-episodes must be >= 0, got {args.arm_episodes}")
+            config = dataclasses.replace(config, arm_episodes=args.arm_episodes)
+        run_demo(config, seed=args.seed, out=args.out, rerun=not args.no_rerun,
+                 progress=not args.no_progress)
+        return 0
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
