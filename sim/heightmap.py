@@ -89,9 +89,9 @@ def repaint(
             continue
         dx = xs[c0:c1] - x
         dy = ys[r0:r1] - y
-        inside = dy[:, None] ** 2 + dx[None, :] ** 2 <= r * r
-        heights[r0:r1, c0:c1][inside] = (levels[i] + 1) * state.puck_height
-        top[r0:r1, c0:c1][inside] = i
+        inside = np.add.outer(dy * dy, dx * dx) <= r * r
+        np.copyto(heights[r0:r1, c0:c1], (levels[i] + 1) * state.puck_height, where=inside)
+        np.copyto(top[r0:r1, c0:c1], i, where=inside)
 
 
 def edge_mask(state: WorldState, workspace: Workspace, margin_px: float = 1.0) -> np.ndarray:

@@ -29,13 +29,23 @@ class RuleError(RuntimeError):
     """An action that does not apply to the hand state (pick while holding, place while empty)."""
 
 
+# The rules run on every env step for a handful of pucks, where plain float loops beat numpy's
+# per-call overhead several times over; hence lists rather than array expressions.
+
+
+def _surface(positions: list, radii: list, levels: list, x: float, y: float) -> int:
+    best, best_level = -1, -1
+    for i, ((px, py), r, level) in enumerate(zip(positions, radii, levels)):
+        if level > best_level:
+            dx, dy = px - x, py - y
+            if dx * dx + dy * dy <= r * r:
+                best, best_level = i, level
+    return best
+
+
 def surface_puck_at(state: WorldState, x: float, y: float) -> int:
     """Index of the puck whose top face is the highest surface at (x, y) [m], or -1 (table)."""
-    d = state.positions - (x, y)
-    covers = ((d * d).sum(axis=1) <= state.radii * state.radii) & (state.levels >= 0)
-    if not covers.any():
-        return -1
-    return int(np.argmax(np.where(covers, state.levels, -2)))
+    return _surface(state.positions.tolist(), state.radii.tolist(), state.levels.tolist(), x, y)
 
 
 def can_pick(state: WorldState, x: float, y: float) -> int:
@@ -43,7 +53,7 @@ def can_pick(state: WorldState, x: float, y: float) -> int:
     if state.held != NOT_HELD:
         raise RuleError("pick while holding a puck")
     top = surface_puck_at(state, x, y)
-    if top < 0 or top in state.support:
+    if top < 0 or top in state.support.tolist():
         return -1
     return top
 
@@ -57,25 +67,26 @@ def placement_target(state: WorldState, workspace: Workspace, x: float, y: float
     held = state.held
     if held == NOT_HELD:
         raise RuleError("place with an empty hand")
-    r = state.radii[held]
+    positions, radii = state.positions.tolist(), state.radii.tolist()
+    levels, support = state.levels.tolist(), state.support.tolist()
+    r = radii[held]
     if not workspace.contains_disc(x, y, r):
         return None
-    d2 = (state.positions[:, 0] - x) ** 2 + (state.positions[:, 1] - y) ** 2
-    present = state.levels >= 0
-    touches = present & (d2 < (state.radii + r) ** 2)
-    if not touches.any():
+    d2 = [(px - x) ** 2 + (py - y) ** 2 for px, py in positions]
+    touching = [i for i in range(len(radii)) if levels[i] >= 0 and d2[i] < (radii[i] + r) ** 2]
+    if not touching:
         return ON_TABLE
-    top = surface_puck_at(state, x, y)
-    if top < 0 or np.any(state.support == top):
+    top = _surface(positions, radii, levels, x, y)
+    if top < 0 or top in support:
         return None
-    new_level = state.levels[top] + 1
-    if np.any(touches & (state.levels >= new_level)):
+    new_level = levels[top] + 1
+    if any(levels[i] >= new_level for i in touching):
         return None
     below = top
     while below != ON_TABLE:
-        if d2[below] > (state.radii[below] - STABILITY_MARGIN) ** 2:
+        if d2[below] > (radii[below] - STABILITY_MARGIN) ** 2:
             return None
-        below = int(state.support[below])
+        below = support[below]
     return top
 
 

@@ -72,13 +72,15 @@ class WorldState:
 
     def stacks(self) -> list[list[int]]:
         """Every stack as puck indices from the table up (held puck excluded)."""
-        above = {int(s): i for i, s in enumerate(self.support) if s >= 0}
+        support, levels = self.support.tolist(), self.levels.tolist()
+        above = {s: i for i, s in enumerate(support) if s >= 0}
         result = []
-        for base in np.flatnonzero((self.levels == 0)):
-            chain = [int(base)]
-            while chain[-1] in above:
-                chain.append(above[chain[-1]])
-            result.append(chain)
+        for base, level in enumerate(levels):
+            if level == 0:
+                chain = [base]
+                while chain[-1] in above:
+                    chain.append(above[chain[-1]])
+                result.append(chain)
         return result
 
     def poses(self) -> np.ndarray:
