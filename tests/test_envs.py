@@ -11,6 +11,16 @@ from sim.tasks import TaskError
 from skills.executor import ExecutorError
 
 
+def test_blocks_world_check_env():
+    env = gym.make("blocks/Wolfe-v0", task=5)
+    check_env(env.unwrapped)
+
+
+def test_every_project_id_is_checked():
+    ours = {i for i in gym.registry if i.startswith(("pucks/", "blocks/"))}
+    assert ours == set(PUCK_IDS) | {"blocks/Wolfe-v0"}
+
+
 @pytest.mark.parametrize("env_id", sorted(PUCK_IDS))
 def test_check_env(env_id):
     env = gym.make(env_id, render_mode="rgb_array")
