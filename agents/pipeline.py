@@ -271,7 +271,7 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
         if progress is not None:
             progress(length)
     raw = agent.last_transitions(config.num_transitions)
-    meta = {**env_metadata(env), "source": "dqn", "scripted_fraction": config.scripted_fraction,
+    meta = {**env_metadata(env), "env_id": env.spec.id if env.spec else None, "source": "dqn", "scripted_fraction": config.scripted_fraction,
             "seed": seed}
     data = Transitions(raw["states"], raw["actions"], raw["rewards"], raw["next_states"],
                        raw["dones"], meta)
@@ -372,3 +372,47 @@ def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *,
     summary = {"quotient": quotient_summary(result, agent), "evaluation": evaluation.to_dict(),
                "metadata": dict(data.metadata), "num_transitions": len(data)}
     return PartitionResult(result, agent, evaluation, summary)
+
+
+# ---------------------------------------------------------------------------------- transfer
+def transfer_experiment(source_data: Transitions, source_env: gymnasium.Env, target_env: gymnasium.Env,
+                        partition_config: PartitionConfig, config: Any, *, seed: int,
+                        methods: tuple[str, ...] | None = None, source_weights: Any = None,
+                        progress: Callable[[str, int], None] | None = None) -> dict[str, Any]:
+    """Table 4.1 for one (source, target) pair: OPI on the source dataset gives the options;
+    each method then trains on the target task (``config``: a :class:`~agents.transfer.TransferConfig`).
+
+    The source dataset must match ``source_env`` (task, pucks, grid, resolution) and the target
+    task must have the same action space and resolution as the source.
+    """
+    from agents.transfer import METHODS, make_options, run_method
+
+    methods = tuple(METHODS if methods is None else methods)
+    check_metadata(source_data.metadata, env_metadata(source_env), source="source dataset")
+    src, tgt = env_metadata(source_env), env_metadata(target_env)
+    for key in ("grid_size", "resolution"):
+        if src[key] != tgt[key]:
+            raise PipelineError(f"source task has {key}={src[key]!r} but target task has {key}={tgt[key]!r}; "
+                                f"options and shared weights need the same action space")
+    options: list[Any] = []
+    classifier = None
+    quotient: dict[str, Any] | None = None
+    if "options" in methods:
+        seed_everything(seed)
+        classifier = make_classifier(source_env, partition_config.train)
+        result = online_partition_iteration(source_data, classifier, dataclasses.replace(partition_config.opi, seed=seed))
+        agent = QuotientAgent.from_opi(result, source_data.rewards, gamma=partition_config.gamma,
+                                       confidence_threshold=partition_config.opi.confidence_threshold, seed=seed)
+        quotient = quotient_summary(result, agent)
+        options = make_options(agent.quotient, config.gamma, partition_config.opi.confidence_threshold)
+    results = {}
+    for method in methods:
+        seed_everything(seed)
+        results[method] = run_method(
+            method, target_env, config, seed=seed, options=options, classifier=classifier,
+            source_weights=source_weights,
+            progress=None if progress is None else (lambda n, m=method: progress(m, n)))
+    return {"source": src, "target": tgt, "seed": seed, "source_quotient": quotient,
+            "num_options": len(options), "metric": f"env steps until the goal is reached in >= "
+            f"{config.threshold:.0%} of the last {config.window} episodes",
+            "results": results}

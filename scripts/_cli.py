@@ -45,3 +45,35 @@ def set_threads(n: int) -> None:
     if n < 1:
         raise ValueError(f"--threads must be >= 1, got {n}")
     torch.set_num_threads(n)
+
+
+def add_common(p: Any, out_default: str) -> None:
+    """--seed, --tiny, --out, --rerun, --threads, --no-progress."""
+    from pathlib import Path
+
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--tiny", action="store_true", help="seconds-long configuration (tests)")
+    p.add_argument("--out", type=Path, default=Path(out_default), help=f"output folder (default {out_default})")
+    p.add_argument("--rerun", type=Path, default=None, metavar="PATH", help="write a rerun .rrd recording")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+
+
+def add_task(p: Any, prefix: str = "", required: bool = True) -> None:
+    """--{prefix}task, --{prefix}num-pucks, and (unprefixed) --grid-size / --resolution."""
+    dash = f"{prefix}-" if prefix else ""
+    p.add_argument(f"--{dash}task", required=required, default=None,
+                   help="env id (pucks/GridStack-v0, ...) or alias (grid-stack, stack, two-stacks, "
+                        "component, stairs, grid-two-stacks)")
+    p.add_argument(f"--{dash}num-pucks", type=int, default=None, help="pucks (default: the task's)")
+
+
+def add_geometry(p: Any) -> None:
+    p.add_argument("--grid-size", type=int, default=None, help="C of a C x C grid task")
+    p.add_argument("--resolution", type=int, default=None, help="height-map side of a pixel task")
+
+
+def task_spec(task: str, num_pucks: int | None, grid_size: int | None, resolution: int | None) -> Any:
+    from agents.pipeline import TaskSpec
+
+    return TaskSpec(task, num_pucks=num_pucks, grid_size=grid_size, resolution=resolution)

@@ -49,7 +49,7 @@ class DemoConfig:
     """Experience collection."""
     partition: PartitionConfig = field(default_factory=PartitionConfig)
     """OPI and the kinematic evaluation (50 episodes)."""
-    arm_episodes: int = 3
+    arm_episodes: int = 5
     """Episodes executed with the UR5 (0: skip the arm)."""
 
     @classmethod
@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
     p.add_argument("--tiny", action="store_true", help="seconds-long configuration (kinematic only)")
     p.add_argument("--steps", type=int, default=None, help="collection steps (default 3000)")
-    p.add_argument("--arm-episodes", type=int, default=None, help="UR5 episodes (default 3)")
+    p.add_argument("--arm-episodes", type=int, default=None, help="UR5 episodes (default 5)")
     p.add_argument("--no-rerun", action="store_true", help="skip the .rrd recording")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")

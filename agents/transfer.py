@@ -1,0 +1,317 @@
+"""Transfer with options from a source task's quotient MDP (thesis 3.4, Table 4.1).
+
+Options: one per abstract state m of the source quotient MDP. Option m's policy plans in that
+quotient MDP with value iteration for a reward of 1 on every block whose next abstract state is
+m (m made absorbing), and acts through the source classifier g like the quotient policy. It
+ends when m is reached -- the next state projects to m (for the source's terminal state, which
+has no actions to project: the executed action's predicted block leads to m) -- when the
+episode ends, or after ``option_step_cap`` steps.
+
+Target-task agent (:func:`train_with_options`): at each episode start it chooses one of the
+options or "no option" epsilon-greedily on option values learned by Monte Carlo updates
+``V[o] += alpha * (G - V[o])`` with G the discounted return of the whole episode; the option
+runs, then the DQN finishes the episode. Every option step enters the DQN's replay as an
+ordinary action (``agent.observe``: the same action index the env received), so the DQN learns
+from it. Baselines: a DQN from scratch and a DQN with the source DQN's weights copied.
+
+Metric (:func:`steps_to_threshold`): env steps until the goal was reached in at least 80% of
+the last 50 episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from abstraction.classifiers.base import StateActionClassifier
+from abstraction.quotient import QuotientMDP, QuotientPolicy
+from agents.dqn import DQNAgent, DQNConfig, episode_seed
+from agents.quotient_agent import obs_batch
+from sim.seeding import make_rng
+
+METHODS = ("options", "dqn", "dqn_shared_weights")
+"""The three methods of Table 4.1."""
+
+
+class TransferError(ValueError):
+    """Inconsistent transfer inputs (e.g. a source partition for another action space)."""
+
+
+# ---------------------------------------------------------------------------------- options
+@dataclass
+class Option:
+    """Go to abstract state ``target`` of the source quotient MDP.
+
+    Attributes:
+        target: the abstract state the option reaches.
+        policy: quotient policy planning for "reach ``target``".
+        base: policy of the unmodified source quotient (maps states to abstract states).
+    """
+
+    target: int
+    policy: QuotientPolicy
+    base: QuotientPolicy
+
+    @property
+    def target_is_terminal(self) -> bool:
+        return bool(self.base.quotient.terminal[self.target])
+
+    def reached(self, action_block: int, next_proba: np.ndarray | None) -> bool:
+        """Whether the step that took a block-``action_block`` action reached ``target``.
+
+        ``next_proba`` (A, K): g's scores of the next state (None when the episode ended).
+        """
+        if self.base.quotient.block_next[action_block] == self.target and self.target_is_terminal:
+            return True
+        if next_proba is None or self.target_is_terminal:
+            return False
+        return int(self.base.abstract_states(next_proba[None])[0]) == self.target
+
+
+def make_options(quotient: QuotientMDP, gamma: float = 0.9, confidence_threshold: float = 0.0) -> list[Option]:
+    """One option per abstract state of ``quotient`` (states no block leads to are skipped)."""
+    base = QuotientPolicy(quotient, quotient.value_iteration(gamma), confidence_threshold)
+    options = []
+    for m in range(quotient.num_states):
+        leads_here = quotient.block_next == m
+        if not leads_here.any():
+            continue
+        reach = dataclasses.replace(quotient, terminal=quotient.terminal | (np.arange(quotient.num_states) == m))
+        values = reach.value_iteration(gamma, block_reward=leads_here.astype(np.float64))
+        options.append(Option(m, QuotientPolicy(reach, values, confidence_threshold), base))
+    return options
+
+
+@dataclass
+class OptionRun:
+    """What one execution of an option did."""
+
+    steps: int
+    """Env steps taken."""
+    reached: bool
+    """Whether the option's abstract state was reached."""
+    rewards: list[float]
+    """Reward of each step."""
+    actions: list[int]
+    """Action of each step (as pushed into the DQN's replay)."""
+    obs: dict[str, Any]
+    """Observation after the last step."""
+    episode_done: bool
+    """Whether the env terminated or truncated during the option."""
+    success: bool
+    """Whether the goal was reached during the option."""
+
+
+def run_option(env: Any, obs: dict[str, Any], option: Option, classifier: StateActionClassifier,
+               agent: DQNAgent | None, rng: np.random.Generator, step_cap: int) -> OptionRun:
+    """Execute ``option`` from ``obs`` until it reaches its state, the episode ends or ``step_cap``.
+
+    Every step goes into ``agent`` (when given) through ``observe``: stored in replay as the
+    plain action index and counted as an env step (learning on the DQN's schedule).
+    """
+    if step_cap < 1:
+        raise TransferError(f"option step cap must be >= 1, got {step_cap}")
+    proba = classifier.predict_proba(obs_batch([obs]))[0]
+    rewards: list[float] = []
+    actions: list[int] = []
+    reached = done = success = False
+    while not (reached or done) and len(actions) < step_cap:
+        action = int(option.policy.act(proba[None], rng)[0])
+        block = int(proba[action].argmax())
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        if agent is not None:
+            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+        rewards.append(float(reward))
+        actions.append(action)
+        success = success or bool(info.get("is_goal", terminated))
+        done = bool(terminated or truncated)
+        proba = None if done else classifier.predict_proba(obs_batch([next_obs]))[0]
+        reached = option.reached(block, proba)
+        obs = next_obs
+    return OptionRun(len(actions), reached, rewards, actions, obs, done, success)
+
+
+# ---------------------------------------------------------------------------------- choosing
+@dataclass
+class OptionValues:
+    """Monte Carlo values of the choices ``0..n-1`` (options) and ``n`` ("no option")."""
+
+    num_options: int
+    alpha: float = 0.1
+    values: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.alpha <= 1.0:
+            raise TransferError(f"alpha must be in (0, 1], got {self.alpha}")
+        self.values = np.zeros(self.num_options + 1)
+
+    @property
+    def no_option(self) -> int:
+        return self.num_options
+
+    def choose(self, rng: np.random.Generator, epsilon: float) -> int:
+        """Epsilon-greedy choice; ties among the best are broken uniformly at random."""
+        if rng.random() < epsilon:
+            return int(rng.integers(len(self.values)))
+        best = np.flatnonzero(self.values == self.values.max())
+        return int(rng.choice(best))
+
+    def update(self, choice: int, episode_return: float) -> None:
+        """Monte Carlo update ``V[c] += alpha * (G - V[c])``."""
+        self.values[choice] += self.alpha * (float(episode_return) - self.values[choice])
+
+
+# ---------------------------------------------------------------------------------- training
+@dataclass
+class TransferConfig:
+    """Target-task training of :func:`train_with_options` and the baselines."""
+
+    steps: int = 20_000
+    """Env steps of target-task training per method."""
+    alpha: float = 0.1
+    """Monte Carlo step size of the option values (thesis: 0.1)."""
+    option_epsilon: float = 0.1
+    """Exploration rate of the option choice."""
+    option_step_cap: int = 10
+    """Steps after which an option that has not reached its state is stopped."""
+    gamma: float = 0.9
+    """Discount of the option values' returns and of the options' planning."""
+    window: int = 50
+    """Episodes in the success-rate window of the metric (thesis: 50)."""
+    threshold: float = 0.8
+    """Success rate the metric waits for (thesis: 80%)."""
+    dqn: DQNConfig = field(default_factory=DQNConfig.grid)
+    """The target-task DQN (all three methods)."""
+
+    @classmethod
+    def tiny(cls) -> "TransferConfig":
+        """Seconds-long settings for tests."""
+        return cls(steps=80, option_step_cap=4, window=5,
+                   dqn=DQNConfig.tiny(learning_starts=30, train_frequency=4, replay_capacity=500))
+
+
+@dataclass
+class TrainingCurve:
+    """Per-episode outcome of a target-task run."""
+
+    end_steps: list[int] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    successes: list[bool] = field(default_factory=list)
+    choices: list[int] = field(default_factory=list)
+    """Option chosen per episode (-1: baselines; num_options: "no option")."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def discounted_return(rewards: list[float], gamma: float) -> float:
+    """``sum_t gamma^t r_t``."""
+    return float(sum(r * gamma**t for t, r in enumerate(rewards)))
+
+
+def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classifier: StateActionClassifier,
+                       config: TransferConfig, *, seed: int,
+                       progress: Callable[[int], None] | None = None) -> tuple[TrainingCurve, OptionValues]:
+    """Options + DQN on the target task for ``config.steps`` env steps (see the module docstring)."""
+    rng = make_rng(seed)
+    values = OptionValues(len(options), config.alpha)
+    curve = TrainingCurve()
+    episode = 0
+    while agent.env_steps < config.steps:
+        obs, _ = env.reset(seed=episode_seed(seed, episode))
+        start_steps = agent.env_steps
+        choice = values.choose(rng, config.option_epsilon)
+        rewards: list[float] = []
+        done = success = False
+        if choice != values.no_option:
+            run = run_option(env, obs, options[choice], classifier, agent, rng, config.option_step_cap)
+            rewards += run.rewards
+            obs, done, success = run.obs, run.episode_done, run.success
+        while not done:
+            action = agent.act(obs)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+            rewards.append(float(reward))
+            success = success or bool(info.get("is_goal", terminated))
+            done = bool(terminated or truncated)
+            obs = next_obs
+        values.update(choice, discounted_return(rewards, config.gamma))
+        curve.end_steps.append(agent.env_steps)
+        curve.returns.append(float(sum(rewards)))
+        curve.successes.append(success)
+        curve.choices.append(choice)
+        episode += 1
+        if progress is not None:
+            progress(agent.env_steps - start_steps)
+    return curve, values
+
+
+def train_plain(env: Any, agent: DQNAgent, config: TransferConfig, *, seed: int,
+                progress: Callable[[int], None] | None = None) -> TrainingCurve:
+    """DQN alone on the target task (the baselines; ``agent`` may carry copied weights)."""
+    curve = TrainingCurve()
+    episode = 0
+    while agent.env_steps < config.steps:
+        obs, _ = env.reset(seed=episode_seed(seed, episode))
+        start_steps = agent.env_steps
+        ret, done, success = 0.0, False, False
+        while not done:
+            action = agent.act(obs)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+            ret += float(reward)
+            success = success or bool(info.get("is_goal", terminated))
+            done = bool(terminated or truncated)
+            obs = next_obs
+        curve.end_steps.append(agent.env_steps)
+        curve.returns.append(ret)
+        curve.successes.append(success)
+        curve.choices.append(-1)
+        episode += 1
+        if progress is not None:
+            progress(agent.env_steps - start_steps)
+    return curve
+
+
+def steps_to_threshold(curve: TrainingCurve, window: int = 50, threshold: float = 0.8) -> int | None:
+    """Env steps at the end of the first episode after which at least ``threshold`` of the last
+    ``window`` episodes reached the goal (None: never)."""
+    s = np.asarray(curve.successes, dtype=float)
+    if len(s) < window:
+        return None
+    rate = np.convolve(s, np.ones(window) / window, mode="valid")
+    hit = np.flatnonzero(rate >= threshold - 1e-12)
+    return None if hit.size == 0 else int(curve.end_steps[hit[0] + window - 1])
+
+
+def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
+               options: list[Option] | None = None, classifier: StateActionClassifier | None = None,
+               source_weights: Any = None,
+               progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """One method of Table 4.1 on the target ``env``; returns its curve and metric."""
+    if method not in METHODS:
+        raise TransferError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    agent = DQNAgent.for_env(env, config.dqn, seed=seed)
+    extra: dict[str, Any] = {}
+    if method == "options":
+        if not options or classifier is None:
+            raise TransferError("the options method needs options and the source classifier")
+        if classifier.num_actions != env.action_space.n:
+            raise TransferError(f"source classifier has {classifier.num_actions} actions, the target "
+                                f"task {env.action_space.n}")
+        curve, values = train_with_options(env, agent, options, classifier, config, seed=seed,
+                                           progress=progress)
+        extra = {"option_targets": [o.target for o in options],
+                 "option_values": values.values.tolist()}
+    else:
+        if method == "dqn_shared_weights":
+            if source_weights is None:
+                raise TransferError("dqn_shared_weights needs the source DQN (agent or checkpoint)")
+            agent.copy_weights_from(source_weights)
+        curve = train_plain(env, agent, config, seed=seed, progress=progress)
+    return {"method": method, "steps_to_threshold": steps_to_threshold(curve, config.window, config.threshold),
+            "final_success_rate": float(np.mean(curve.successes[-config.window:])) if curve.successes else 0.0,
+            "episodes": len(curve.successes), "curve": curve.to_dict(), **extra}
