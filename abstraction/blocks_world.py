@@ -162,7 +162,7 @@ def blocks_world_arrays(task: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class BlocksWorldEnv(gym.Env[np.ndarray, np.int64]):
     """Gymnasium env of one blocks-world task; episodes start in a uniform non-goal state."""
 
-    metadata = {"render_modes": ["ansi"]}
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}
 
     def __init__(
         self,
