@@ -1,0 +1,137 @@
+"""collect / partition / transfer command lines on their tiny configurations, and bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from agents.dqn import DQNAgent, DQNConfig
+from agents.pipeline import TaskSpec, UnknownTaskError
+from scripts import collect, partition, transfer
+
+TASK = ["--task", "grid-stack", "--num-pucks", "2", "--grid-size", "3"]
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("collect")
+    assert collect.main([*TASK, "--tiny", "--seed", "3", "--out", str(out), "--no-progress",
+                         "--rerun", str(out / "c.rrd")]) == 0
+    return out
+
+
+def run_error(capsys, main, argv: list[str]) -> str:
+    """Run a CLI expected to fail; return its one-line stderr message."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_collect_writes_dataset_checkpoint_json_and_plot(collected: Path) -> None:
+    for name in ("transitions.npz", "dqn.ckpt", "collect.json", "collect.png", "c.rrd"):
+        assert (collected / name).stat().st_size > 0, name
+    summary = json.loads((collected / "collect.json").read_text())
+    assert summary["metadata"]["task"] == "stack2"
+    assert summary["metadata"]["grid_size"] == 3 and summary["metadata"]["resolution"] == 84
+    assert summary["num_transitions"] == 150 and summary["env_steps"] >= 150
+    assert len(summary["curve"]["returns"]) == summary["episodes"]
+    assert not list(collected.glob("*.tmp"))
+
+
+def test_partition_cli_reports_quotient_and_success(collected: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "p"
+    assert partition.main([str(collected / "transitions.npz"), "--tiny", "--out", str(out),
+                           "--no-progress", "--rerun", str(out / "p.rrd")]) == 0
+    res = json.loads((out / "partition.json").read_text())
+    q = res["quotient"]
+    assert q["num_blocks"] >= 2 and q["num_states"] >= 2  # at least the goal split off
+    assert any(a["reward"] == 10.0 for a in q["actions"])
+    ev = res["evaluation"]
+    assert ev["episodes"] == 3 and len(ev["rewards"]) == 3
+    assert 0.0 <= ev["success_rate"] <= 1.0 and ev["mean_reward"] == pytest.approx(sum(ev["rewards"]) / 3)
+    assert (out / "partition.png").stat().st_size > 0 and (out / "p.rrd").stat().st_size > 0
+    assert "quotient MDP" in capsys.readouterr().out
+
+
+def test_transfer_cli_runs_three_methods(collected: Path, tmp_path: Path) -> None:
+    out = tmp_path / "t"
+    assert transfer.main(["--source-task", "grid-stack", "--source-num-pucks", "2",
+                          "--target-task", "grid-stack", "--target-num-pucks", "3", "--grid-size", "3",
+                          "--source-data", str(collected / "transitions.npz"), "--tiny",
+                          "--out", str(out), "--no-progress"]) == 0
+    res = json.loads((out / "transfer.json").read_text())
+    assert set(res["results"]) == {"options", "dqn", "dqn_shared_weights"}
+    assert res["num_options"] >= 2
+    for r in res["results"].values():
+        assert r["episodes"] >= 1 and r["curve"]["end_steps"][-1] >= 80
+        assert "steps_to_threshold" in r
+    assert len(res["results"]["options"]["option_values"]) == res["num_options"] + 1
+    assert res["target"]["task"] == "stack3"
+    assert (out / "transfer.png").stat().st_size > 0
+
+
+def test_partition_refuses_dataset_of_another_task(collected: Path, tmp_path: Path, capsys) -> None:
+    msg = run_error(capsys, partition.main, [str(collected / "transitions.npz"), "--tiny", "--task",
+                                             "grid-stack", "--num-pucks", "3", "--grid-size", "3",
+                                             "--out", str(tmp_path / "x"), "--no-progress"])
+    assert "MetadataMismatchError" in msg and "stack2" in msg and "stack3" in msg
+    assert not (tmp_path / "x").exists()
+
+
+def test_partition_refuses_dataset_of_another_resolution(collected: Path, tmp_path: Path, capsys) -> None:
+    msg = run_error(capsys, partition.main, [str(collected / "transitions.npz"), "--tiny", "--task",
+                                             "grid-stack", "--num-pucks", "2", "--grid-size", "4",
+                                             "--out", str(tmp_path / "x"), "--no-progress"])
+    assert "grid_size" in msg or "resolution" in msg
+
+
+def test_transfer_refuses_source_dataset_of_another_task(collected: Path, tmp_path: Path, capsys) -> None:
+    msg = run_error(capsys, transfer.main, [
+        "--source-task", "grid-stack", "--source-num-pucks", "3", "--target-task", "grid-stack",
+        "--target-num-pucks", "3", "--grid-size", "3", "--source-data", str(collected / "transitions.npz"),
+        "--tiny", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert "stack2" in msg and "stack3" in msg
+
+
+def test_unknown_task_names_the_task(collected: Path, tmp_path: Path, capsys) -> None:
+    msg = run_error(capsys, collect.main, ["--task", "pucks/Juggle-v0", "--tiny", "--out",
+                                           str(tmp_path / "x"), "--no-progress"])
+    assert "UnknownTaskError" in msg and "pucks/Juggle-v0" in msg
+    with pytest.raises(UnknownTaskError, match="nope"):
+        TaskSpec("nope")
+
+
+def test_corrupt_dataset_is_refused(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    msg = run_error(capsys, partition.main, [str(bad), "--tiny", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert "DatasetFormatError" in msg and "bad.npz" in msg
+
+
+def test_transfer_refuses_incompatible_checkpoint(collected: Path, tmp_path: Path, capsys) -> None:
+    other = TaskSpec("grid-stack", num_pucks=2, grid_size=4).make()
+    ckpt = tmp_path / "grid4.ckpt"
+    DQNAgent.for_env(other, DQNConfig.tiny(), seed=0).save_checkpoint(ckpt)
+    msg = run_error(capsys, transfer.main, [
+        "--source-task", "grid-stack", "--source-num-pucks", "2", "--target-task", "grid-stack",
+        "--target-num-pucks", "3", "--grid-size", "3", "--source-data", str(collected / "transitions.npz"),
+        "--source-checkpoint", str(ckpt), "--methods", "dqn_shared_weights", "--tiny",
+        "--out", str(tmp_path / "x"), "--no-progress"])
+    assert "CheckpointMismatchError" in msg and "grid4.ckpt" in msg
+    assert not (tmp_path / "x").exists()

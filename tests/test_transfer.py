@@ -1,0 +1,180 @@
+"""Options transfer (thesis 3.4): termination, Monte Carlo option values, option steps in replay.
+
+Uses the 3 x 3 grid world with 2 pucks and a hand-written *oracle* classifier that knows the
+minimal partition of stacking (pick a puck / nothing while empty-handed; place on a puck /
+place on the table while holding), so the options' behaviour is exactly predictable.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+
+import sim  # noqa: F401
+from abstraction.classifiers.base import StateActionClassifier
+from abstraction.classifiers.training import unpack_states
+from abstraction.quotient import QuotientMDP
+from agents.dqn import DQNAgent, DQNConfig
+from agents.quotient_agent import obs_batch
+from agents.transfer import (OptionValues, TrainingCurve, TransferConfig, make_options, run_option,
+                             steps_to_threshold, train_with_options)
+from sim.seeding import make_rng
+
+GRID = 3
+PICK, PLACE_ON_PUCK, NOTHING, PLACE_ON_TABLE = range(4)
+EMPTY, HOLDING, GOAL = range(3)
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)
+
+
+class OracleClassifier(StateActionClassifier):
+    """Exact blocks of 2-puck stacking in a C x C grid from the height map."""
+
+    def __init__(self, grid: int) -> None:
+        super().__init__(grid * grid)
+        self.grid = grid
+        self.num_classes = 4
+
+    def _fit(self, states, actions, labels, num_classes, *, seed):  # pragma: no cover - unused
+        pass
+
+    def _predict_proba(self, states):
+        h, hold = unpack_states(states)
+        n, r = h.shape[0], h.shape[1]
+        cell = r // self.grid
+        occupied = h.reshape(n, self.grid, cell, self.grid, cell).max(axis=(2, 4)).reshape(n, -1) > 0.005
+        block = np.where(hold[:, None] == 1,
+                         np.where(occupied, PLACE_ON_PUCK, PLACE_ON_TABLE),
+                         np.where(occupied, PICK, NOTHING))
+        return np.eye(4, dtype=np.float32)[block]
+
+
+def stacking_quotient() -> QuotientMDP:
+    membership = np.zeros((3, 4), dtype=bool)
+    membership[EMPTY, [PICK, NOTHING]] = True
+    membership[HOLDING, [PLACE_ON_PUCK, PLACE_ON_TABLE]] = True
+    return QuotientMDP(membership, np.array([False, False, True]),
+                       block_next=np.array([HOLDING, GOAL, EMPTY, EMPTY]),
+                       block_reward=np.array([0.0, 10.0, 0.0, 0.0]))
+
+
+@pytest.fixture
+def env():
+    e = gymnasium.make("pucks/GridStack-v0", grid_size=GRID, num_pucks=2)
+    yield e
+    e.close()
+
+
+def option_to(options, target):
+    return next(o for o in options if o.target == target)
+
+
+def test_one_option_per_reachable_abstract_state() -> None:
+    options = make_options(stacking_quotient())
+    assert sorted(o.target for o in options) == [EMPTY, HOLDING, GOAL]
+
+
+def test_option_ends_when_its_abstract_state_is_reached(env) -> None:
+    clf = OracleClassifier(GRID)
+    options = make_options(stacking_quotient())
+    for seed in range(5):
+        obs, _ = env.reset(seed=seed)
+        run = run_option(env, obs, option_to(options, HOLDING), clf, None, make_rng(seed), step_cap=10)
+        assert run.reached and run.steps == 1 and not run.episode_done
+        assert run.obs["holding"] == 1  # a puck was picked: the "holding" abstract state
+        # from there, the option to the source's goal places it on the other puck and ends
+        run2 = run_option(env, run.obs, option_to(options, GOAL), clf, None, make_rng(seed), step_cap=10)
+        assert run2.reached and run2.steps == 1 and run2.success and run2.episode_done
+        assert run2.rewards == [10.0]
+
+
+def test_option_to_goal_plans_through_intermediate_state(env) -> None:
+    obs, _ = env.reset(seed=3)
+    run = run_option(env, obs, option_to(make_options(stacking_quotient()), GOAL),
+                     OracleClassifier(GRID), None, make_rng(0), step_cap=10)
+    assert run.steps == 2 and run.reached and run.success
+
+
+def test_option_stops_at_step_cap(env) -> None:
+    obs, _ = env.reset(seed=1)
+    run = run_option(env, obs, option_to(make_options(stacking_quotient()), GOAL),
+                     OracleClassifier(GRID), None, make_rng(0), step_cap=1)
+    assert run.steps == 1 and not run.reached and not run.episode_done
+
+
+def test_monte_carlo_update_moves_values_toward_the_return() -> None:
+    values = OptionValues(num_options=2, alpha=0.1)
+    values.update(1, 5.0)
+    assert values.values[1] == pytest.approx(0.5)
+    values.update(1, 5.0)
+    assert values.values[1] == pytest.approx(0.95)  # 0.5 + 0.1 * (5 - 0.5)
+    values.update(1, 0.0)
+    assert values.values[1] == pytest.approx(0.855)
+    assert values.values[0] == 0.0 and values.values[values.no_option] == 0.0
+    # greedy choice follows the values; epsilon 1 explores every choice
+    rng = make_rng(0)
+    assert all(values.choose(rng, 0.0) == 1 for _ in range(20))
+    assert set(values.choose(rng, 1.0) for _ in range(200)) == {0, 1, 2}
+
+
+def test_option_steps_enter_replay_and_the_dqn_learns_from_them(env) -> None:
+    agent = DQNAgent.for_env(env, DQNConfig.tiny(batch_size=2, learning_starts=10_000, grid_hidden=16),
+                             seed=0)
+    obs, _ = env.reset(seed=2)
+    run = run_option(env, obs, option_to(make_options(stacking_quotient()), GOAL),
+                     OracleClassifier(GRID), agent, make_rng(0), step_cap=10)
+    assert run.steps == 2
+    stored = agent.last_transitions(10)
+    assert len(stored["actions"]) == 2  # only the option's steps are in the buffer
+    np.testing.assert_array_equal(stored["actions"], run.actions)  # plain action indices, no offset
+    np.testing.assert_array_equal(stored["rewards"], run.rewards)
+    assert stored["dones"].tolist() == [False, True]
+    assert agent.env_steps == 2  # option steps count as the agent's env steps
+
+    sampled = []
+    original = agent.replay.sample
+
+    def spy(*args, **kwargs):
+        batch = original(*args, **kwargs)
+        sampled.append(batch.actions.copy())
+        return batch
+
+    agent.replay.sample = spy
+    before = [p.detach().clone() for p in agent.online.parameters()]
+    loss = agent.learn_step()
+    assert loss is not None and agent.grad_steps == 1
+    assert set(sampled[0].tolist()) <= set(run.actions)
+    assert any(not torch.equal(a, b) for a, b in zip(before, agent.online.parameters()))
+
+
+def test_train_with_options_learns_option_values(env) -> None:
+    clf = OracleClassifier(GRID)
+    options = make_options(stacking_quotient())
+    config = TransferConfig(steps=40, option_epsilon=0.5, option_step_cap=5,
+                            dqn=DQNConfig.tiny(learning_starts=10_000, grid_hidden=16))
+    agent = DQNAgent.for_env(env, config.dqn, seed=0)
+    curve, values = train_with_options(env, agent, options, clf, config, seed=0)
+    assert agent.env_steps >= 40 and len(curve.choices) == len(curve.successes) > 3
+    goal = [i for i, o in enumerate(options) if o.target == GOAL][0]
+    assert goal in curve.choices
+    # the goal option always succeeds in 2 steps: its value moved toward 0.9 * 10
+    assert 0.0 < values.values[goal] <= 9.0 + 1e-9
+    chosen_goal = [s for s, c in zip(curve.successes, curve.choices) if c == goal]
+    assert all(chosen_goal)
+    assert len(agent.last_transitions(10_000)["actions"]) == agent.env_steps
+
+
+def test_steps_to_threshold() -> None:
+    curve = TrainingCurve(end_steps=list(range(10, 110, 10)),
+                          successes=[False] * 4 + [True] * 6)
+    assert steps_to_threshold(curve, window=5, threshold=0.8) == 80  # episodes 4..8: 4 of 5
+    assert steps_to_threshold(curve, window=20, threshold=0.8) is None
+    assert steps_to_threshold(TrainingCurve(end_steps=[1, 2], successes=[False, False]), 2) is None
