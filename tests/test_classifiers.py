@@ -208,6 +208,8 @@ def test_drn_architecture_is_capped_at_32_channels_and_downsamples_twice() -> No
                and m.kernel_size[0] > 1]
     assert strides == [2, 2]
     assert any(m.dilation[0] == 4 for m in net.modules() if isinstance(m, torch.nn.Conv2d))
+    spatial = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d) and m.kernel_size[0] > 1]
+    assert len(spatial) + 1 == 26  # + the 1x1 head: DRN-C-26's weight layers (skips aside)
     with pytest.raises(ClassifierError, match="64"):
         DRN(4, channels=64)
 
@@ -219,17 +221,19 @@ def test_drn_learns_pixel_on_puck_versus_table() -> None:
     flat = states["heightmap"].reshape(40, -1) > 0
     rng = np.random.default_rng(0)
     s_idx, acts, labels = [], [], []
-    for i in range(30):  # 30 training states, 4 puck + 12 table pixels each
-        on = rng.choice(np.flatnonzero(flat[i]), 4)
-        off = rng.choice(np.flatnonzero(~flat[i]), 12)
-        s_idx += [i] * 16
+    for i in range(30):  # 30 training states, 16 puck + 48 table pixels each
+        on = rng.choice(np.flatnonzero(flat[i]), 16)
+        off = rng.choice(np.flatnonzero(~flat[i]), 48)
+        s_idx += [i] * 64
         acts += [*on, *off]
-        labels += [1] * 4 + [0] * 12
+        labels += [1] * 16 + [0] * 48
     s_idx = np.array(s_idx)
     train = take(states, s_idx)
     train["heightmap"] = np.round(train["heightmap"] * 1000).astype(np.uint16)  # compact storage
-    clf = DRNClassifier(r * r, TrainConfig(steps=80, batch_size=32, lr=5e-3, eval_every=40,
-                                           eval_batch_states=16))
+    # 64 pairs per step share ~27 forward passes (pairs of one state share one)
+    clf = DRNClassifier(r * r, TrainConfig(
+        steps=80, batch_size=64, optimizer="sgd", lr=0.05, momentum=0.9, eval_every=25,
+        eval_batch_states=16))
     clf.fit(train, np.array(acts), np.array(labels), 2, seed=0)
     pred = clf.predict_proba(take(states, slice(30, 40))).argmax(-1)
     assert balanced_accuracy(flat[30:].astype(int).ravel(), pred.ravel()) >= 0.9

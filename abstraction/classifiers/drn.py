@@ -4,23 +4,23 @@ Layout after Yu, Koltun and Funkhouser, "Dilated Residual Networks" (2017), vari
 layers, with the thesis's two changes: at most 32 channels, and only two stride-2 stages, so the
 feature maps stay at ``R/4`` (28 x 28 for 112 px):
 
-=========  =======================================  ========  ==========
-level      layers                                   channels  resolution
-=========  =======================================  ========  ==========
-stem       conv 7x7                                 16        R
-1          conv 3x3                                 16        R
-2          conv 3x3, stride 2                       32        R/2
-3          2 residual blocks, the first stride 2    32        R/4
-4          2 residual blocks (DRN-C: stride 2 here, removed)   32   R/4
-5          2 residual blocks, dilation 2            32        R/4
-6          2 residual blocks, dilation 4            32        R/4
-7          conv 3x3 dilation 2 (no residual)        32        R/4
-8          conv 3x3 dilation 1 (no residual)        32        R/4
-head       conv 1x1 -> 2K, bilinear x4              2K        R
-=========  =======================================  ========  ==========
+=====  ==========================================  ========  ==========
+level  layers                                      channels  resolution
+=====  ==========================================  ========  ==========
+stem   conv 7x7                                    16        R
+1      1 residual block                            16        R
+2      1 residual block, stride 2                  32        R/2
+3      2 residual blocks, the first stride 2       32        R/4
+4      2 residual blocks (DRN-C's stride removed)  32        R/4
+5      2 residual blocks, dilation 2               32        R/4
+6      2 residual blocks, dilation 4               32        R/4
+7      1 block without residual, dilation 2        32        R/4
+8      1 block without residual, dilation 1        32        R/4
+head   conv 1x1 to 2K, bilinear upsampling x4      2K        R
+=====  ==========================================  ========  ==========
 
-Every conv is followed by batch norm and ReLU (inside a residual block ReLU comes after the
-sum). The head gives ``K`` logits per pixel for each of the two hand states; the state's hand
+A block is two 3x3 convs; 1 + 2 * 12 + 1 = 26 weight layers, as in DRN-C-26. Every conv is
+followed by batch norm and ReLU (inside a residual block ReLU comes after the sum). The head gives ``K`` logits per pixel for each of the two hand states; the state's hand
 state selects one group before upsampling, so one forward pass scores all ``R*R`` pixel actions.
 Levels 7 and 8 are DRN-C's "degridding" layers against dilation artefacts.
 """
@@ -48,22 +48,27 @@ def _conv_bn_relu(cin: int, cout: int, k: int = 3, stride: int = 1, dilation: in
 
 
 class BasicBlock(nn.Module):
-    """Two 3x3 convs with a skip connection (1x1 strided projection when the shape changes)."""
+    """Two 3x3 convs with a skip connection (1x1 strided projection when the shape changes);
+    ``residual=False`` drops the skip (DRN-C's degridding levels 7 and 8)."""
 
-    def __init__(self, cin: int, cout: int, stride: int = 1, dilation: int = 1) -> None:
+    def __init__(self, cin: int, cout: int, stride: int = 1, dilation: int = 1,
+                 residual: bool = True) -> None:
         super().__init__()
         self.conv1 = nn.Conv2d(cin, cout, 3, stride=stride, padding=dilation, dilation=dilation, bias=False)
         self.bn1 = nn.BatchNorm2d(cout)
         self.conv2 = nn.Conv2d(cout, cout, 3, padding=dilation, dilation=dilation, bias=False)
         self.bn2 = nn.BatchNorm2d(cout)
+        self.residual = residual
         self.skip: nn.Module = nn.Identity()
-        if stride != 1 or cin != cout:
+        if residual and (stride != 1 or cin != cout):
             self.skip = nn.Sequential(nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.BatchNorm2d(cout))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = F.relu(self.bn1(self.conv1(x)), inplace=True)
         y = self.bn2(self.conv2(y))
-        return F.relu(y + self.skip(x), inplace=True)
+        if self.residual:
+            y = y + self.skip(x)
+        return F.relu(y, inplace=True)
 
 
 class DRN(nn.Module):
@@ -79,14 +84,14 @@ class DRN(nn.Module):
         c1 = min(16, channels)
         c = channels
         self.stem = _conv_bn_relu(in_channels, c1, k=7)
-        self.level1 = _conv_bn_relu(c1, c1)
-        self.level2 = _conv_bn_relu(c1, c, stride=2)
+        self.level1 = BasicBlock(c1, c1)
+        self.level2 = BasicBlock(c1, c, stride=2)
         self.level3 = nn.Sequential(BasicBlock(c, c, stride=2), BasicBlock(c, c))
         self.level4 = nn.Sequential(BasicBlock(c, c), BasicBlock(c, c))
         self.level5 = nn.Sequential(BasicBlock(c, c, dilation=2), BasicBlock(c, c, dilation=2))
         self.level6 = nn.Sequential(BasicBlock(c, c, dilation=4), BasicBlock(c, c, dilation=4))
-        self.level7 = _conv_bn_relu(c, c, dilation=2)
-        self.level8 = _conv_bn_relu(c, c)
+        self.level7 = BasicBlock(c, c, dilation=2, residual=False)
+        self.level8 = BasicBlock(c, c, residual=False)
         self.head = nn.Conv2d(c, 2 * num_classes, 1)
 
     def score_maps(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
@@ -129,8 +134,10 @@ class DRNClassifier(TorchClassifier):
 
     @classmethod
     def default_config(cls) -> TrainConfig:
-        return TrainConfig(steps=200, batch_size=32, optimizer="adam", lr=2e-3, eval_every=50,
-                           eval_batch_states=16)
+        # Momentum SGD as in the thesis (batch-normalised nets train faster with it than with
+        # Adam in short runs), at a CPU-sized step count.
+        return TrainConfig(steps=200, batch_size=64, optimizer="sgd", lr=0.05, momentum=0.9,
+                           eval_every=25, eval_batch_states=16)
 
     def check_resolution(self, resolution: int) -> None:
         if resolution * resolution != self.num_actions:

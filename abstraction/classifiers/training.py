@@ -180,8 +180,11 @@ def stratified_holdout(
         )
         held.append(members[:k])
         train.append(members[k:])
-    cat = lambda xs: np.sort(np.concatenate(xs)).astype(np.int64) if xs else np.zeros(0, np.int64)  # noqa: E731
-    return cat(train), cat(held)
+    return _sorted_concat(train), _sorted_concat(held)
+
+
+def _sorted_concat(parts: list[np.ndarray]) -> np.ndarray:
+    return np.sort(np.concatenate(parts)).astype(np.int64) if parts else np.zeros(0, np.int64)
 
 
 def balanced_accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
