@@ -431,7 +431,7 @@ class DQNAgent:
             _check_compatible(self, _spec_dict(other.spec), _structural(other.config), "agent")
             state = other.online.state_dict()
         else:
-            ckpt = _read_checkpoint(other, self.device)
+            ckpt = _read_checkpoint(other)
             _check_compatible(self, ckpt["spec"], ckpt["structure"], str(other))
             state = ckpt["online"]
         self.online.load_state_dict(state)
@@ -484,7 +484,7 @@ class DQNAgent:
         resolution, action count, grid/pixel kind or buffer layout differ from this agent's;
         other hyperparameters are taken from this agent's config.
         """
-        ckpt = _read_checkpoint(path, self.device)
+        ckpt = _read_checkpoint(path)
         _check_compatible(self, ckpt["spec"], ckpt["structure"], str(path))
         self.online.load_state_dict(ckpt["online"])
         self.target.load_state_dict(ckpt["target"])
@@ -515,12 +515,14 @@ def _structural(config: DQNConfig) -> dict[str, Any]:
     return {name: getattr(config, name) for name in _STRUCTURAL_FIELDS}
 
 
-def _read_checkpoint(path: str | os.PathLike[str], device: torch.device) -> dict[str, Any]:
+def _read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
     try:
-        ckpt = torch.load(path, map_location=device, weights_only=True)
+        # Always to CPU: replay arrays and RNG states must be CPU tensors; module and optimiser
+        # loading moves weights to the agent's device.
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for truncated or foreign files
         raise CheckpointError(f"checkpoint {path} could not be read: {exc}") from exc
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
@@ -634,8 +636,12 @@ def train_dqn(
         raise ValueError(f"steps must be >= 0, got {steps}")
     if agent is None:
         agent = DQNAgent.for_env(env, config, seed=seed)
-    elif agent.config is not config:
-        agent.config = config  # schedules follow the config this run was asked for
+    elif agent.config != config:
+        # The optimiser and replay were built from the agent's config; silently swapping it
+        # would leave them inconsistent.
+        diff = [f.name for f in dataclasses.fields(config)
+                if getattr(config, f.name) != getattr(agent.config, f.name)]
+        raise ValueError(f"agent was built with a different config (fields {diff}); pass its config")
     if checkpoint_path is not None and Path(checkpoint_path).is_file():
         agent.load_checkpoint(checkpoint_path)
         log.info("resumed from %s at step %d", checkpoint_path, agent.env_steps)

@@ -160,3 +160,21 @@ def test_copy_weights_keeps_counters(tmp_path: Path) -> None:
     a, b, t = _snapshot(src), _snapshot(dst), dst.target.state_dict()
     assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], t[k]) for k in a)
     assert dst.env_steps == 5 and len(dst.replay) == 0
+    with pytest.raises(ValueError, match="learning_rate"):
+        train_dqn(_grid_env(), DQNConfig.tiny(learning_rate=0.5), seed=0, steps=1, agent=dst)
+
+
+def test_pixel_env_training_smoke(tmp_path: Path) -> None:
+    """The pixel path end to end: Stack env at 48 px, a few updates, checkpoint, export."""
+    env = gym.make("pucks/Stack-v0", num_pucks=2, resolution=48)
+    config = DQNConfig.tiny(learning_starts=10, batch_size=8, replay_capacity=100)
+    result = train_dqn(env, config, seed=0, steps=30, checkpoint_path=tmp_path / "px.pt")
+    agent = result.agent
+    assert agent.spec == ActionSpec(48, 48 * 48, None) and agent.grad_steps > 0
+    data = agent.last_transitions(1000)
+    assert len(data["actions"]) == len(agent.replay) == result.env_steps
+    assert data["actions"].max() < 48 * 48
+    assert data["states"]["heightmap"].max() in (20, 40)  # 1 mm levels: one or two pucks high
+    fresh = DQNAgent.for_env(env, config, seed=5)
+    fresh.load_checkpoint(tmp_path / "px.pt")
+    assert fresh.env_steps == result.env_steps
