@@ -14,9 +14,11 @@ same task and resolution) for a few episodes.
 
 Writes ``OUT/`` (default ``runs/demo``): ``summary.json``, ``partition.png`` (example states
 with the predicted block of every action), ``collect.png`` (the collection's learning curve),
-``demo.rrd`` (rerun: height map, Q-map, block segmentation and action of every evaluation
-step). Everything is written into a temporary folder next to ``OUT`` which replaces ``OUT``
-only at the end, so Ctrl-C never leaves half-written files.
+``demo.rrd`` (rerun: height map, quotient Q-map, predicted block of every action as a
+segmentation image, and chosen action, for 5 kinematic episodes and every UR5 step) and
+``arm.rrd`` (the UR5's links, suction and pucks during its episodes). Everything is written
+into a temporary folder next to ``OUT`` which replaces ``OUT`` only at the end, so Ctrl-C
+never leaves half-written files.
 """
 
 from __future__ import annotations
@@ -89,11 +91,13 @@ def plot_partition(path: Path, result: Any, data: Any, agent: Any, max_states: i
         seg = action_image(pred, hm.shape[0])
         axes[0, j].imshow(hm, cmap="viridis")
         axes[0, j].set_title(f"state {m} ({idx.size})\nholding={int(state['holding'][0])}", fontsize=8)
-        axes[1, j].imshow(seg, cmap=cmap, vmin=-0.5, vmax=result.num_sa_blocks - 0.5)
+        im = axes[1, j].imshow(seg, cmap=cmap, vmin=-0.5, vmax=result.num_sa_blocks - 0.5)
         axes[1, j].set_title("block of each action", fontsize=8)
         for ax in axes[:, j]:
             ax.set_xticks([])
             ax.set_yticks([])
+    fig.colorbar(im, ax=axes[1, :].tolist(), ticks=range(result.num_sa_blocks), label="block id",
+                 shrink=0.8)
     fig.suptitle(f"OPI partition: {result.num_state_blocks} abstract states, "
                  f"{result.num_sa_blocks} state-action blocks", fontsize=9)
     return save_figure(fig, path)
@@ -162,7 +166,14 @@ def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
         t_arm = 0.0
         if config.arm_episodes > 0:
             t0 = time.perf_counter()
-            arm_env = config.task.make("arm")
+            arm_recorder = None
+            options: dict[str, Any] = {}
+            if rerun:  # the arm's links, suction and pucks on the physics timeline
+                from skills.recording import RerunRecorder
+
+                arm_recorder = RerunRecorder(tmp / "arm.rrd", application_id="pucks_demo_arm")
+                options = {"observers": [arm_recorder], "observe_every": 25}
+            arm_env = config.task.make("arm", executor_options=options)
             try:
                 with progress_bar(config.arm_episodes, "UR5 episodes", progress) as bar:
                     ev = evaluate_quotient_agent(part.agent, arm_env, episodes=config.arm_episodes,
@@ -170,6 +181,9 @@ def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
                                                  progress=lambda: bar.update(1))
             finally:
                 arm_env.close()
+                if arm_recorder is not None:
+                    arm_recorder.close()
+                    arm_recorder.stream.disconnect()
             t_arm = time.perf_counter() - t0
             arm = ev.to_dict()
             print(f"[demo] quotient policy, UR5 (arm executor): success {ev.success_rate:.0%} over "
