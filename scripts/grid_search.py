@@ -1,0 +1,153 @@
+"""Grid search over OPI's block size threshold T_a and confidence threshold T_c (thesis Figure 4.5).
+
+    python -m scripts.grid_search --out runs/grid_search                 # reduced scale, 2 workers
+    python -m scripts.grid_search --tiny --out /tmp/g                     # seconds (tests)
+    python -m scripts.grid_search --full --out runs/grid_full             # thesis scale (days on a CPU)
+    python -m scripts.grid_search --ray-address auto --workers 0 ...      # on a Ray cluster
+
+For every task (default stack, component, stairs: ``pucks/Stack-v0``, ``pucks/Component-v0``,
+``pucks/Stairs-v0`` with 3 pucks) and seed, experience is collected once; then for every
+``(T_a, T_c)`` of the grid OPI partitions it and the quotient-MDP policy is evaluated (mean reward
+per episode, the goal gives 10).
+
+Reduced default scale (about 15 to 25 minutes on 2 CPU cores): 56 px height maps (the table
+shrinks, pucks keep their size), 3 seeds, 300 steps of experience per (task, seed) with half of
+the episodes played by the scripted solver and the rest uniformly random (instead of the
+thesis's 15,000-episode DQN run), 60 classifier steps per OPI iteration (thesis 1500), at most 4
+OPI iterations and 10 blocks, 20 evaluation episodes (thesis 50), grid T_a in {5, 20} x T_c in
+{0, 0.9}. ``--full`` is the thesis scale: 112 px, 20 seeds, 10,000 steps, 1500 classifier steps,
+50 episodes, T_a in {10, 50, 100, 200} x T_c in {0, 0.5, 0.9}. Every flag overrides either.
+
+Writes ``OUT/cells.jsonl`` (one line per finished (task, seed, T_a, T_c); a rerun with the same
+``OUT`` skips them), ``OUT/datasets/`` (the collected experience), ``OUT/grid_search.json``
+(config, per-cell mean / std over seeds and raw values, wall time) and ``OUT/grid_search.png``
+(one panel per task: reward vs T_a, one line per T_c, std error bars), the last two atomically.
+Same seed, same result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.pipeline import write_json
+from agents.sweep import (RESULTS_FILE, SweepConfig, SweepStats, finished_cells, plot_grid, read_results, run_sweep,
+                          summarise)
+from scripts._cli import cli_errors, progress_bar
+
+
+def _floats(s: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in s.replace(",", " ").split())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers, got {s!r}") from None
+
+
+def _ints(s: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in s.replace(",", " ").split())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected integers, got {s!r}") from None
+
+
+def _names(s: str) -> tuple[str, ...]:
+    return tuple(v for v in s.replace(",", " ").split() if v)
+
+
+OVERRIDES = {  # flag dest -> SweepConfig field
+    "tasks": "tasks", "size_thresholds": "size_thresholds", "confidence_thresholds": "confidence_thresholds",
+    "seeds": "seeds", "num_pucks": "num_pucks", "resolution": "resolution", "steps": "collect_steps",
+    "scripted_fraction": "scripted_fraction", "train_steps": "train_steps", "max_blocks": "max_blocks",
+    "max_iterations": "max_iterations", "episodes": "eval_episodes", "workers": "workers",
+    "ray_address": "ray_address", "threads": "threads",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m scripts.grid_search", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tasks", type=_names, default=None,
+                   help="comma-separated tasks (default stack,component,stairs)")
+    p.add_argument("--size-thresholds", type=_ints, default=None, help="T_a values, e.g. 5,20")
+    p.add_argument("--confidence-thresholds", type=_floats, default=None, help="T_c values, e.g. 0,0.9")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 3; --full 20)")
+    p.add_argument("--seed", type=int, default=0, help="base seed: seeds are SEED, SEED+1, ... (default 0)")
+    p.add_argument("--num-pucks", type=int, default=None, help="pucks (default: the task's, 3)")
+    p.add_argument("--resolution", type=int, default=None, help="height-map side (default 56; --full 112)")
+    p.add_argument("--steps", type=int, default=None, help="experience steps per (task, seed) (default 300)")
+    p.add_argument("--scripted-fraction", type=float, default=None,
+                   help="fraction of scripted episodes in the experience (default 0.5)")
+    p.add_argument("--train-steps", type=int, default=None, help="classifier steps per OPI iteration (default 60)")
+    p.add_argument("--max-blocks", type=int, default=None, help="OPI block limit (default 10)")
+    p.add_argument("--max-iterations", type=int, default=None, help="OPI iteration limit (default 4)")
+    p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per cell (default 20)")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default 2; 0: inline)")
+    p.add_argument("--ray-address", default=None, metavar="ADDR", help="run on the Ray cluster at ADDR")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per job (default 1)")
+    scale = p.add_mutually_exclusive_group()
+    scale.add_argument("--tiny", action="store_true", help="seconds: 1 task, 1 seed, 2 x 1 grid (tests)")
+    scale.add_argument("--full", action="store_true", help="thesis scale")
+    p.add_argument("--out", type=Path, default=Path("runs/grid_search"), help="output folder (default runs/grid_search)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> SweepConfig:
+    """The sweep of the command line: --tiny / --full / reduced defaults, then every given flag."""
+    over: dict[str, Any] = {f: getattr(args, d) for d, f in OVERRIDES.items() if getattr(args, d) is not None}
+    over["base_seed"] = args.seed
+    if args.tiny:
+        return SweepConfig.tiny(**over)
+    if args.full:
+        return SweepConfig.full(**over)
+    return SweepConfig(**over)
+
+
+def write_outputs(out: Path, config: SweepConfig, stats: SweepStats) -> dict[str, Any]:
+    """grid_search.json and grid_search.png from all finished cells."""
+    summary = summarise(config, stats.rows)
+    doc = {"experiment": "thesis Figure 4.5: OPI grid search over T_a x T_c", "config": config.to_dict(),
+           "command": "python -m scripts.grid_search " + " ".join(sys.argv[1:]),
+           **summary,
+           "run": {"wall_s": stats.wall_s, "total_cells": stats.total_cells, "new_cells": stats.new_cells,
+                   "skipped_cells": stats.skipped_cells, "collections": stats.collections,
+                   "cell_wall_s_sum": sum(float(r["wall_s"]) for r in stats.rows),
+                   "results_file": str(out / RESULTS_FILE), "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                   "machine": {"python": platform.python_version(), "platform": platform.platform()}}}
+    write_json(out / "grid_search.json", doc)
+    plot_grid(out / "grid_search.png", config, summary)
+    return doc
+
+
+def main(argv: list[str] | None = None) -> SweepStats:
+    """Run the sweep; returns what it did (``new_cells`` 0 when everything was already finished)."""
+    args = build_parser().parse_args(argv)
+    with cli_errors():
+        config = config_from_args(args)
+        total = len(config.cells())
+        already = len(finished_cells(config, read_results(args.out / RESULTS_FILE)))
+        with progress_bar(total, "cells", not args.no_progress) as bar:
+            bar.update(already)
+            def on_cell(row: dict[str, Any]) -> None:
+                bar.update(1)
+                bar.set_postfix_str(f"{row['env_id'].split('/')[-1]} s{row['seed']} T_a={row['size_threshold']} "
+                                    f"T_c={row['confidence_threshold']:g}: {row['mean_reward']:.1f}")
+            stats = run_sweep(config, args.out, on_cell=on_cell)
+        doc = write_outputs(args.out, config, stats)
+        for t, entry in doc["tasks"].items():
+            cells = ", ".join(f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g}: "
+                              f"{c['mean_reward']:.2f}+-{c['std_reward']:.2f}" for c in entry["cells"] if c["n"])
+            print(f"{t}: {cells}")
+        print(f"{stats.new_cells} new cells, {stats.skipped_cells} resumed, {stats.wall_s:.0f} s; "
+              f"wrote {args.out / 'grid_search.json'} and {args.out / 'grid_search.png'}")
+        return stats
+
+
+if __name__ == "__main__":
+    main()
+    sys.exit(0)

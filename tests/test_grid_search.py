@@ -1,0 +1,94 @@
+"""scripts.grid_search: tiny end-to-end run, resume, determinism, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from agents.sweep import RESULTS_FILE, SweepConfig, SweepError, read_results
+from scripts import grid_search
+
+
+def _run(out, *extra):
+    return grid_search.main(["--tiny", "--no-progress", "--out", str(out), *extra])
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("grid")
+    first = _run(out)
+    return out, first
+
+
+def test_tiny_end_to_end_writes_json_png_and_cells(tiny_run):
+    out, stats = tiny_run
+    assert stats.total_cells == 2 and stats.new_cells == 2 and stats.collections == 1
+    doc = json.loads((out / "grid_search.json").read_text())
+    cells = doc["tasks"]["stack"]["cells"]
+    assert [(c["size_threshold"], c["confidence_threshold"]) for c in cells] == [(0, 0.0), (5, 0.0)]
+    for c in cells:
+        assert c["n"] == 1 and len(c["rewards"]) == 1
+        assert 0.0 <= c["mean_reward"] <= 10.0 and c["std_reward"] == 0.0
+    assert doc["config"]["tasks"] == ["stack"] and doc["run"]["wall_s"] > 0
+    assert (out / "grid_search.png").stat().st_size > 1000
+    assert len(read_results(out / RESULTS_FILE)) == 2
+
+
+def test_resume_does_no_new_work(tiny_run):
+    out, first = tiny_run
+    again = _run(out)
+    assert again.new_cells == 0 and again.skipped_cells == 2 and again.collections == 0
+    assert len(read_results(out / RESULTS_FILE)) == 2
+    assert sorted(r["mean_reward"] for r in again.rows) == sorted(r["mean_reward"] for r in first.rows)
+
+
+def test_resume_finishes_only_missing_cells_and_is_deterministic(tiny_run, tmp_path):
+    out, first = tiny_run
+    lines = (out / RESULTS_FILE).read_text().splitlines()
+    (tmp_path / RESULTS_FILE).write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])  # torn append
+    partial = _run(tmp_path, "--workers", "1")  # the process pool path
+    assert partial.new_cells == 1 and partial.skipped_cells == 1
+    key = lambda r: (r["size_threshold"], r["confidence_threshold"])  # noqa: E731
+    same = {key(r): r["mean_reward"] for r in first.rows}
+    assert {key(r): r["mean_reward"] for r in partial.rows} == same
+
+
+def test_other_settings_refuse_the_results_file(tiny_run):
+    out, _ = tiny_run
+    with pytest.raises(SystemExit):
+        _run(out, "--episodes", "3")
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--tasks", "stack,nosuchtask"], "nosuchtask"),
+    (["--size-thresholds", "5,-1"], "-1"),
+    (["--confidence-thresholds", "0,1.5"], "1.5"),
+    (["--confidence-thresholds", "-0.1"], "-0.1"),
+])
+def test_bad_input_names_the_value(tmp_path, capsys, argv, needle):
+    with pytest.raises(SystemExit) as exc:
+        grid_search.main(["--tiny", "--no-progress", "--out", str(tmp_path), *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and needle in err
+    assert not (tmp_path / RESULTS_FILE).exists()
+
+
+def test_ray_address_without_ray_is_a_clear_error(tmp_path, capsys):
+    try:
+        import ray  # noqa: F401
+        pytest.skip("ray is installed")
+    except ImportError:
+        pass
+    with pytest.raises(SystemExit):
+        grid_search.main(["--tiny", "--no-progress", "--out", str(tmp_path), "--ray-address", "auto"])
+    err = capsys.readouterr().err
+    assert "needs ray" in err and "sweeps" in err
+
+
+def test_config_validation_direct():
+    with pytest.raises(SweepError, match="T_a"):
+        SweepConfig(size_thresholds=(-3,))
+    assert SweepConfig.tiny().cells()[0].env_id == "pucks/Stack-v0"
+    assert len(SweepConfig().cells()) == 3 * 3 * 2 * 2
