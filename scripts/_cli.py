@@ -9,10 +9,22 @@ from typing import Any
 
 from tqdm import tqdm
 
-EXPECTED_ERRORS: tuple[type[BaseException], ...] = (ValueError, FileNotFoundError, KeyError)
-"""Bad-input errors that a CLI reports as one line (the library's specific errors subclass
-ValueError: PipelineError, MetadataMismatchError, DatasetFormatError, CheckpointMismatchError,
-TaskError, ClassifierError)."""
+def _expected_errors() -> tuple[type[BaseException], ...]:
+    """The project's bad-input errors, which a CLI reports as one line (programming errors keep
+    their traceback)."""
+    from abstraction.classifiers.base import ClassifierError
+    from abstraction.opi import OPIError
+    from abstraction.quotient import QuotientError
+    from abstraction.transitions import TransitionsError
+    from agents.dqn import CheckpointError
+    from agents.pipeline import PipelineError
+    from agents.transfer import TransferError
+    from sim.tasks import TaskError
+    from sim.workspace import WorkspaceError
+    from skills.executor import ExecutorError
+
+    return (PipelineError, TransitionsError, CheckpointError, TaskError, WorkspaceError, ExecutorError,
+            ClassifierError, OPIError, QuotientError, TransferError, FileNotFoundError)
 
 
 class CLIExit(SystemExit):
@@ -22,14 +34,15 @@ class CLIExit(SystemExit):
 @contextlib.contextmanager
 def cli_errors() -> Iterator[None]:
     """Turn expected errors into ``error: <message>`` on stderr and exit status 2."""
+    expected = _expected_errors()
     try:
         yield
-    except EXPECTED_ERRORS as exc:
+    except expected as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
         raise CLIExit(2) from None
     except KeyboardInterrupt:
-        print("interrupted; no partial outputs were written", file=sys.stderr)
+        print("interrupted; every output is written atomically, none is half-written", file=sys.stderr)
         raise CLIExit(130) from None
 
 

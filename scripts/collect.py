@@ -14,9 +14,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from pathlib import Path
 
-from agents.dqn import DQNConfig
-from agents.pipeline import CollectConfig, collect, plot_curve, write_json
+import gymnasium
+
+from agents.dqn import DQNAgent, DQNConfig
+from agents.pipeline import CollectConfig, PipelineError, collect, plot_curve, write_json
 from scripts._cli import add_common, add_geometry, add_task, cli_errors, progress_bar, set_threads, task_spec
 
 
@@ -28,11 +31,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transitions", type=int, default=None, help="newest transitions kept (default: steps)")
     p.add_argument("--scripted-fraction", type=float, default=None,
                    help="fraction of episodes played by the scripted solver (default 0)")
+    p.add_argument("--train-frequency", type=int, default=None, help="env steps per DQN update (default 1)")
     add_common(p, "runs/collect")
     return p
 
 
-def record(agent, env, path, seed: int, episodes: int = 3) -> None:
+def record(agent: DQNAgent, env: gymnasium.Env, path: Path, seed: int, episodes: int = 3) -> None:
     """Greedy episodes of ``agent`` with its Q-map, to a rerun file."""
     from agents.dqn import episode_seed
     from agents.rerun_log import StepRecorder
@@ -67,6 +71,11 @@ def main(argv: list[str] | None = None) -> int:
             config = CollectConfig(steps=steps, num_transitions=min(steps, dqn.replay_capacity), dqn=dqn)
         if args.steps is not None and args.tiny:
             config = dataclasses.replace(config, steps=args.steps)
+        if args.train_frequency is not None:
+            if args.train_frequency < 1:
+                raise PipelineError(f"--train-frequency must be >= 1, got {args.train_frequency}")
+            config = dataclasses.replace(config, dqn=dataclasses.replace(config.dqn,
+                                                                         train_frequency=args.train_frequency))
         if args.transitions is not None:
             config = dataclasses.replace(config, num_transitions=args.transitions)
         if args.scripted_fraction is not None:

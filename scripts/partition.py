@@ -17,6 +17,8 @@ import argparse
 import dataclasses
 import sys
 
+import numpy as np
+
 from agents.pipeline import (PartitionConfig, PipelineError, TaskSpec, env_metadata, format_quotient, load_dataset,
                              partition, plot_curve, write_json)
 from scripts._cli import add_common, add_geometry, add_task, cli_errors, progress_bar, set_threads, task_spec
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
 
             recorder = StepRecorder(args.rerun, application_id="pucks_partition")
 
-            def hook(step, obs, action, proba):
+            def hook(step: int, obs: dict, action: int, proba: np.ndarray) -> None:
                 recorder.log(step, obs["heightmap"], action, blocks=proba.argmax(axis=-1))
         with progress_bar(config.eval_episodes, "evaluate", not args.no_progress) as bar:
             res = partition(data, env, config, seed=args.seed, hook=hook, progress=lambda: bar.update(1))
