@@ -22,8 +22,9 @@ from abstraction.quotient import QuotientMDP, QuotientPolicy, QuotientValues
 from agents.dqn import episode_seed
 from sim.seeding import make_rng
 
-StepHook = Callable[[int, dict[str, Any], int, np.ndarray], None]
-"""``hook(step, obs, action, proba[A, K])`` called before every env step (e.g. a recorder)."""
+StepHook = Callable[[int, dict[str, Any], int, np.ndarray, np.ndarray], None]
+"""``hook(step, obs, action, proba[A, K], q_map[A])`` called before every env step (e.g. a
+recorder); ``q_map`` is the quotient Q-value of each action's predicted block."""
 
 
 def obs_batch(observations: list[dict[str, Any]]) -> dict[str, np.ndarray]:
@@ -121,7 +122,7 @@ def evaluate_quotient_agent(agent: QuotientAgent, env: Any, *, episodes: int, se
             proba = agent.proba(obs)
             action = agent.act_from_proba(proba)
             if hook is not None:
-                hook(step, obs, action, proba)
+                hook(step, obs, action, proba, agent.action_q(proba))
             obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
             n += 1

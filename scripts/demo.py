@@ -38,6 +38,7 @@ import numpy as np
 
 from agents.pipeline import (CollectConfig, PartitionConfig, PipelineError, TaskSpec, collect,
                              format_quotient, partition, plot_curve, save_figure, write_json)
+from agents.quotient_agent import evaluate_quotient_agent
 from scripts._cli import cli_errors, progress_bar, set_threads
 
 
@@ -137,15 +138,13 @@ def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
             part = partition(data, env, config.partition, seed=seed,
                              progress=lambda: bar.update(1))
         t_partition = time.perf_counter() - t0
-        agent = part.agent
         steps_logged = [0]
 
         def hook_for(prefix: str) -> Any:
-            def hook(step: int, obs: dict, action: int, proba: np.ndarray) -> None:
+            def hook(step: int, obs: dict, action: int, proba: np.ndarray, q_map: np.ndarray) -> None:
                 if recorder is not None:
-                    recorder.log(steps_logged[0], obs["heightmap"], action,
-                                 q_values=agent.action_q(proba), blocks=proba.argmax(axis=-1),
-                                 prefix=prefix)
+                    recorder.log(steps_logged[0], obs["heightmap"], action, q_values=q_map,
+                                 blocks=proba.argmax(axis=-1), prefix=prefix)
                 steps_logged[0] += 1
             return hook
 
@@ -154,8 +153,6 @@ def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
         print(f"[demo] quotient policy, kinematic world: success {kin.success_rate:.0%} over "
               f"{kin.episodes} episodes, mean reward {kin.mean_reward:.2f}", flush=True)
         # record a few kinematic episodes (the evaluation above is not slowed by logging)
-        from agents.quotient_agent import evaluate_quotient_agent
-
         if recorder is not None:
             evaluate_quotient_agent(part.agent, env, episodes=min(5, config.partition.eval_episodes),
                                     seed=seed + 1, hook=hook_for("kinematic"))

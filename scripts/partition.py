@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
 
             recorder = StepRecorder(args.rerun, application_id="pucks_partition")
 
-            def hook(step: int, obs: dict, action: int, proba: np.ndarray) -> None:
-                recorder.log(step, obs["heightmap"], action, blocks=proba.argmax(axis=-1))
+            def hook(step: int, obs: dict, action: int, proba: np.ndarray, q_map: np.ndarray) -> None:
+                recorder.log(step, obs["heightmap"], action, q_values=q_map, blocks=proba.argmax(axis=-1))
         with progress_bar(config.eval_episodes, "evaluate", not args.no_progress) as bar:
             res = partition(data, env, config, seed=args.seed, hook=hook, progress=lambda: bar.update(1))
         if recorder is not None:
