@@ -117,13 +117,15 @@ def load_dataset(path: str | os.PathLike[str], expect: dict[str, Any] | None = N
     return Transitions.load(path, expect_metadata=expect)
 
 
-def make_classifier(env: gymnasium.Env, train: TrainConfig) -> StateActionClassifier:
-    """g for ``env``: the grid-world CNN for grid actions, the DRN for pixel actions."""
+def make_classifier(env: gymnasium.Env, train: TrainConfig | None = None) -> StateActionClassifier:
+    """g for ``env``: the grid-world CNN for grid actions, the DRN for pixel actions.
+
+    ``train`` None uses the classifier's own default training settings.
+    """
     u = env.unwrapped
     n = int(env.action_space.n)
-    if u.grid_size is not None:
-        return CNNClassifier(n, train)
-    return DRNClassifier(n, train)
+    cls = CNNClassifier if u.grid_size is not None else DRNClassifier
+    return cls(n, train)
 
 
 # ---------------------------------------------------------------------------------- output
@@ -298,8 +300,9 @@ class PartitionConfig:
 
     opi: OPIConfig = field(default_factory=lambda: OPIConfig(max_blocks=10, size_threshold=10))
     """OPI thresholds (thesis pucks: at most 10 blocks)."""
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=150, batch_size=32, eval_every=50))
-    """Classifier g's training per OPI iteration."""
+    train: TrainConfig | None = None
+    """Classifier g's training per OPI iteration; None takes g's own defaults (Adam for the grid
+    CNN, momentum SGD for the DRN, which trains poorly with Adam in short runs)."""
     gamma: float = 0.9
     """Discount of the quotient MDP's value iteration."""
     eval_episodes: int = 50
