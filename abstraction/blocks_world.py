@@ -282,6 +282,7 @@ def run_trial(task: int, config: TrialConfig, seed: int) -> TrialResult:
     rews = np.empty(config.steps, dtype=np.float64)
     n_idx = np.empty(config.steps, dtype=np.int64)
     dones = np.empty(config.steps, dtype=bool)
+    policy: QuotientPolicy | None = None
     policy_actions: np.ndarray | None = None  # per-state action distribution cache
     blocks: list[int] = []
     for t in range(config.steps):

@@ -18,13 +18,14 @@ import dataclasses
 import io
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import gymnasium
 import numpy as np
+
+from sim.atomic import atomic_write_bytes
 
 import sim  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import StateActionClassifier
@@ -131,19 +132,7 @@ def make_classifier(env: gymnasium.Env, train: TrainConfig | None = None) -> Sta
 # ---------------------------------------------------------------------------------- output
 def atomic_write(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` via a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write_bytes(path, data)
 
 
 def write_json(path: str | os.PathLike[str], obj: Any) -> Path:

@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import sim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -16,9 +15,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
 
 from agents.scripted import scripted_point  # noqa: E402
+from sim.atomic import atomic_path  # noqa: E402
 from sim.seeding import make_rng  # noqa: E402
 from sim.tasks import Task, sample_start  # noqa: E402
 from sim.workspace import Workspace  # noqa: E402
@@ -54,9 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         ax.set_xticks([]), ax.set_yticks([])
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.stem + ".partial.png")
-    fig.savefig(tmp, dpi=90)
-    os.replace(tmp, args.out)
+    with atomic_path(args.out) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     executor.close()
     print(f"wrote {args.out}")
     return 0

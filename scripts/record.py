@@ -12,7 +12,6 @@ a ``physics`` timeline as well.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import rerun as rr
 
 import sim
 from agents.scripted import scripted_action
+from sim.atomic import atomic_path
 from sim.seeding import make_rng
 from sim.workspace import PUCK_HEIGHT
 
@@ -55,42 +55,35 @@ def record(env_id: str, policy: str, episodes: int, out: Path, seed: int, execut
     env = gym.make(env_id, executor=executor, **env_kwargs)
     rng = make_rng(seed)
     env.action_space.seed(seed)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".partial")
-    recorder = None
-    if executor == "arm":
-        from skills.recording import RerunRecorder
-
-        recorder = RerunRecorder(tmp)
-        env.unwrapped.executor.arm.observers.append(recorder)
-        stream = recorder.stream
-    else:
-        stream = rr.RecordingStream("pucks_record")
-        stream.save(str(tmp))
     successes, step = 0, 0
     try:
-        for episode in range(episodes):
-            obs, _ = env.reset(seed=seed + episode)
-            log_step(stream, step, env, obs, None, 0.0, False, episode)
-            while True:
-                action = scripted_action(env, rng) if policy == "scripted" else int(env.action_space.sample())
-                step += 1
-                if recorder is not None:
-                    recorder.step_index = step
-                obs, reward, term, trunc, info = env.step(action)
-                log_step(stream, step, env, obs, action, reward, info["action_succeeded"], episode)
-                if term or trunc:
-                    successes += int(term)
-                    break
-        stream.flush()
-        if recorder is not None:
-            recorder.close()
-        del stream
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            recorder = None
+            if executor == "arm":
+                from skills.recording import RerunRecorder
+
+                recorder = RerunRecorder(tmp)
+                env.unwrapped.executor.arm.observers.append(recorder)
+                stream = recorder.stream
+            else:
+                stream = rr.RecordingStream("pucks_record")
+                stream.save(str(tmp))
+            for episode in range(episodes):
+                obs, _ = env.reset(seed=seed + episode)
+                log_step(stream, step, env, obs, None, 0.0, False, episode)
+                while True:
+                    action = scripted_action(env, rng) if policy == "scripted" else int(env.action_space.sample())
+                    step += 1
+                    if recorder is not None:
+                        recorder.step_index = step
+                    obs, reward, term, trunc, info = env.step(action)
+                    log_step(stream, step, env, obs, action, reward, info["action_succeeded"], episode)
+                    if term or trunc:
+                        successes += int(term)
+                        break
+            stream.flush()
     finally:
         env.close()
-        if tmp.exists():
-            tmp.unlink()
     return {"success_rate": successes / episodes, "steps": step}
 
 

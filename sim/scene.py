@@ -17,7 +17,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
 import numpy as np  # noqa: E402
 
-from sim.state import NOT_HELD, WorldState  # noqa: E402
+from sim.state import WorldState  # noqa: E402
 from sim.workspace import PUCK_HEIGHT, Workspace  # noqa: E402
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim import rules
-from sim.state import NOT_HELD, WorldState
+from sim.state import WorldState
 from sim.tasks import Task, sample_start
 from sim.workspace import Workspace
 from skills.arm_executor import ArmExecutor

@@ -9,11 +9,11 @@ from gymnasium.utils.env_checker import check_env
 
 import sim  # noqa: F401  (registers the envs)
 from sim import rules
-from sim.state import NOT_HELD, WorldState
+from sim.state import WorldState
 from sim.tasks import Task, sample_start
 from sim.workspace import PUCK_HEIGHT, Workspace
 from skills.arm_executor import ArmExecutor
-from skills.pick_place import pick_at, place_at
+from skills.pick_place import pick_at
 from skills.results import FailureReason
 
 WS = Workspace()

@@ -17,7 +17,6 @@ from abstraction.classifiers.base import StateActionClassifier
 from abstraction.classifiers.training import unpack_states
 from abstraction.quotient import QuotientMDP
 from agents.dqn import DQNAgent, DQNConfig
-from agents.quotient_agent import obs_batch
 from agents.transfer import (OptionValues, TrainingCurve, TransferConfig, make_options, run_option,
                              steps_to_threshold, train_with_options)
 from sim.seeding import make_rng
