@@ -22,7 +22,11 @@ Writes ``OUT/cells.jsonl`` (one line per finished (task, seed, T_a, T_c); a reru
 ``OUT`` skips them), ``OUT/datasets/`` (the collected experience), ``OUT/grid_search.json``
 (config, per-cell mean / std over seeds and raw values, wall time) and ``OUT/grid_search.png``
 (one panel per task: reward vs T_a, one line per T_c, std error bars), the last two atomically.
-Same seed, same result.
+Same seed, same result (torch runs single-threaded per job unless ``--threads``).
+
+Ray: ``--ray-address ADDR`` needs ``pip install -e '.[sweeps]'`` here and the project importable
+on every node (same checkout / image); datasets travel through Ray's object store, and only this
+driver writes ``OUT``. Without ray installed the command stops with an error saying so.
 """
 
 from __future__ import annotations
@@ -108,11 +112,11 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
     return SweepConfig(**over)
 
 
-def write_outputs(out: Path, config: SweepConfig, stats: SweepStats) -> dict[str, Any]:
+def write_outputs(out: Path, config: SweepConfig, stats: SweepStats, command: str = "") -> dict[str, Any]:
     """grid_search.json and grid_search.png from all finished cells."""
     summary = summarise(config, stats.rows)
     doc = {"experiment": "thesis Figure 4.5: OPI grid search over T_a x T_c", "config": config.to_dict(),
-           "command": "python -m scripts.grid_search " + " ".join(sys.argv[1:]),
+           "command": command,
            **summary,
            "run": {"wall_s": stats.wall_s, "total_cells": stats.total_cells, "new_cells": stats.new_cells,
                    "skipped_cells": stats.skipped_cells, "collections": stats.collections,
@@ -138,7 +142,8 @@ def main(argv: list[str] | None = None) -> SweepStats:
                 bar.set_postfix_str(f"{row['env_id'].split('/')[-1]} s{row['seed']} T_a={row['size_threshold']} "
                                     f"T_c={row['confidence_threshold']:g}: {row['mean_reward']:.1f}")
             stats = run_sweep(config, args.out, on_cell=on_cell)
-        doc = write_outputs(args.out, config, stats)
+        command = "python -m scripts.grid_search " + " ".join(sys.argv[1:] if argv is None else argv)
+        doc = write_outputs(args.out, config, stats, command)
         for t, entry in doc["tasks"].items():
             cells = ", ".join(f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g}: "
                               f"{c['mean_reward']:.2f}+-{c['std_reward']:.2f}" for c in entry["cells"] if c["n"])
