@@ -10,7 +10,7 @@ With ``--original PATH`` (a file ``continuous_puck_stack.py`` from the thesis co
 ondrejbiza/aamas_19, fetched separately and never part of this project) the same streams run
 on that numpy environment side by side and the ratios are printed.
 
-    python benchmarks/env_throughput.py [--steps 50000] [--original PATH]
+    python benchmarks/env_throughput.py [--steps 50000] [--repeats 3] [--original PATH]
 """
 
 from __future__ import annotations
@@ -136,21 +136,29 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=50_000)
     parser.add_argument("--resets", type=int, default=5_000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=3, help="runs per figure; the median is printed")
     parser.add_argument("--original", help="path to the thesis code's continuous_puck_stack.py")
     args = parser.parse_args()
     pin_one_core()
     rows = []
+    original = load_original(args.original) if args.original else None
+
+    def median(f):  # interleaved repeats: the machine's speed drifts between runs
+        return float(np.median([f(r) for r in range(args.repeats)]))
+
     for name, useful in [("random", False), ("useful", True)]:
-        ours, frac = bench_ours(args.steps, useful, args.seed)
+        ours = median(lambda r: bench_ours(args.steps, useful, args.seed + r)[0])
+        frac = bench_ours(2000, useful, args.seed)[1]
         row = [f"{name} stream", f"{ours:,.0f} steps/s", f"{frac:.0%} change the state"]
-        if args.original:
-            orig, ofrac = bench_original(load_original(args.original), args.steps, useful, args.seed)
+        if original is not None:
+            orig = median(lambda r: bench_original(original, args.steps, useful, args.seed + r)[0])
+            ofrac = bench_original(original, 2000, useful, args.seed)[1]
             row += [f"{orig:,.0f} steps/s", f"{ofrac:.0%}", f"{ours / orig:.2f}x"]
         rows.append(row)
-    ours_r = bench_ours_reset(args.resets, args.seed)
+    ours_r = median(lambda r: bench_ours_reset(args.resets, args.seed + r))
     row = ["reset", f"{ours_r:,.0f} resets/s", ""]
-    if args.original:
-        orig_r = bench_original_reset(load_original(args.original), args.resets, args.seed)
+    if original is not None:
+        orig_r = median(lambda r: bench_original_reset(original, args.resets, args.seed + r))
         row += [f"{orig_r:,.0f} resets/s", "", f"{ours_r / orig_r:.2f}x"]
     rows.append(row)
     header = ["", "ours (pucks/Stack-v0)", ""] + (["original numpy env", "", "ours / original"] if args.original else [])

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sim.heightmap import puck_box, rasterize, repaint
+from sim.heightmap import paint_puck, puck_box, rasterize, repaint
 from sim.state import WorldState
 from sim.tasks import TASK_KINDS, Task, TaskError, check_fits, parse_task, sample_start
 from sim.workspace import PUCK_HEIGHT, Workspace
@@ -146,10 +146,11 @@ class PuckWorldEnv(gym.Env):
         """
         observed = self.executor.heightmap(self.state)
         if observed is None and moved is not None:
-            box = puck_box(self._previous, self.workspace, moved)
-            if self.state.levels[moved] >= 0:
-                box = puck_box(self.state, self.workspace, moved)
-            repaint(self.state, self.workspace, self._heights, self._top, box)
+            if self.state.levels[moved] >= 0:  # placed: it covers whatever lies under it
+                paint_puck(self.state, self.workspace, self._heights, self._top, moved)
+            else:  # picked: redraw what it covered
+                repaint(self.state, self.workspace, self._heights, self._top,
+                        puck_box(self._previous, self.workspace, moved))
         else:
             self._heights, self._top = rasterize(self.state, self.workspace)
         if observed is not None:

@@ -8,6 +8,7 @@ along -z; image rows run along -y and columns along +x, so pixel (0, 0) is the c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -93,6 +94,14 @@ class Workspace:
         row, col = self.action_to_pixel(action)
         x, y = self.pixel_to_world(row, col)
         return float(x), float(y)
+
+    @cached_property
+    def pixel_axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x of every column centre (R,), y of every row centre (R,)) [m]; computed once."""
+        idx = np.arange(self.resolution)
+        x, _ = self.pixel_to_world(0, idx)
+        _, y = self.pixel_to_world(idx, 0)
+        return x, y
 
     def pixel_centers(self) -> tuple[np.ndarray, np.ndarray]:
         """(x, y) of every pixel centre, each (R, R) [m]."""
