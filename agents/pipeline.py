@@ -198,8 +198,12 @@ class CollectConfig:
     train the DQN); 0 is the thesis's pure DQN collection."""
     dqn: DQNConfig = field(default_factory=DQNConfig.grid)
     """The collecting DQN's hyperparameters."""
+    checkpoint_every: int = 0
+    """Write the resumable checkpoint every this many episodes (0: only at the end)."""
 
     def __post_init__(self) -> None:
+        if self.checkpoint_every < 0:
+            raise PipelineError(f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
         if self.steps < 1 or self.num_transitions < 1:
             raise PipelineError(f"steps and num_transitions must be >= 1, got {self.steps}, "
                                 f"{self.num_transitions}")
@@ -226,22 +230,34 @@ class CollectResult:
 
 
 def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
-            progress: Callable[[int], None] | None = None) -> CollectResult:
+            progress: Callable[[int], None] | None = None,
+            checkpoint_path: str | os.PathLike[str] | None = None, resume: bool = False) -> CollectResult:
     """Train a DQN on ``env`` for ``config.steps`` steps and return its newest transitions.
 
-    Episode ``e`` resets with ``episode_seed(seed, e)``; with probability
-    ``scripted_fraction`` an episode is played by the scripted solver. Every step goes
+    Episode ``e`` resets with ``episode_seed(seed, e)`` and is played by the scripted solver
+    with probability ``scripted_fraction``, decided by a generator seeded from the episode
+    index alone, so a run resumed from a checkpoint makes the same choices. Every step goes
     through ``agent.observe`` (replay + learning on schedule). ``progress(n)`` gets the steps
     of each finished episode.
+
+    With ``checkpoint_path`` a checkpoint is written every ``config.checkpoint_every`` episodes
+    and at the end; with ``resume`` an existing one there is continued, with the same result
+    as an uninterrupted run with the same seed.
     """
     seed_everything(seed)
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
-    rng = make_rng(seed)
-    scripted_rng = make_rng(seed + 1)
-    behaviours: list[str] = []
+    if resume and checkpoint_path is not None and Path(checkpoint_path).exists():
+        agent.load_checkpoint(checkpoint_path)
+        if progress is not None:
+            progress(agent.env_steps)
+
+    def behaviour(episode: int) -> tuple[bool, np.random.Generator]:
+        episode_rng = make_rng(episode_seed(seed + 1, episode))
+        return bool(episode_rng.random() < config.scripted_fraction), episode_rng
+
     while agent.env_steps < config.steps:
         obs, _ = env.reset(seed=episode_seed(seed, agent.episodes))
-        scripted = bool(rng.random() < config.scripted_fraction)
+        scripted, scripted_rng = behaviour(agent.episodes)
         ret, length, success, done = 0.0, 0, False, False
         while not done:
             action = scripted_action(env.unwrapped, scripted_rng) if scripted else agent.act(obs)
@@ -257,10 +273,14 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
         h.lengths.append(length)
         h.successes.append(success)
         h.end_steps.append(agent.env_steps)
-        behaviours.append("scripted" if scripted else "dqn")
         agent.episodes += 1
+        if checkpoint_path is not None and config.checkpoint_every and agent.episodes % config.checkpoint_every == 0:
+            agent.save_checkpoint(checkpoint_path)
         if progress is not None:
             progress(length)
+    if checkpoint_path is not None:
+        agent.save_checkpoint(checkpoint_path)
+    behaviours = ["scripted" if behaviour(e)[0] else "dqn" for e in range(agent.episodes)]
     raw = agent.last_transitions(config.num_transitions)
     meta = {**env_metadata(env), "env_id": env.spec.id if env.spec else None, "source": "dqn", "scripted_fraction": config.scripted_fraction,
             "seed": seed}

@@ -32,6 +32,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scripted-fraction", type=float, default=None,
                    help="fraction of episodes played by the scripted solver (default 0)")
     p.add_argument("--train-frequency", type=int, default=None, help="env steps per DQN update (default 1)")
+    p.add_argument("--checkpoint-every", type=int, default=None,
+                   help="write OUT/dqn.ckpt every this many episodes (default: only at the end)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/dqn.ckpt if it exists (same result as an uninterrupted run)")
     add_common(p, "runs/collect")
     return p
 
@@ -80,11 +84,13 @@ def main(argv: list[str] | None = None) -> int:
             config = dataclasses.replace(config, num_transitions=args.transitions)
         if args.scripted_fraction is not None:
             config = dataclasses.replace(config, scripted_fraction=args.scripted_fraction)
-        with progress_bar(config.steps, "collect", not args.no_progress) as bar:
-            res = collect(env, config, seed=args.seed, progress=bar.update)
+        if args.checkpoint_every is not None:
+            config = dataclasses.replace(config, checkpoint_every=args.checkpoint_every)
         out = args.out
+        with progress_bar(config.steps, "collect", not args.no_progress) as bar:
+            res = collect(env, config, seed=args.seed, progress=bar.update,
+                          checkpoint_path=out / "dqn.ckpt", resume=args.resume)
         res.transitions.save(out / "transitions.npz")
-        res.agent.save_checkpoint(out / "dqn.ckpt")
         curve = res.summary["curve"]
         plot_curve(out / "collect.png", {"episode return": (curve["end_steps"], curve["returns"])},
                    "env steps", "return (goal = 10)", f"DQN on {res.transitions.metadata['task']}")

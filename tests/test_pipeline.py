@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -135,3 +136,27 @@ def test_transfer_refuses_incompatible_checkpoint(collected: Path, tmp_path: Pat
         "--out", str(tmp_path / "x"), "--no-progress"])
     assert "CheckpointMismatchError" in msg and "grid4.ckpt" in msg
     assert not (tmp_path / "x").exists()
+
+
+def test_collect_resumed_from_a_checkpoint_equals_an_uninterrupted_run(tmp_path):
+    import dataclasses
+
+    import gymnasium
+
+    from agents.pipeline import CollectConfig, collect
+
+    def env():
+        return gymnasium.make("pucks/GridStack-v0", grid_size=2, num_pucks=2)
+
+    config = dataclasses.replace(CollectConfig.tiny(), checkpoint_every=2)
+    whole = collect(env(), config, seed=5, checkpoint_path=tmp_path / "whole.ckpt")
+    # stop early (a shorter run writes the same checkpoints up to its end), then resume
+    part = tmp_path / "part.ckpt"
+    collect(env(), dataclasses.replace(config, steps=60), seed=5, checkpoint_path=part)
+    resumed = collect(env(), config, seed=5, checkpoint_path=part, resume=True)
+    a, b = whole.transitions, resumed.transitions
+    assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
+    assert np.array_equal(a.states["heightmap"], b.states["heightmap"])
+    assert whole.summary["curve"] == resumed.summary["curve"]
+    for p, q in zip(whole.agent.online.parameters(), resumed.agent.online.parameters()):
+        assert torch.equal(p, q)
