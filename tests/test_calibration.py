@@ -18,15 +18,6 @@ from abstraction.classifiers.calibration import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on 2 shared cores oversubscription slows torch by up to 10x."""
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
-
-
 def calibrated_data(rng: np.random.Generator, n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Logits and labels drawn from softmax(logits): perfectly calibrated at T = 1."""
     z = rng.normal(0.0, 1.5, size=(n, k))

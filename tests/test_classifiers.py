@@ -24,15 +24,6 @@ from abstraction.classifiers.training import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on 2 shared cores oversubscription slows torch by up to 10x."""
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
-
-
 def env_states(env_id: str, n: int, seed: int = 0, **kwargs) -> dict[str, np.ndarray]:
     """``n`` start states of an env (holding alternates 0/1 so both heads are exercised)."""
     env = gymnasium.make(env_id, **kwargs)

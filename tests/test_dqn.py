@@ -23,16 +23,6 @@ from agents.dqn import (
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two spinning OpenMP threads run an
-    update up to 17x slower than one (measured), and these tests are CPU-bound."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _grid_env() -> gym.Env:
     return gym.make("pucks/GridStack-v0", num_pucks=2, grid_size=2)
 

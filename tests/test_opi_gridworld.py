@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import gymnasium
 import numpy as np
-import pytest
-import torch
 
 import sim  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.cnn import CNNClassifier
@@ -18,15 +16,6 @@ from sim.seeding import make_rng
 
 GRID = 3
 NUM_TRANSITIONS = 3000
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on 2 shared cores oversubscription slows torch by up to 10x."""
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
 
 
 def as_batch(observations: list[dict]) -> dict[str, np.ndarray]:

@@ -16,14 +16,6 @@ from scripts import collect, partition, transfer
 TASK = ["--task", "grid-stack", "--num-pucks", "2", "--grid-size", "3"]
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
-
-
 @pytest.fixture(scope="module")
 def collected(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("collect")

@@ -26,14 +26,6 @@ PICK, PLACE_ON_PUCK, NOTHING, PLACE_ON_TABLE = range(4)
 EMPTY, HOLDING, GOAL = range(3)
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
-
-
 class OracleClassifier(StateActionClassifier):
     """Exact blocks of 2-puck stacking in a C x C grid from the height map."""
 
