@@ -139,18 +139,19 @@ class PuckWorldEnv(gym.Env):
         if not (isinstance(action, (int, np.integer)) and 0 <= action < self._num_actions):
             raise ValueError(f"action {action!r} is outside Discrete({self._num_actions})")
 
-    def _on_state_change(self, moved: int | None = None) -> None:
+    def _on_state_change(self, previous: WorldState | None = None, moved: int | None = None) -> None:
         """Recompute what depends on the state; no-op steps reuse it (no rendering).
 
-        ``moved`` names the one puck a kinematic pick or place moved: only its pixels change.
+        ``moved`` names the one puck a kinematic pick or place moved from ``previous``: only
+        its pixels change.
         """
         observed = self.executor.heightmap(self.state)
-        if observed is None and moved is not None:
+        if observed is None and previous is not None and moved is not None:
             if self.state.levels[moved] >= 0:  # placed: it covers whatever lies under it
                 paint_puck(self.state, self.workspace, self._heights, self._top, moved)
             else:  # picked: redraw what it covered
                 repaint(self.state, self.workspace, self._heights, self._top,
-                        puck_box(self._previous, self.workspace, moved))
+                        puck_box(previous, self.workspace, moved))
         else:
             self._heights, self._top = rasterize(self.state, self.workspace)
         if observed is not None:
@@ -197,9 +198,11 @@ class PuckWorldEnv(gym.Env):
         x, y = self._action_xy[action]
         outcome = self.executor.execute(self.state, x, y)
         if outcome.succeeded:
-            self._previous, self.state = self.state, outcome.state
-            moved = self._previous.held if self._previous.held >= 0 else self.state.held
-            self._on_state_change(moved if self.executor_name == "kinematic" else None)
+            previous, self.state = self.state, outcome.state
+            if self.executor_name == "kinematic":
+                self._on_state_change(previous, previous.held if previous.held >= 0 else self.state.held)
+            else:  # the arm may nudge every puck: redraw all
+                self._on_state_change()
         self._steps += 1
         goal = self._is_goal
         truncated = (not goal) and self._steps >= self.max_steps
