@@ -72,6 +72,30 @@ def add_common(p: Any, out_default: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
+def add_dqn_options(p: Any) -> None:
+    """The DQN knobs a CPU-sized run may want to change; each defaults to the config's value."""
+    p.add_argument("--train-frequency", type=int, default=None, help="env steps per DQN update (default 1)")
+    p.add_argument("--exploration-steps", type=int, default=None,
+                   help="steps over which the DQN's epsilon falls to 0.1 (default: the thesis's)")
+    p.add_argument("--optimizer", choices=["sgd_momentum", "adam"], default=None,
+                   help="DQN optimiser (default sgd_momentum, the thesis's; adam learns faster in short runs)")
+    p.add_argument("--learning-rate", type=float, default=None, help="DQN learning rate (default 1e-4)")
+
+
+def with_dqn_options(dqn: Any, args: Any) -> Any:
+    """``dqn`` (a DQNConfig) with the options of :func:`add_dqn_options` that were given."""
+    import dataclasses
+
+    from agents.pipeline import PipelineError
+
+    changes = {k: getattr(args, k) for k in ("train_frequency", "exploration_steps", "optimizer", "learning_rate")
+               if getattr(args, k) is not None}
+    try:
+        return dataclasses.replace(dqn, **changes)
+    except ValueError as exc:
+        raise PipelineError(f"bad DQN option: {exc}") from None
+
+
 def add_task(p: Any, prefix: str = "", required: bool = True) -> None:
     """--{prefix}task, --{prefix}num-pucks, and (unprefixed) --grid-size / --resolution."""
     dash = f"{prefix}-" if prefix else ""

@@ -19,8 +19,9 @@ from pathlib import Path
 import gymnasium
 
 from agents.dqn import DQNAgent, DQNConfig
-from agents.pipeline import CollectConfig, PipelineError, collect, plot_curve, write_json
-from scripts._cli import add_common, add_geometry, add_task, cli_errors, progress_bar, set_threads, task_spec
+from agents.pipeline import CollectConfig, collect, plot_curve, write_json
+from scripts._cli import (add_common, add_dqn_options, add_geometry, add_task, cli_errors, progress_bar,
+                          set_threads, task_spec, with_dqn_options)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transitions", type=int, default=None, help="newest transitions kept (default: steps)")
     p.add_argument("--scripted-fraction", type=float, default=None,
                    help="fraction of episodes played by the scripted solver (default 0)")
-    p.add_argument("--train-frequency", type=int, default=None, help="env steps per DQN update (default 1)")
+    add_dqn_options(p)
     p.add_argument("--checkpoint-every", type=int, default=None,
                    help="write OUT/dqn.ckpt every this many episodes (default: only at the end)")
     p.add_argument("--resume", action="store_true",
@@ -75,11 +76,7 @@ def main(argv: list[str] | None = None) -> int:
             config = CollectConfig(steps=steps, num_transitions=min(steps, dqn.replay_capacity), dqn=dqn)
         if args.steps is not None and args.tiny:
             config = dataclasses.replace(config, steps=args.steps)
-        if args.train_frequency is not None:
-            if args.train_frequency < 1:
-                raise PipelineError(f"--train-frequency must be >= 1, got {args.train_frequency}")
-            config = dataclasses.replace(config, dqn=dataclasses.replace(config.dqn,
-                                                                         train_frequency=args.train_frequency))
+        config = dataclasses.replace(config, dqn=with_dqn_options(config.dqn, args))
         if args.transitions is not None:
             config = dataclasses.replace(config, num_transitions=args.transitions)
         if args.scripted_fraction is not None:

@@ -24,7 +24,8 @@ import numpy as np
 from agents.pipeline import (PartitionConfig, PipelineError, env_metadata, load_dataset, plot_curve,
                              transfer_experiment, write_json)
 from agents.transfer import METHODS, TransferConfig
-from scripts._cli import add_common, add_geometry, add_task, cli_errors, progress_bar, set_threads, task_spec
+from scripts._cli import (add_common, add_dqn_options, add_geometry, add_task, cli_errors, progress_bar,
+                          set_threads, task_spec, with_dqn_options)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,9 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="source DQN checkpoint (default: dqn.ckpt next to --source-data)")
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)}")
     p.add_argument("--steps", type=int, default=None, help="target-task env steps per method (default 20000)")
-    p.add_argument("--train-frequency", type=int, default=None, help="env steps per DQN update (default 1)")
-    p.add_argument("--exploration-steps", type=int, default=None,
-                   help="steps over which the DQN's epsilon falls to 0.1 (default 5000)")
+    add_dqn_options(p)
     add_common(p, "runs/transfer")
     return p
 
@@ -63,13 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         pconfig = PartitionConfig.tiny() if args.tiny else PartitionConfig()
         if args.steps is not None:
             config = dataclasses.replace(config, steps=args.steps)
-        dqn = {k: v for k, v in (("train_frequency", args.train_frequency),
-                                 ("exploration_steps", args.exploration_steps)) if v is not None}
-        if dqn:
-            try:
-                config = dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, **dqn))
-            except ValueError as exc:
-                raise PipelineError(f"bad DQN option: {exc}") from None
+        config = dataclasses.replace(config, dqn=with_dqn_options(config.dqn, args))
         bars = {m: progress_bar(config.steps, m, not args.no_progress) for m in methods}
         try:
             out = transfer_experiment(data, source_env, target_env, pconfig, config, seed=args.seed,
