@@ -32,7 +32,6 @@ driver writes ``OUT``. Without ray installed the command stops with an error say
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import platform
 import sys
 import time
