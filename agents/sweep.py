@@ -135,7 +135,7 @@ class SweepConfig:
         keys = {"collect": self.collect_fingerprint(task), "max_blocks": self.max_blocks,
                 "max_iterations": self.max_iterations, "train_steps": self.train_steps,
                 "train_batch": self.train_batch, "eval_episodes": self.eval_episodes,
-                "threads": self.threads}
+                "threads": self.threads, "g_optimiser": "classifier default"}
         return _hash(keys)
 
     def cells(self) -> list["CellKey"]:
@@ -191,9 +191,8 @@ def collect_job(config: SweepConfig, task: str, seed: int) -> Any:
 def partition_job(config: SweepConfig, key: CellKey, data: Any) -> dict[str, Any]:
     """OPI with the cell's (T_a, T_c) on ``data`` (Transitions or an .npz path) and the quotient
     policy's evaluation; returns the cell's result record."""
-    from abstraction.classifiers.training import TrainConfig
     from abstraction.opi import OPIConfig
-    from agents.pipeline import PartitionConfig, load_dataset, partition
+    from agents.pipeline import PartitionConfig, load_dataset, make_classifier, partition
     from scripts._cli import set_threads
 
     t0 = time.perf_counter()
@@ -204,8 +203,10 @@ def partition_job(config: SweepConfig, key: CellKey, data: Any) -> dict[str, Any
     pc = PartitionConfig(
         opi=OPIConfig(size_threshold=key.size_threshold, confidence_threshold=key.confidence_threshold,
                       max_blocks=config.max_blocks, max_iterations=config.max_iterations),
-        train=TrainConfig(steps=config.train_steps, batch_size=config.train_batch,
-                          eval_every=max(1, config.train_steps // 3), device="cpu"),
+        # g's own optimiser and learning rate (the DRN: momentum SGD), at the sweep's budget
+        train=dataclasses.replace(make_classifier(env).config, steps=config.train_steps,
+                                  batch_size=config.train_batch,
+                                  eval_every=max(1, config.train_steps // 3), device="cpu"),
         eval_episodes=config.eval_episodes)
     res = partition(data, env, pc, seed=key.seed)
     env.close()
