@@ -119,9 +119,11 @@ def same_outcome(a, b) -> tuple[bool, float]:
     return same, err
 
 
-@pytest.fixture(scope="module")
-def executors():
-    arm = ArmExecutor(WS, NUM_PUCKS, timestep=TIMESTEP)
+@pytest.fixture(scope="module", params=["rules", "physics"])
+def executors(request):
+    """The arm with each placement check: the rules' safety refusal before moving, or none
+    (physics alone decides; only the workspace border is then beyond what physics can see)."""
+    arm = ArmExecutor(WS, NUM_PUCKS, timestep=TIMESTEP, place_check=request.param)
     yield arm, KinematicExecutor(WS, NUM_PUCKS)
     arm.close()
 
