@@ -253,6 +253,13 @@ class TrainingHistory:
     end_steps: list[int] = field(default_factory=list)
     """Env step count at each episode's end."""
 
+    def add(self, ret: float, length: int, success: bool, end_step: int) -> None:
+        """Record one finished episode."""
+        self.returns.append(ret)
+        self.lengths.append(length)
+        self.successes.append(success)
+        self.end_steps.append(end_step)
+
     def to_state(self) -> dict[str, Any]:
         return {"returns": list(self.returns), "lengths": list(self.lengths),
                 "successes": list(self.successes), "end_steps": list(self.end_steps)}
@@ -640,23 +647,9 @@ def train_dqn(
     next_checkpoint = (agent.env_steps // config.checkpoint_interval + 1) * config.checkpoint_interval
     stopped = False
     while agent.env_steps < steps and not stopped:
-        obs, _ = env.reset(seed=episode_seed(seed, agent.episodes))
-        ret, length, success, done = 0.0, 0, False, False
-        while not done:
-            eps = agent.epsilon()
-            action = agent.act(obs, eps)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
-            ret += float(reward)
-            length += 1
-            success = success or bool(info.get("is_goal", terminated))
-            done = bool(terminated or truncated)
-            obs = next_obs
-        agent.history.returns.append(ret)
-        agent.history.lengths.append(length)
-        agent.history.successes.append(success)
-        agent.history.end_steps.append(agent.env_steps)
-        stats = EpisodeStats(agent.episodes, agent.env_steps, ret, length, success, eps,
+        ret, length, success = play_training_episode(env, agent, reset_seed=episode_seed(seed, agent.episodes))
+        agent.history.add(ret, length, success, agent.env_steps)
+        stats = EpisodeStats(agent.episodes, agent.env_steps, ret, length, success, agent.epsilon(),
                              agent.last_loss)
         agent.episodes += 1
         if checkpoint_path is not None and (agent.env_steps >= next_checkpoint
@@ -668,6 +661,29 @@ def train_dqn(
             if checkpoint_path is not None:
                 agent.save_checkpoint(checkpoint_path)
     return DQNResult(agent, agent.history, agent.env_steps, stopped)
+
+
+def play_training_episode(env: Any, agent: DQNAgent, *, reset_seed: int,
+                          act: Callable[[dict[str, Any]], int] | None = None) -> tuple[float, int, bool]:
+    """One episode from ``env.reset(seed=reset_seed)`` in which every step goes through
+    ``agent.observe`` (replay + learning on schedule).
+
+    Actions come from ``act(obs)`` (default: the agent's scheduled epsilon-greedy policy), so
+    scripted or option steps train the DQN like its own. Returns (return, length, goal reached).
+    """
+    act = act or agent.act
+    obs, _ = env.reset(seed=reset_seed)
+    ret, length, success, done = 0.0, 0, False, False
+    while not done:
+        action = act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+        ret += float(reward)
+        length += 1
+        success = success or bool(info.get("is_goal", terminated))
+        done = bool(terminated or truncated)
+        obs = next_obs
+    return ret, length, success
 
 
 def evaluate(agent: DQNAgent, env: Any, *, episodes: int, seed: int, epsilon: float = 0.0

@@ -34,7 +34,7 @@ from abstraction.classifiers.drn import DRNClassifier
 from abstraction.classifiers.training import TrainConfig
 from abstraction.opi import OPIConfig, OPIResult, online_partition_iteration
 from abstraction.transitions import Transitions, check_metadata
-from agents.dqn import DQNAgent, DQNConfig, episode_seed
+from agents.dqn import DQNAgent, DQNConfig, episode_seed, play_training_episode
 from agents.quotient_agent import QuotientAgent, QuotientEvaluation, StepHook, evaluate_quotient_agent
 from agents.scripted import scripted_action
 from sim.registration import PUCK_IDS
@@ -256,23 +256,11 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
         return bool(episode_rng.random() < config.scripted_fraction), episode_rng
 
     while agent.env_steps < config.steps:
-        obs, _ = env.reset(seed=episode_seed(seed, agent.episodes))
         scripted, scripted_rng = behaviour(agent.episodes)
-        ret, length, success, done = 0.0, 0, False, False
-        while not done:
-            action = scripted_action(env.unwrapped, scripted_rng) if scripted else agent.act(obs)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
-            ret += float(reward)
-            length += 1
-            success = success or bool(info.get("is_goal", terminated))
-            done = bool(terminated or truncated)
-            obs = next_obs
-        h = agent.history
-        h.returns.append(ret)
-        h.lengths.append(length)
-        h.successes.append(success)
-        h.end_steps.append(agent.env_steps)
+        act = (lambda obs: scripted_action(env.unwrapped, scripted_rng)) if scripted else None
+        ret, length, success = play_training_episode(env, agent, reset_seed=episode_seed(seed, agent.episodes),
+                                                     act=act)
+        agent.history.add(ret, length, success, agent.env_steps)
         agent.episodes += 1
         if checkpoint_path is not None and config.checkpoint_every and agent.episodes % config.checkpoint_every == 0:
             agent.save_checkpoint(checkpoint_path)

@@ -28,7 +28,7 @@ import numpy as np
 
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.quotient import QuotientMDP, QuotientPolicy
-from agents.dqn import DQNAgent, DQNConfig, episode_seed
+from agents.dqn import DQNAgent, DQNConfig, episode_seed, play_training_episode
 from agents.quotient_agent import obs_batch
 from sim.seeding import make_rng
 
@@ -255,17 +255,8 @@ def train_plain(env: Any, agent: DQNAgent, config: TransferConfig, *, seed: int,
     curve = TrainingCurve()
     episode = 0
     while agent.env_steps < config.steps:
-        obs, _ = env.reset(seed=episode_seed(seed, episode))
         start_steps = agent.env_steps
-        ret, done, success = 0.0, False, False
-        while not done:
-            action = agent.act(obs)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
-            ret += float(reward)
-            success = success or bool(info.get("is_goal", terminated))
-            done = bool(terminated or truncated)
-            obs = next_obs
+        ret, _, success = play_training_episode(env, agent, reset_seed=episode_seed(seed, episode))
         curve.end_steps.append(agent.env_steps)
         curve.returns.append(ret)
         curve.successes.append(success)
