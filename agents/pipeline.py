@@ -35,7 +35,7 @@ from abstraction.classifiers.training import TrainConfig
 from abstraction.opi import OPIConfig, OPIResult, online_partition_iteration
 from abstraction.transitions import Transitions, check_metadata
 from agents.dqn import DQNAgent, DQNConfig, episode_seed, play_training_episode
-from agents.quotient_agent import QuotientAgent, QuotientEvaluation, StepHook, evaluate_quotient_agent
+from agents.quotient_agent import QuotientAgent, QuotientEvaluation, StepHook, evaluate_quotient_agent, obs_batch
 from agents.scripted import scripted_action
 from sim.registration import PUCK_IDS
 from sim.seeding import make_rng, seed_everything
@@ -288,6 +288,25 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
                   "behaviour": behaviours},
     }
     return CollectResult(data, agent, summary)
+
+
+def random_transitions(env: gymnasium.Env, n: int, seed: int) -> Transitions:
+    """At least ``n`` uniformly random-action transitions (whole episodes; episode ``e`` resets
+    with seed ``seed + e``). A time-limit truncation is not terminal."""
+    rng = make_rng(seed)
+    obs, acts, rews, nxt, dones = [], [], [], [], []
+    episode = 0
+    while len(acts) < n:
+        o, _ = env.reset(seed=seed + episode)
+        episode += 1
+        done = False
+        while not done:
+            a = int(rng.integers(env.action_space.n))
+            o2, r, terminated, truncated, _ = env.step(a)
+            obs.append(o), acts.append(a), rews.append(r), nxt.append(o2), dones.append(terminated)
+            o, done = o2, terminated or truncated
+    return Transitions(obs_batch(obs), np.array(acts), np.array(rews),
+                       obs_batch(nxt), np.array(dones), env_metadata(env))
 
 
 # ---------------------------------------------------------------------------------- partition

@@ -100,36 +100,6 @@ def bench_opi(sizes: list[int], seed: int, tree_limit: int = 20_000) -> None:
             print(f"{len(data):>11} {name:>10} {out.iterations:>5} {out.num_sa_blocks:>10} {t:>8.2f} {str(ok):>6}")
 
 
-def grid_world_experience(n: int, seed: int):
-    """``n`` random-policy transitions of pucks/GridStack-v0 (4 x 4 grid, 2 pucks, 112 px)."""
-    import gymnasium
-
-    import sim  # noqa: F401  (registers the ids)
-    from abstraction.transitions import Transitions
-
-    env = gymnasium.make("pucks/GridStack-v0")
-    rng = np.random.default_rng(seed)
-    frames, acts, rews, nxt, dones, holding, next_holding = [], [], [], [], [], [], []
-    episode = 0
-    while len(acts) < n:
-        obs, _ = env.reset(seed=seed + episode)
-        episode += 1
-        done = False
-        while not done:
-            a = int(rng.integers(env.action_space.n))
-            obs2, r, term, trunc, _ = env.step(a)
-            frames.append(obs["heightmap"]), holding.append(obs["holding"])
-            nxt.append(obs2["heightmap"]), next_holding.append(obs2["holding"])
-            acts.append(a), rews.append(r), dones.append(term)
-            obs, done = obs2, term or trunc
-
-    def batch(maps, hands):
-        return {"heightmap": np.round(np.stack(maps) * 1000).astype(np.uint16), "holding": np.array(hands, np.int8)}
-
-    return Transitions(batch(frames, holding), np.array(acts), np.array(rews), batch(nxt, next_holding),
-                       np.array(dones))
-
-
 def bench_opi_gridworld(n: int, seed: int) -> None:
     """OPI with the grid-world CNN on ``n`` random-policy transitions (the thesis 4.1 setting)."""
     import torch
@@ -137,8 +107,13 @@ def bench_opi_gridworld(n: int, seed: int) -> None:
     from abstraction.classifiers.cnn import CNNClassifier
     from abstraction.opi import OPIConfig, online_partition_iteration
 
+    import gymnasium
+
+    import sim  # noqa: F401  (registers the ids)
+    from agents.pipeline import random_transitions
+
     torch.set_num_threads(1)
-    data = grid_world_experience(n, seed)
+    data = random_transitions(gymnasium.make("pucks/GridStack-v0"), n, seed)
     t0 = time.perf_counter()
     result = online_partition_iteration(data, CNNClassifier(16), OPIConfig(max_blocks=10, size_threshold=10, seed=seed))
     wall = time.perf_counter() - t0

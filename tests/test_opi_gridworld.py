@@ -11,44 +11,17 @@ from abstraction.classifiers.cnn import CNNClassifier
 from abstraction.classifiers.training import TrainConfig
 from abstraction.opi import OPIConfig, online_partition_iteration
 from abstraction.quotient import QuotientMDP, QuotientPolicy
-from abstraction.transitions import Transitions
+from agents.pipeline import random_transitions
+from agents.quotient_agent import obs_batch
 from sim.seeding import make_rng
 
 GRID = 3
 NUM_TRANSITIONS = 3000
 
 
-def as_batch(observations: list[dict]) -> dict[str, np.ndarray]:
-    """Observations as a compact state batch (uint16 millimetres, as a replay buffer stores them)."""
-    return {
-        "heightmap": np.round(np.stack([o["heightmap"] for o in observations]) * 1000).astype(np.uint16),
-        "holding": np.array([o["holding"] for o in observations], dtype=np.int8),
-    }
-
-
-def random_experience(env: gymnasium.Env, n: int, seed: int) -> Transitions:
-    rng = make_rng(seed)
-    obs, acts, rews, nxt, dones = [], [], [], [], []
-    episode = 0
-    while len(acts) < n:
-        o, _ = env.reset(seed=seed + episode)
-        episode += 1
-        done = False
-        while not done:
-            a = int(rng.integers(env.action_space.n))
-            o2, r, terminated, truncated, _ = env.step(a)
-            obs.append(o)
-            acts.append(a)
-            rews.append(r)
-            nxt.append(o2)
-            dones.append(terminated)  # a time-limit truncation is not terminal
-            o, done = o2, terminated or truncated
-    return Transitions(as_batch(obs), np.array(acts), np.array(rews), as_batch(nxt), np.array(dones))
-
-
 def test_opi_partition_of_grid_stacking_gives_a_policy_that_reaches_the_goal() -> None:
     env = gymnasium.make("pucks/GridStack-v0", grid_size=GRID, num_pucks=2)
-    data = random_experience(env, NUM_TRANSITIONS, seed=0)
+    data = random_transitions(env, NUM_TRANSITIONS, seed=0)
     assert data.dones.sum() >= 20  # random play reaches the goal now and then
 
     clf = CNNClassifier(GRID * GRID, TrainConfig(steps=150, batch_size=32, eval_every=50))
@@ -68,7 +41,7 @@ def test_opi_partition_of_grid_stacking_gives_a_policy_that_reaches_the_goal() -
         o, _ = env.reset(seed=10_000 + episode)
         done = False
         while not done:
-            action = int(policy.act(clf.predict_proba(as_batch([o])), rng)[0])
+            action = int(policy.act(clf.predict_proba(obs_batch([o])), rng)[0])
             o, _, terminated, truncated, _ = env.step(action)
             done = terminated or truncated
         successes += int(terminated)
