@@ -152,6 +152,20 @@ def _wait_settled(arm: ArmSim, max_time: float = 0.6) -> None:
                 return
 
 
+def _approach_and_descend(arm: ArmSim, plan: _Plan, tx: float, ty: float,
+                          geom: int) -> tuple[tuple[int, np.ndarray] | None, float]:
+    """Travel above (tx, ty), move down to the approach height, settle, then descend until
+    ``geom`` touches something. Returns (contact or None, TCP height at the stop [m])."""
+    arm.tcp_target = np.array([tx, ty, plan.z[0]])
+    _travel(arm, plan.q[0])
+    arm.tcp_target = np.array([tx, ty, plan.z[1]])
+    _vertical_move(arm, plan.q[0], plan.q[1], plan.z[0] - plan.z[1])
+    arm.hold(0.2, until_still=0.01)
+    arm.tcp_target = np.array([tx, ty, plan.z[2]])
+    contact = _descend(arm, plan, geom)
+    return contact, float(arm.tcp_position()[2])
+
+
 def pick_at(arm: ArmSim, x: float, y: float, heightmap: np.ndarray | None = None) -> SkillResult:
     """Pick at table point (x, y) [m], world frame, with an empty cup.
 
@@ -172,14 +186,7 @@ def pick_at(arm: ArmSim, x: float, y: float, heightmap: np.ndarray | None = None
         plan = _Plan(arm, x, y, surface, hang=0.0)
         if not plan.ok:
             return _result(arm, stats0, False, FailureReason.UNREACHABLE, plan.detail)
-        arm.tcp_target = np.array([x, y, plan.z[0]])
-        _travel(arm, plan.q[0])
-        arm.tcp_target = np.array([x, y, plan.z[1]])
-        _vertical_move(arm, plan.q[0], plan.q[1], plan.z[0] - plan.z[1])
-        arm.hold(0.2, until_still=0.01)
-        arm.tcp_target = np.array([x, y, plan.z[2]])
-        contact = _descend(arm, plan, arm.tip_geom)
-        contact_z = float(arm.tcp_position()[2])
+        contact, contact_z = _approach_and_descend(arm, plan, x, y, arm.tip_geom)
         if contact is None:
             _go_park(arm, plan.q[0])
             return _result(arm, stats0, False, FailureReason.NO_CONTACT, contact_height=contact_z)
@@ -242,14 +249,7 @@ def place_at(arm: ArmSim, x: float, y: float, heightmap: np.ndarray | None = Non
         plan = _Plan(arm, tx, ty, surface, hang=hang)
         if not plan.ok:
             return _result(arm, stats0, False, FailureReason.UNREACHABLE, plan.detail)
-        arm.tcp_target = np.array([tx, ty, plan.z[0]])
-        _travel(arm, plan.q[0])
-        arm.tcp_target = np.array([tx, ty, plan.z[1]])
-        _vertical_move(arm, plan.q[0], plan.q[1], plan.z[0] - plan.z[1])
-        arm.hold(0.2, until_still=0.01)
-        arm.tcp_target = np.array([tx, ty, plan.z[2]])
-        contact = _descend(arm, plan, int(arm.scene.puck_geoms[puck]))
-        contact_z = float(arm.tcp_position()[2])
+        contact, contact_z = _approach_and_descend(arm, plan, tx, ty, int(arm.scene.puck_geoms[puck]))
         if contact is None:
             _go_park(arm, plan.q[0])
             return _result(arm, stats0, False, FailureReason.NO_CONTACT, contact_height=contact_z)
