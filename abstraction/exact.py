@@ -25,9 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from abstraction.partition import canonicalize, combine_keys
+from sim.errors import PucksError
 
 
-class MDPSpecError(ValueError):
+class MDPSpecError(PucksError, ValueError):
     """The arrays do not describe a finite deterministic MDP."""
 
 

@@ -8,7 +8,7 @@ Partition B of the *transitions* (= observed state-action pairs) as labels ``sa_
    ``predict_proba`` call; then for each state block c, Split every block b by "next state in
    c" (Algorithm 5).
 
-Decisions (DESIGN.md section 3, thesis 3.3):
+Decisions (thesis 3.3, as the project applies them):
 
 - Split threshold T_a (``size_threshold``): b is split only if *both* parts have more than T_a
   transitions (T_a = 0 is the plain Algorithm 5). The part whose next state lies in c gets a
@@ -37,13 +37,14 @@ import numpy as np
 
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.transitions import StateBatch, Transitions, num_states, take_states
+from sim.errors import PucksError
 
 log = logging.getLogger(__name__)
 
 ActionMaskFn = Callable[[StateBatch], np.ndarray]
 
 
-class OPIError(ValueError):
+class OPIError(PucksError, ValueError):
     """Bad OPI configuration or input."""
 
 

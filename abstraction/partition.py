@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.errors import PucksError
 
-class PartitionError(ValueError):
+
+class PartitionError(PucksError, ValueError):
     """Base class for malformed partitions."""
 
 

@@ -26,9 +26,10 @@ import numpy as np
 
 from abstraction.exact import MinimizationResult, _validate
 from abstraction.opi import OPIResult, block_sets
+from sim.errors import PucksError
 
 
-class QuotientError(ValueError):
+class QuotientError(PucksError, ValueError):
     """Inconsistent quotient inputs."""
 
 

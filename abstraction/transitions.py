@@ -24,13 +24,14 @@ from typing import Any, Mapping, Union
 import numpy as np
 
 from sim.atomic import atomic_path
+from sim.errors import PucksError
 
 FORMAT_VERSION = 1
 
 StateBatch = Union[np.ndarray, dict[str, np.ndarray]]
 
 
-class TransitionsError(ValueError):
+class TransitionsError(PucksError, ValueError):
     """Base class of every error about a transition set or a dataset file."""
 
 

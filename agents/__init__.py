@@ -1,2 +1,2 @@
-"""Agents: FC-DQN with prioritized replay, the scripted solver, the quotient-MDP agent, options
-transfer, and the pipeline functions the scripts call."""
+"""Learners: the FC-DQN with prioritized replay, the quotient-MDP agent, options transfer, the
+scripted solver, and the one episode loop they share (:mod:`agents.episodes`)."""

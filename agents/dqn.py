@@ -28,18 +28,22 @@ import logging
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-
-from sim.atomic import atomic_path
 import torch.nn.functional as F
 from torch import nn
 
-from agents.replay import HEIGHT_QUANTUM_M, PrioritizedReplay, quantize_heightmap
+from abstraction.optim import OptimizerError, check_optimizer, make_optimizer
+from agents.episodes import EpisodeLog, EpisodeRecord, play_episode
+from agents.replay import PrioritizedReplay
+from sim.atomic import atomic_path
+from sim.errors import PucksError
+from sim.heights import HEIGHT_UNIT_M, to_millimetres
+from sim.seeding import episode_seed
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +51,11 @@ CHECKPOINT_FORMAT = "fcdqn-checkpoint"
 CHECKPOINT_VERSION = 1
 
 
-class CheckpointError(ValueError):
+class DQNError(PucksError, ValueError):
+    """A bad DQN setting, or an input that does not fit the network (names the bad value)."""
+
+
+class CheckpointError(DQNError):
     """A checkpoint file that is missing, corrupt, or not an FC-DQN checkpoint."""
 
 
@@ -64,10 +72,10 @@ class DQNConfig:
     """Discount factor."""
     learning_rate: float = 1e-4
     """Optimiser step size."""
-    optimizer: str = "sgd_momentum"
-    """'sgd_momentum' (thesis 'Momentum optimizer') or 'adam'."""
+    optimizer: str = "sgd"
+    """'sgd' (with ``momentum``: the thesis's 'Momentum optimizer') or 'adam' (abstraction.optim)."""
     momentum: float = 0.9
-    """Momentum of 'sgd_momentum' (ignored by Adam)."""
+    """Momentum of 'sgd' (ignored by Adam)."""
     weight_decay: float = 0.0
     """L2 weight decay of the optimiser."""
     max_grad_norm: float | None = 10.0
@@ -110,17 +118,19 @@ class DQNConfig:
     """Env steps between checkpoints (written at the next episode end) when a path is given."""
 
     def __post_init__(self) -> None:
-        if self.optimizer not in ("sgd_momentum", "adam"):
-            raise ValueError(f"optimizer must be 'sgd_momentum' or 'adam', got {self.optimizer!r}")
+        try:
+            check_optimizer(self.optimizer, self.learning_rate, self.momentum, self.weight_decay)
+        except OptimizerError as exc:
+            raise DQNError(str(exc)) from None
         if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma must lie in [0, 1], got {self.gamma}")
+            raise DQNError(f"gamma must lie in [0, 1], got {self.gamma}")
         for name in ("batch_size", "replay_capacity", "train_frequency", "target_update_interval",
                      "grid_hidden", "checkpoint_interval"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+                raise DQNError(f"{name} must be >= 1, got {getattr(self, name)}")
         for name in ("learning_starts", "exploration_steps", "beta_anneal_steps"):
             if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+                raise DQNError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     @classmethod
     def grid(cls, **overrides: Any) -> DQNConfig:
@@ -152,7 +162,7 @@ def resolve_device(name: str) -> torch.device:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(name)
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {name!r} requested but CUDA is not available")
+        raise DQNError(f"device {name!r} requested but CUDA is not available")
     return device
 
 
@@ -173,13 +183,13 @@ class ActionSpec:
 
     def __post_init__(self) -> None:
         if self.resolution < 8:
-            raise ValueError(f"resolution must be >= 8 px, got {self.resolution}")
+            raise DQNError(f"resolution must be >= 8 px, got {self.resolution}")
         if self.grid_size is None:
             if self.num_actions != self.resolution**2:
-                raise ValueError(f"pixel actions need num_actions = R*R = {self.resolution**2}, "
+                raise DQNError(f"pixel actions need num_actions = R*R = {self.resolution**2}, "
                                  f"got {self.num_actions}")
         elif self.num_actions != self.grid_size**2:
-            raise ValueError(f"grid actions need num_actions = C*C = {self.grid_size**2}, "
+            raise DQNError(f"grid actions need num_actions = C*C = {self.grid_size**2}, "
                              f"got {self.num_actions}")
 
     @property
@@ -191,13 +201,13 @@ class ActionSpec:
         """Read R and the action count from ``env``'s spaces; a non-R*R count means a grid."""
         shape = env.observation_space["heightmap"].shape
         if len(shape) != 2 or shape[0] != shape[1]:
-            raise ValueError(f"expected a square (R, R) height map, got shape {shape}")
+            raise DQNError(f"expected a square (R, R) height map, got shape {shape}")
         resolution, n = int(shape[0]), int(env.action_space.n)
         if n == resolution * resolution:
             return cls(resolution, n, None)
         side = math.isqrt(n)
         if side * side != n:
-            raise ValueError(f"{n} actions is neither R*R = {resolution**2} nor a square grid")
+            raise DQNError(f"{n} actions is neither R*R = {resolution**2} nor a square grid")
         return cls(resolution, n, side)
 
 
@@ -208,7 +218,7 @@ class FCQNetwork(nn.Module):
     def __init__(self, spec: ActionSpec, height_scale: float, grid_hidden: int = 256) -> None:
         super().__init__()
         self.spec = spec
-        self.input_scale = float(height_scale) * HEIGHT_QUANTUM_M  # uint8 mm -> scaled input
+        self.input_scale = float(height_scale) * HEIGHT_UNIT_M  # uint8 mm -> scaled input
         # Padding chosen so that R = 112 gives 28 then 14 (R/8) feature maps.
         self.trunk = nn.Sequential(
             nn.Conv2d(1, 32, 8, stride=4, padding=2), nn.ReLU(),
@@ -243,33 +253,6 @@ class FCQNetwork(nn.Module):
 
 
 # ---------------------------------------------------------------------------------- agent
-@dataclass
-class TrainingHistory:
-    """Per-episode records of a training run (lists, one entry per finished episode)."""
-
-    returns: list[float] = field(default_factory=list)
-    lengths: list[int] = field(default_factory=list)
-    successes: list[bool] = field(default_factory=list)
-    end_steps: list[int] = field(default_factory=list)
-    """Env step count at each episode's end."""
-
-    def add(self, ret: float, length: int, success: bool, end_step: int) -> None:
-        """Record one finished episode."""
-        self.returns.append(ret)
-        self.lengths.append(length)
-        self.successes.append(success)
-        self.end_steps.append(end_step)
-
-    def to_state(self) -> dict[str, Any]:
-        return {"returns": list(self.returns), "lengths": list(self.lengths),
-                "successes": list(self.successes), "end_steps": list(self.end_steps)}
-
-    @classmethod
-    def from_state(cls, state: dict[str, Any]) -> TrainingHistory:
-        return cls(list(state["returns"]), list(state["lengths"]),
-                   list(state["successes"]), list(state["end_steps"]))
-
-
 class DQNAgent:
     """FC-DQN agent: acting, replay, learning, weight transfer and checkpoints.
 
@@ -291,7 +274,8 @@ class DQNAgent:
         self.target = FCQNetwork(spec, config.height_scale, config.grid_hidden).to(self.device)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)
-        self.optimizer = self._make_optimizer()
+        self.optimizer = make_optimizer(self.online.parameters(), config.optimizer, config.learning_rate,
+                                        momentum=config.momentum, weight_decay=config.weight_decay)
         self.replay = PrioritizedReplay(
             config.replay_capacity, spec.resolution, alpha=config.priority_alpha,
             frames_per_transition=config.frames_per_transition, priority_eps=config.priority_eps,
@@ -300,21 +284,13 @@ class DQNAgent:
         self.env_steps = 0
         self.grad_steps = 0
         self.episodes = 0
-        self.history = TrainingHistory()
+        self.history = EpisodeLog()
         self.last_loss: float | None = None
 
     @classmethod
     def for_env(cls, env: Any, config: DQNConfig, *, seed: int) -> DQNAgent:
         """An agent shaped for ``env``'s observation and action spaces."""
         return cls(ActionSpec.from_env(env), config, seed=seed)
-
-    def _make_optimizer(self) -> torch.optim.Optimizer:
-        c = self.config
-        if c.optimizer == "adam":
-            return torch.optim.Adam(self.online.parameters(), lr=c.learning_rate,
-                                    weight_decay=c.weight_decay)
-        return torch.optim.SGD(self.online.parameters(), lr=c.learning_rate, momentum=c.momentum,
-                               weight_decay=c.weight_decay)
 
     # ------------------------------------------------------------------ schedules
     def epsilon(self, step: int | None = None) -> float:
@@ -333,9 +309,9 @@ class DQNAgent:
 
     # ------------------------------------------------------------------ acting
     def _obs_tensors(self, obs: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
-        heightmap = quantize_heightmap(obs["heightmap"])
+        heightmap = to_millimetres(obs["heightmap"])
         if heightmap.shape != (self.spec.resolution, self.spec.resolution):
-            raise ValueError(f"height map shape {heightmap.shape} does not match the network's "
+            raise DQNError(f"height map shape {heightmap.shape} does not match the network's "
                              f"{(self.spec.resolution, self.spec.resolution)}")
         hm = torch.from_numpy(heightmap).unsqueeze(0).to(self.device)
         hold = torch.tensor([int(obs["holding"])], device=self.device)
@@ -363,7 +339,7 @@ class DQNAgent:
              terminated: bool, truncated: bool = False) -> None:
         """Store a transition without learning (e.g. option steps as ordinary actions)."""
         if not 0 <= int(action) < self.spec.num_actions:
-            raise ValueError(f"action {action} outside Discrete({self.spec.num_actions})")
+            raise DQNError(f"action {action} outside Discrete({self.spec.num_actions})")
         self.replay.push(obs["heightmap"], int(obs["holding"]), int(action), float(reward),
                          next_obs["heightmap"], int(next_obs["holding"]), terminated, truncated)
 
@@ -383,6 +359,11 @@ class DQNAgent:
         if self.env_steps % c.target_update_interval == 0:
             self.sync_target()
         return loss
+
+    def observe_step(self, obs: dict[str, Any], action: int, reward: float, next_obs: dict[str, Any],
+                     terminated: bool, truncated: bool, info: dict[str, Any] | None = None) -> None:
+        """:meth:`observe` in the shape of an episode loop's step callback (``info`` unused)."""
+        self.observe(obs, action, reward, next_obs, terminated, truncated)
 
     def last_transitions(self, n: int) -> dict[str, Any]:
         """The newest ``n`` stored transitions as plain arrays (see PrioritizedReplay)."""
@@ -467,7 +448,7 @@ class DQNAgent:
             "replay": self.replay.state_dict(),
             "counters": {"env_steps": self.env_steps, "grad_steps": self.grad_steps,
                          "episodes": self.episodes},
-            "history": self.history.to_state(),
+            "history": self.history.to_dict(),
             "rng": rng_state,
         }
 
@@ -493,7 +474,7 @@ class DQNAgent:
         self.env_steps = int(counters["env_steps"])
         self.grad_steps = int(counters["grad_steps"])
         self.episodes = int(counters["episodes"])
-        self.history = TrainingHistory.from_state(ckpt["history"])
+        self.history = EpisodeLog.from_dict(ckpt["history"])
         self.rng.bit_generator.state = ckpt["rng"]["numpy"]
         torch.set_rng_state(ckpt["rng"]["torch"])
         if "cuda" in ckpt["rng"] and self.device.type == "cuda":
@@ -589,19 +570,13 @@ class DQNResult:
     """
 
     agent: DQNAgent
-    history: TrainingHistory
+    history: EpisodeLog
     env_steps: int
     stopped_early: bool
 
     def success_rate(self, last: int = 50) -> float:
         """Fraction of the last ``last`` episodes that reached the goal (0 with none)."""
-        tail = self.history.successes[-last:]
-        return float(np.mean(tail)) if tail else 0.0
-
-
-def episode_seed(seed: int, episode: int) -> int:
-    """Reset seed of episode ``episode`` of a run with ``seed`` (independent streams)."""
-    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+        return self.history.recent_success_rate(last)
 
 
 def train_dqn(
@@ -632,7 +607,7 @@ def train_dqn(
         agent: an agent to continue training (e.g. with copied weights); default: a fresh one.
     """
     if steps < 0:
-        raise ValueError(f"steps must be >= 0, got {steps}")
+        raise DQNError(f"steps must be >= 0, got {steps}")
     if agent is None:
         agent = DQNAgent.for_env(env, config, seed=seed)
     elif agent.config != config:
@@ -640,17 +615,17 @@ def train_dqn(
         # would leave them inconsistent.
         diff = [f.name for f in dataclasses.fields(config)
                 if getattr(config, f.name) != getattr(agent.config, f.name)]
-        raise ValueError(f"agent was built with a different config (fields {diff}); pass its config")
+        raise DQNError(f"agent was built with a different config (fields {diff}); pass its config")
     if checkpoint_path is not None and Path(checkpoint_path).is_file():
         agent.load_checkpoint(checkpoint_path)
         log.info("resumed from %s at step %d", checkpoint_path, agent.env_steps)
     next_checkpoint = (agent.env_steps // config.checkpoint_interval + 1) * config.checkpoint_interval
     stopped = False
     while agent.env_steps < steps and not stopped:
-        ret, length, success = play_training_episode(env, agent, reset_seed=episode_seed(seed, agent.episodes))
-        agent.history.add(ret, length, success, agent.env_steps)
-        stats = EpisodeStats(agent.episodes, agent.env_steps, ret, length, success, agent.epsilon(),
-                             agent.last_loss)
+        record = play_training_episode(env, agent, reset_seed=episode_seed(seed, agent.episodes))
+        agent.history.add(record)
+        stats = EpisodeStats(agent.episodes, agent.env_steps, record.reward, record.length, record.success,
+                             agent.epsilon(), agent.last_loss)
         agent.episodes += 1
         if checkpoint_path is not None and (agent.env_steps >= next_checkpoint
                                             or agent.env_steps >= steps):
@@ -664,52 +639,31 @@ def train_dqn(
 
 
 def play_training_episode(env: Any, agent: DQNAgent, *, reset_seed: int,
-                          act: Callable[[dict[str, Any]], int] | None = None) -> tuple[float, int, bool]:
+                          act: Callable[[dict[str, Any]], int] | None = None) -> EpisodeRecord:
     """One episode from ``env.reset(seed=reset_seed)`` in which every step goes through
     ``agent.observe`` (replay + learning on schedule).
 
     Actions come from ``act(obs)`` (default: the agent's scheduled epsilon-greedy policy), so
-    scripted or option steps train the DQN like its own. Returns (return, length, goal reached).
+    scripted or option steps train the DQN like its own. The record's ``end_step`` is the
+    agent's step count at the end.
     """
-    act = act or agent.act
-    obs, _ = env.reset(seed=reset_seed)
-    ret, length, success, done = 0.0, 0, False, False
-    while not done:
-        action = act(obs)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
-        ret += float(reward)
-        length += 1
-        success = success or bool(info.get("is_goal", terminated))
-        done = bool(terminated or truncated)
-        obs = next_obs
-    return ret, length, success
+    return play_episode(env, act or agent.act, reset_seed=reset_seed, on_step=agent.observe_step,
+                        end_step=lambda: agent.env_steps)
 
 
-def evaluate(agent: DQNAgent, env: Any, *, episodes: int, seed: int, epsilon: float = 0.0
-             ) -> dict[str, float]:
-    """Success rate, mean return and mean length of ``episodes`` epsilon-greedy episodes.
+def evaluate(agent: DQNAgent, env: Any, *, episodes: int, seed: int, epsilon: float = 0.0) -> EpisodeLog:
+    """``episodes`` epsilon-greedy episodes (success rate, mean return and length on the log).
 
     Uses a separate generator for exploration so that evaluation leaves the agent's RNG (and
     hence a resumed training run) untouched.
     """
     saved = agent.rng
     agent.rng = np.random.default_rng(np.random.SeedSequence([seed, 2**31 - 1]))
+    log_ = EpisodeLog()
     try:
-        returns, lengths, successes = [], [], []
         for e in range(episodes):
-            obs, _ = env.reset(seed=episode_seed(seed, 1_000_000 + e))
-            ret, n, done, success = 0.0, 0, False, False
-            while not done:
-                obs, reward, terminated, truncated, info = env.step(agent.act(obs, epsilon))
-                ret += float(reward)
-                n += 1
-                success = success or bool(info.get("is_goal", terminated))
-                done = bool(terminated or truncated)
-            returns.append(ret)
-            lengths.append(n)
-            successes.append(success)
+            log_.add(play_episode(env, lambda obs: agent.act(obs, epsilon),
+                                  reset_seed=episode_seed(seed, 1_000_000 + e)))
     finally:
         agent.rng = saved
-    return {"success_rate": float(np.mean(successes)), "mean_return": float(np.mean(returns)),
-            "mean_length": float(np.mean(lengths))}
+    return log_

@@ -11,16 +11,17 @@ highest quotient Q-value and samples one of its actions in proportion to g's con
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.opi import OPIResult
-from abstraction.quotient import QuotientMDP, QuotientPolicy, QuotientValues
-from agents.dqn import episode_seed
-from sim.seeding import make_rng
+from abstraction.quotient import QuotientError, QuotientMDP, QuotientPolicy, QuotientValues
+from agents.episodes import EpisodeLog, play_episode
+from sim.heights import to_millimetres
+from sim.seeding import episode_seed, make_rng
 
 StepHook = Callable[[int, dict[str, Any], int, np.ndarray, np.ndarray], None]
 """``hook(step, obs, action, proba[A, K], q_map[A])`` called before every env step (e.g. a
@@ -30,7 +31,7 @@ recorder); ``q_map`` is the quotient Q-value of each action's predicted block.""
 def obs_batch(observations: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     """Observations as a compact state batch (uint16 millimetres), as datasets store them."""
     return {
-        "heightmap": np.round(np.stack([o["heightmap"] for o in observations]) * 1000.0).astype(np.uint16),
+        "heightmap": to_millimetres(np.stack([o["heightmap"] for o in observations]), np.uint16),
         "holding": np.array([int(o["holding"]) for o in observations], dtype=np.int8),
     }
 
@@ -84,55 +85,30 @@ class QuotientAgent:
         return self.values.block_q[proba.argmax(axis=-1)]
 
 
-@dataclass
-class QuotientEvaluation:
-    """Outcome of :func:`evaluate_quotient_agent` over ``episodes`` seeded episodes."""
-
-    episodes: int
-    success_rate: float
-    """Fraction of episodes that reached the goal."""
-    mean_reward: float
-    """Mean undiscounted reward per episode (the goal gives 10)."""
-    mean_length: float
-    """Mean steps per episode."""
-    rewards: list[float]
-    """Per-episode rewards."""
-    successes: list[bool]
-    """Per-episode goal flags."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
 def evaluate_quotient_agent(agent: QuotientAgent, env: Any, *, episodes: int, seed: int,
                             hook: StepHook | None = None,
-                            progress: Callable[[], None] | None = None) -> QuotientEvaluation:
-    """Run ``episodes`` episodes (reset seeds from ``seed``); ``hook`` sees every step."""
+                            progress: Callable[[], None] | None = None) -> EpisodeLog:
+    """Run ``episodes`` episodes (reset seeds from ``seed``); ``hook`` sees every step.
+
+    The log's :meth:`~agents.episodes.EpisodeLog.evaluation_summary` is the evaluation's JSON.
+    """
     if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+        raise QuotientError(f"episodes must be >= 1, got {episodes}")
     agent.rng = make_rng(seed)
-    rewards: list[float] = []
-    successes: list[bool] = []
-    lengths: list[int] = []
+    log = EpisodeLog()
     step = 0
+
+    def policy(obs: dict[str, Any]) -> int:
+        nonlocal step
+        proba = agent.proba(obs)
+        action = agent.act_from_proba(proba)
+        if hook is not None:
+            hook(step, obs, action, proba, agent.action_q(proba))
+        step += 1
+        return action
+
     for e in range(episodes):
-        obs, _ = env.reset(seed=episode_seed(seed, 2_000_000 + e))
-        total, n, done, success = 0.0, 0, False, False
-        while not done:
-            proba = agent.proba(obs)
-            action = agent.act_from_proba(proba)
-            if hook is not None:
-                hook(step, obs, action, proba, agent.action_q(proba))
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            n += 1
-            step += 1
-            success = success or bool(info.get("is_goal", terminated))
-            done = bool(terminated or truncated)
-        rewards.append(total)
-        successes.append(success)
-        lengths.append(n)
+        log.add(play_episode(env, policy, reset_seed=episode_seed(seed, 2_000_000 + e)))
         if progress is not None:
             progress()
-    return QuotientEvaluation(episodes, float(np.mean(successes)), float(np.mean(rewards)),
-                              float(np.mean(lengths)), rewards, successes)
+    return log

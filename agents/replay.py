@@ -1,8 +1,8 @@
 """Prioritized replay with compactly stored height maps.
 
-Storage decisions (DESIGN.md section 4):
+Storage decisions (the project's replay design; height encoding in :mod:`sim.heights`):
 
-* Height maps are quantised to ``uint8`` millimetres (``HEIGHT_QUANTUM_M`` = 1 mm). Pucks are
+* Height maps are quantised to ``uint8`` millimetres (``sim.heights``, 1 mm a level). Pucks are
   20 mm tall, so one puck layer is 20 levels and a stack of up to 12 pucks (255 mm) fits; a taller
   surface raises :class:`HeightmapRangeError` instead of saturating silently. A 112 x 112 frame
   costs 12,544 bytes.
@@ -30,48 +30,19 @@ from typing import Any
 import numpy as np
 import torch
 
-HEIGHT_QUANTUM_M = 0.001
-"""Height of one quantisation level of stored height maps [m]."""
+from sim.errors import PucksError
+from sim.heights import max_storable_height, to_millimetres
 
-MAX_STORABLE_HEIGHT_M = 255 * HEIGHT_QUANTUM_M
+MAX_STORABLE_HEIGHT_M = max_storable_height(np.uint8)
 """Largest height a ``uint8`` frame can hold [m]."""
 
-_HEIGHT_TOLERANCE_M = 0.5 * HEIGHT_QUANTUM_M
-"""Heights up to this far above the limit are rounding noise and are clipped, not rejected [m]."""
+
+class ReplayError(PucksError, ValueError):
+    """A bad replay setting or transition (names the bad value)."""
 
 
-class HeightmapRangeError(ValueError):
-    """A height map holds a surface too tall (or not finite) for the uint8 millimetre encoding."""
-
-
-class ReplayStateError(ValueError):
+class ReplayStateError(ReplayError):
     """A replay state dict that does not match this buffer (shape, capacity or format)."""
-
-
-def quantize_heightmap(heightmap: np.ndarray) -> np.ndarray:
-    """Encode a height map [m above the table] as ``uint8`` millimetres.
-
-    Values below the table (depth noise) clip to 0. Raises :class:`HeightmapRangeError` for
-    non-finite values or heights above :data:`MAX_STORABLE_HEIGHT_M`.
-    """
-    heightmap = np.asarray(heightmap)
-    if heightmap.dtype == np.uint8:
-        return heightmap
-    if not np.all(np.isfinite(heightmap)):
-        raise HeightmapRangeError("height map contains NaN or infinite values")
-    top = float(heightmap.max(initial=0.0))
-    if top > MAX_STORABLE_HEIGHT_M + _HEIGHT_TOLERANCE_M:
-        raise HeightmapRangeError(
-            f"height map maximum {top:.4f} m exceeds the storable {MAX_STORABLE_HEIGHT_M:.3f} m "
-            f"(uint8 at {HEIGHT_QUANTUM_M * 1000:.0f} mm per level)"
-        )
-    levels = np.rint(heightmap * (1.0 / HEIGHT_QUANTUM_M))
-    return np.clip(levels, 0, 255).astype(np.uint8)
-
-
-def dequantize_heightmap(levels: np.ndarray) -> np.ndarray:
-    """Decode ``uint8`` millimetres back to a ``float32`` height map [m]."""
-    return np.asarray(levels, dtype=np.float32) * np.float32(HEIGHT_QUANTUM_M)
 
 
 class _SegmentTree:
@@ -84,7 +55,7 @@ class _SegmentTree:
 
     def __init__(self, capacity: int, op: np.ufunc, neutral: float) -> None:
         if capacity < 1:
-            raise ValueError(f"segment tree capacity must be >= 1, got {capacity}")
+            raise ReplayError(f"segment tree capacity must be >= 1, got {capacity}")
         self.capacity = capacity
         self.leaf0 = 1 << max(0, (capacity - 1).bit_length())
         self.op = op
@@ -199,13 +170,13 @@ class PrioritizedReplay:
         priority_eps: float = 1e-6,
     ) -> None:
         if capacity < 1:
-            raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+            raise ReplayError(f"replay capacity must be >= 1, got {capacity}")
         if resolution < 1:
-            raise ValueError(f"replay resolution must be >= 1 px, got {resolution}")
+            raise ReplayError(f"replay resolution must be >= 1 px, got {resolution}")
         if not frames_per_transition >= 1.0:
-            raise ValueError(f"frames_per_transition must be >= 1, got {frames_per_transition}")
+            raise ReplayError(f"frames_per_transition must be >= 1, got {frames_per_transition}")
         if alpha < 0:
-            raise ValueError(f"priority exponent alpha must be >= 0, got {alpha}")
+            raise ReplayError(f"priority exponent alpha must be >= 0, got {alpha}")
         self.capacity = int(capacity)
         self.resolution = int(resolution)
         self.alpha = float(alpha)
@@ -287,16 +258,16 @@ class PrioritizedReplay:
         Returns the slot it occupies. ``terminated`` means absorbing (no bootstrap);
         ``truncated`` (time limit) is stored for export only and does bootstrap.
         """
-        obs_q = quantize_heightmap(heightmap)
-        next_q = quantize_heightmap(next_heightmap)
+        obs_q = to_millimetres(heightmap)
+        next_q = to_millimetres(next_heightmap)
         expected = (self.resolution, self.resolution)
         if obs_q.shape != expected or next_q.shape != expected:
-            raise ValueError(
+            raise ReplayError(
                 f"height maps must have shape {expected}, got {obs_q.shape} and {next_q.shape}"
             )
         for name, value in (("holding", holding), ("next_holding", next_holding)):
             if int(value) not in (0, 1):
-                raise ValueError(f"{name} must be 0 or 1, got {value!r}")
+                raise ReplayError(f"{name} must be 0 or 1, got {value!r}")
         if self._size == self.capacity:
             self._evict_oldest()
         # Reuse the previous transition's next frame when this observation continues from it.
@@ -337,9 +308,9 @@ class PrioritizedReplay:
     def sample_indices(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
         """Slots drawn in proportion to priority^alpha, one per equal slice of the mass."""
         if self._size == 0:
-            raise ValueError("cannot sample from an empty replay buffer")
+            raise ReplayError("cannot sample from an empty replay buffer")
         if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+            raise ReplayError(f"batch_size must be >= 1, got {batch_size}")
         total = self._sum.root
         bounds = np.arange(batch_size, dtype=np.float64) * (total / batch_size)
         mass = bounds + rng.random(batch_size) * (total / batch_size)
@@ -373,7 +344,7 @@ class PrioritizedReplay:
         indices = np.asarray(indices, dtype=np.int64)
         priorities = np.abs(np.asarray(td_errors, dtype=np.float64)) + self.priority_eps
         if not np.all(np.isfinite(priorities)):
-            raise ValueError("TD errors must be finite to be used as priorities")
+            raise ReplayError("TD errors must be finite to be used as priorities")
         # A slot evicted between sampling and update must stay empty.
         live = self._sum.tree[indices + self._sum.leaf0] > 0.0
         indices, priorities = indices[live], priorities[live]
@@ -390,10 +361,10 @@ class PrioritizedReplay:
 
         Returns ``{'states': {'heightmap': uint8 (N, R, R) [mm], 'holding': int8 (N,)},
         'actions': int64, 'rewards': float32, 'next_states': {...}, 'dones': bool (terminated),
-        'truncated': bool}``. Decode height maps with :func:`dequantize_heightmap`.
+        'truncated': bool}``. Decode height maps with :func:`sim.heights.to_metres`.
         """
         if n < 0:
-            raise ValueError(f"n must be >= 0, got {n}")
+            raise ReplayError(f"n must be >= 0, got {n}")
         n = min(int(n), self._size)
         slots = (self._write - n + np.arange(n)) % self.capacity
         return {

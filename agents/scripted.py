@@ -11,6 +11,7 @@ from typing import Callable
 import numpy as np
 
 from sim import rules
+from sim.errors import PucksError
 from sim.state import NOT_HELD, ON_TABLE, WorldState
 from sim.tasks import COMPONENT_GAP, Task
 from sim.workspace import Workspace
@@ -18,7 +19,7 @@ from sim.workspace import Workspace
 Snap = Callable[[float, float], tuple[float, float]]
 
 
-class SolverError(RuntimeError):
+class SolverError(PucksError, RuntimeError):
     """The solver found no useful move (a state it was not designed for)."""
 
 
@@ -156,7 +157,7 @@ def _farthest_from(state: WorldState, anchor: int, among: list[int] | None = Non
 
 
 def scripted_action(env, rng: np.random.Generator) -> int:
-    """The next action of the scripted solver in a :class:`~sim.envs.PuckWorldEnv`."""
+    """The next action of the scripted solver in a :class:`~envs.pucks.PuckWorldEnv`."""
     inner = env.unwrapped
     def snap(x: float, y: float) -> tuple[float, float]:
         return inner.action_to_world(inner.world_to_action(x, y))

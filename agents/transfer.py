@@ -28,15 +28,17 @@ import numpy as np
 
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.quotient import QuotientMDP, QuotientPolicy
-from agents.dqn import DQNAgent, DQNConfig, episode_seed, play_training_episode
+from agents.dqn import DQNAgent, DQNConfig, play_training_episode
+from agents.episodes import EpisodeLog, EpisodeRecord, run_steps
 from agents.quotient_agent import obs_batch
-from sim.seeding import make_rng
+from sim.errors import PucksError
+from sim.seeding import episode_seed, make_rng
 
 METHODS = ("options", "dqn", "dqn_shared_weights")
 """The three methods of Table 4.1."""
 
 
-class TransferError(ValueError):
+class TransferError(PucksError, ValueError):
     """Inconsistent transfer inputs (e.g. a source partition for another action space)."""
 
 
@@ -115,23 +117,22 @@ def run_option(env: Any, obs: dict[str, Any], option: Option, classifier: StateA
     if step_cap < 1:
         raise TransferError(f"option step cap must be >= 1, got {step_cap}")
     proba = classifier.predict_proba(obs_batch([obs]))[0]
-    rewards: list[float] = []
-    actions: list[int] = []
-    reached = done = success = False
-    while not (reached or done) and len(actions) < step_cap:
-        action = int(option.policy.act(proba[None], rng)[0])
+    reached = False
+
+    def policy(_obs: dict[str, Any]) -> int:
+        return int(option.policy.act(proba[None], rng)[0])
+
+    def stop(next_obs: dict[str, Any], action: int, done: bool) -> bool:
+        nonlocal proba, reached
         block = int(proba[action].argmax())
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        if agent is not None:
-            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
-        rewards.append(float(reward))
-        actions.append(action)
-        success = success or bool(info.get("is_goal", terminated))
-        done = bool(terminated or truncated)
         proba = None if done else classifier.predict_proba(obs_batch([next_obs]))[0]
         reached = option.reached(block, proba)
-        obs = next_obs
-    return OptionRun(len(actions), reached, rewards, actions, obs, done, success)
+        return reached
+
+    rollout = run_steps(env, obs, policy, on_step=None if agent is None else agent.observe_step,
+                        stop=stop, max_steps=step_cap)
+    return OptionRun(rollout.steps, reached, rollout.rewards, rollout.actions, rollout.obs,
+                     rollout.done, rollout.success)
 
 
 # ---------------------------------------------------------------------------------- choosing
@@ -193,20 +194,6 @@ class TransferConfig:
                    dqn=DQNConfig.tiny(learning_starts=30, train_frequency=4, replay_capacity=500))
 
 
-@dataclass
-class TrainingCurve:
-    """Per-episode outcome of a target-task run."""
-
-    end_steps: list[int] = field(default_factory=list)
-    returns: list[float] = field(default_factory=list)
-    successes: list[bool] = field(default_factory=list)
-    choices: list[int] = field(default_factory=list)
-    """Option chosen per episode (-1: baselines; num_options: "no option")."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
 def discounted_return(rewards: list[float], gamma: float) -> float:
     """``sum_t gamma^t r_t``."""
     return float(sum(r * gamma**t for t, r in enumerate(rewards)))
@@ -214,11 +201,14 @@ def discounted_return(rewards: list[float], gamma: float) -> float:
 
 def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classifier: StateActionClassifier,
                        config: TransferConfig, *, seed: int,
-                       progress: Callable[[int], None] | None = None) -> tuple[TrainingCurve, OptionValues]:
-    """Options + DQN on the target task for ``config.steps`` env steps (see the module docstring)."""
+                       progress: Callable[[int], None] | None = None) -> tuple[EpisodeLog, OptionValues]:
+    """Options + DQN on the target task for ``config.steps`` env steps (see the module docstring).
+
+    The log's ``choices`` hold the option chosen per episode (``num_options``: "no option").
+    """
     rng = make_rng(seed)
     values = OptionValues(len(options), config.alpha)
-    curve = TrainingCurve()
+    curve = EpisodeLog()
     episode = 0
     while agent.env_steps < config.steps:
         obs, _ = env.reset(seed=episode_seed(seed, episode))
@@ -230,19 +220,13 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
             run = run_option(env, obs, options[choice], classifier, agent, rng, config.option_step_cap)
             rewards += run.rewards
             obs, done, success = run.obs, run.episode_done, run.success
-        while not done:
-            action = agent.act(obs)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
-            rewards.append(float(reward))
-            success = success or bool(info.get("is_goal", terminated))
-            done = bool(terminated or truncated)
-            obs = next_obs
+        if not done:
+            rest = run_steps(env, obs, agent.act, on_step=agent.observe_step)
+            rewards += rest.rewards
+            success = success or rest.success
         values.update(choice, discounted_return(rewards, config.gamma))
-        curve.end_steps.append(agent.env_steps)
-        curve.returns.append(float(sum(rewards)))
-        curve.successes.append(success)
-        curve.choices.append(choice)
+        curve.add(EpisodeRecord(float(sum(rewards)), len(rewards), success,
+                                agent.env_steps, choice))
         episode += 1
         if progress is not None:
             progress(agent.env_steps - start_steps)
@@ -250,24 +234,20 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
 
 
 def train_plain(env: Any, agent: DQNAgent, config: TransferConfig, *, seed: int,
-                progress: Callable[[int], None] | None = None) -> TrainingCurve:
+                progress: Callable[[int], None] | None = None) -> EpisodeLog:
     """DQN alone on the target task (the baselines; ``agent`` may carry copied weights)."""
-    curve = TrainingCurve()
+    curve = EpisodeLog()
     episode = 0
     while agent.env_steps < config.steps:
         start_steps = agent.env_steps
-        ret, _, success = play_training_episode(env, agent, reset_seed=episode_seed(seed, episode))
-        curve.end_steps.append(agent.env_steps)
-        curve.returns.append(ret)
-        curve.successes.append(success)
-        curve.choices.append(-1)
+        curve.add(play_training_episode(env, agent, reset_seed=episode_seed(seed, episode)))
         episode += 1
         if progress is not None:
             progress(agent.env_steps - start_steps)
     return curve
 
 
-def steps_to_threshold(curve: TrainingCurve, window: int = 50, threshold: float = 0.8) -> int | None:
+def steps_to_threshold(curve: EpisodeLog, window: int = 50, threshold: float = 0.8) -> int | None:
     """Env steps at the end of the first episode after which at least ``threshold`` of the last
     ``window`` episodes reached the goal (None: never)."""
     s = np.asarray(curve.successes, dtype=float)
@@ -304,5 +284,5 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
             agent.copy_weights_from(source_weights)
         curve = train_plain(env, agent, config, seed=seed, progress=progress)
     return {"method": method, "steps_to_threshold": steps_to_threshold(curve, config.window, config.threshold),
-            "final_success_rate": float(np.mean(curve.successes[-config.window:])) if curve.successes else 0.0,
-            "episodes": len(curve.successes), "curve": curve.to_dict(), **extra}
+            "final_success_rate": curve.recent_success_rate(config.window),
+            "episodes": curve.episodes, "curve": curve.to_dict(), **extra}

@@ -109,8 +109,8 @@ def bench_opi_gridworld(n: int, seed: int) -> None:
 
     import gymnasium
 
-    import sim  # noqa: F401  (registers the ids)
-    from agents.pipeline import random_transitions
+    import envs  # noqa: F401  (registers the gymnasium ids)
+    from experiments.pipeline import random_transitions
 
     torch.set_num_threads(1)
     data = random_transitions(gymnasium.make("pucks/GridStack-v0"), n, seed)

@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import sim  # noqa: F401  (registers the pucks/* ids)
+import envs  # noqa: F401  (registers the gymnasium ids)
 from agents.dqn import ActionSpec, DQNAgent, DQNConfig, train_dqn
 from agents.replay import PrioritizedReplay
 

@@ -28,7 +28,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import gymnasium as gym  # noqa: E402
 
-import sim  # noqa: E402,F401
+import envs  # noqa: F401  (registers the gymnasium ids)
 from sim import rules  # noqa: E402
 
 

@@ -33,9 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import gymnasium  # noqa: E402
 import torch  # noqa: E402
 
-import sim  # noqa: E402,F401  (registers the gymnasium ids)
+import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.drn import DRNClassifier  # noqa: E402
-from abstraction.classifiers.training import TrainConfig, heightmaps_to_metres  # noqa: E402
+from abstraction.classifiers.training import TrainConfig  # noqa: E402
+from sim.heights import to_metres  # noqa: E402
 
 
 def sample_states(n: int, resolution: int, seed: int) -> dict[str, np.ndarray]:
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     model = clf.model
     model.eval()
     one = {k: v[:1] for k, v in states.items()}
-    images = clf._images(heightmaps_to_metres(one["heightmap"]))
+    images = clf._images(to_metres(one["heightmap"]))
     hold = torch.as_tensor(one["holding"].astype(np.int64), device=dev)
     pixels = rng.integers(0, r * r, args.pair_calls)
     with torch.no_grad():

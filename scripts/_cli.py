@@ -9,22 +9,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-def _expected_errors() -> tuple[type[BaseException], ...]:
-    """The project's bad-input errors, which a CLI reports as one line (programming errors keep
-    their traceback)."""
-    from abstraction.classifiers.base import ClassifierError
-    from abstraction.opi import OPIError
-    from abstraction.quotient import QuotientError
-    from abstraction.transitions import TransitionsError
-    from agents.dqn import CheckpointError
-    from agents.pipeline import PipelineError
-    from agents.transfer import TransferError
-    from sim.tasks import TaskError
-    from sim.workspace import WorkspaceError
-    from skills.executor import ExecutorError
-
-    return (PipelineError, TransitionsError, CheckpointError, TaskError, WorkspaceError, ExecutorError,
-            ClassifierError, OPIError, QuotientError, TransferError, FileNotFoundError)
+from abstraction.compute import set_threads  # noqa: F401  (the CLIs set threads through here)
+from sim.errors import PucksError
 
 
 class CLIExit(SystemExit):
@@ -33,11 +19,11 @@ class CLIExit(SystemExit):
 
 @contextlib.contextmanager
 def cli_errors() -> Iterator[None]:
-    """Turn expected errors into ``error: <message>`` on stderr and exit status 2."""
-    expected = _expected_errors()
+    """Turn the project's errors (:class:`~sim.errors.PucksError`; programming errors keep their
+    traceback) into ``error: <message>`` on stderr and exit status 2."""
     try:
         yield
-    except expected as exc:
+    except (PucksError, FileNotFoundError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
         raise CLIExit(2) from None
@@ -49,15 +35,6 @@ def cli_errors() -> Iterator[None]:
 def progress_bar(total: int, desc: str, enabled: bool = True) -> Any:
     """A tqdm bar on stderr (disabled: a bar that draws nothing)."""
     return tqdm(total=total, desc=desc, disable=not enabled, leave=False, dynamic_ncols=True)
-
-
-def set_threads(n: int) -> None:
-    """Torch intra-op threads (1 avoids oversubscription on small shared machines)."""
-    import torch
-
-    if n < 1:
-        raise ValueError(f"--threads must be >= 1, got {n}")
-    torch.set_num_threads(n)
 
 
 def add_common(p: Any, out_default: str) -> None:
@@ -77,8 +54,10 @@ def add_dqn_options(p: Any) -> None:
     p.add_argument("--train-frequency", type=int, default=None, help="env steps per DQN update (default 1)")
     p.add_argument("--exploration-steps", type=int, default=None,
                    help="steps over which the DQN's epsilon falls to 0.1 (default: the thesis's)")
-    p.add_argument("--optimizer", choices=["sgd_momentum", "adam"], default=None,
-                   help="DQN optimiser (default sgd_momentum, the thesis's; adam learns faster in short runs)")
+    from abstraction.optim import OPTIMIZERS
+
+    p.add_argument("--optimizer", choices=list(OPTIMIZERS), default=None,
+                   help="DQN optimiser (default sgd: momentum SGD, the thesis's; adam learns faster in short runs)")
     p.add_argument("--learning-rate", type=float, default=None, help="DQN learning rate (default 1e-4)")
 
 
@@ -86,7 +65,7 @@ def with_dqn_options(dqn: Any, args: Any) -> Any:
     """``dqn`` (a DQNConfig) with the options of :func:`add_dqn_options` that were given."""
     import dataclasses
 
-    from agents.pipeline import PipelineError
+    from experiments.pipeline import PipelineError
 
     changes = {k: getattr(args, k) for k in ("train_frequency", "exploration_steps", "optimizer", "learning_rate")
                if getattr(args, k) is not None}
@@ -111,6 +90,6 @@ def add_geometry(p: Any) -> None:
 
 
 def task_spec(task: str, num_pucks: int | None, grid_size: int | None, resolution: int | None) -> Any:
-    from agents.pipeline import TaskSpec
+    from envs.task_table import TaskSpec
 
     return TaskSpec(task, num_pucks=num_pucks, grid_size=grid_size, resolution=resolution)

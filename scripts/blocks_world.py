@@ -23,7 +23,8 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sim.atomic import atomic_path, atomic_write_bytes as atomic_write  # noqa: E402
-from abstraction.blocks_world import NUM_TASKS, TrialConfig, blocks_world_mdp, run_trial  # noqa: E402
+from envs.blocks_world import NUM_TASKS, blocks_world_mdp  # noqa: E402
+from experiments.blocks_world import TrialConfig, run_trial  # noqa: E402
 
 
 def _one(args: tuple[int, TrialConfig, int]) -> tuple[np.ndarray, list[int], float]:

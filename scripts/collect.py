@@ -19,7 +19,8 @@ from pathlib import Path
 import gymnasium
 
 from agents.dqn import DQNAgent, DQNConfig
-from agents.pipeline import CollectConfig, collect, plot_curve, write_json
+from experiments.pipeline import CollectConfig, collect
+from experiments.results import plot_curve, write_json
 from scripts._cli import (add_common, add_dqn_options, add_geometry, add_task, cli_errors, progress_bar,
                           set_threads, task_spec, with_dqn_options)
 
@@ -43,8 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def record(agent: DQNAgent, env: gymnasium.Env, path: Path, seed: int, episodes: int = 3) -> None:
     """Greedy episodes of ``agent`` with its Q-map, to a rerun file."""
-    from agents.dqn import episode_seed
-    from agents.rerun_log import StepRecorder
+    from sim.seeding import episode_seed
+    from experiments.rerun_log import StepRecorder
 
     rec = StepRecorder(path, application_id="pucks_collect")
     step = 0

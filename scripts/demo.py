@@ -36,9 +36,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.pipeline import (CollectConfig, PartitionConfig, PipelineError, TaskSpec, collect,
-                             format_quotient, partition, plot_curve, save_figure, write_json)
 from agents.quotient_agent import evaluate_quotient_agent
+from envs.task_table import TaskSpec
+from experiments.pipeline import CollectConfig, PartitionConfig, PipelineError, collect, format_quotient, partition
+from experiments.results import plot_curve, save_figure, write_json
+from sim.heights import to_metres
 from scripts._cli import cli_errors, progress_bar, set_threads
 
 
@@ -76,7 +78,7 @@ def plot_partition(path: Path, result: Any, data: Any, agent: Any, max_states: i
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.rerun_log import action_image
+    from experiments.rerun_log import action_image
 
     blocks = result.next_state_blocks
     live = [m for m in range(result.num_state_blocks) if not result.terminal[m] and np.any(blocks == m)]
@@ -87,7 +89,7 @@ def plot_partition(path: Path, result: Any, data: Any, agent: Any, max_states: i
         idx = np.flatnonzero(blocks == m)
         i = int(idx[0]) if idx.size else 0
         state = {k: v[i:i + 1] for k, v in data.next_states.items()}
-        hm = np.asarray(state["heightmap"][0], dtype=np.float32) / 1000.0
+        hm = to_metres(state["heightmap"][0])
         pred = agent.classifier.predict_proba(state)[0].argmax(axis=-1)
         seg = action_image(pred, hm.shape[0])
         axes[0, j].imshow(hm, cmap="viridis")
@@ -107,7 +109,7 @@ def plot_partition(path: Path, result: Any, data: Any, agent: Any, max_states: i
 def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
              progress: bool = True) -> dict[str, Any]:
     """Run the demo into a temporary folder and move it to ``out``; returns the summary."""
-    from agents.rerun_log import StepRecorder
+    from experiments.rerun_log import StepRecorder
 
     start = time.perf_counter()
     out = Path(out)
@@ -182,7 +184,7 @@ def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
                     arm_recorder.close()
                     arm_recorder.stream.disconnect()
             t_arm = time.perf_counter() - t0
-            arm = ev.to_dict()
+            arm = ev.evaluation_summary()
             print(f"[demo] quotient policy, UR5 (arm executor): success {ev.success_rate:.0%} over "
                   f"{ev.episodes} episodes, mean reward {ev.mean_reward:.2f}", flush=True)
         if recorder is not None:
@@ -194,7 +196,7 @@ def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
             "metadata": dict(data.metadata),
             "collect": {k: v for k, v in col.summary.items() if k != "curve"},
             "quotient": part.summary["quotient"],
-            "kinematic": kin.to_dict(),
+            "kinematic": kin.evaluation_summary(),
             "arm": arm,
             "wall_time_s": {"collect": t_collect, "partition_and_eval": t_partition, "arm": t_arm,
                             "total": time.perf_counter() - start},

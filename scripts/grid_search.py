@@ -38,8 +38,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.pipeline import write_json
-from agents.sweep import (RESULTS_FILE, SweepConfig, SweepStats, finished_cells, plot_grid, read_results, run_sweep,
+from experiments.results import write_json
+from experiments.sweep import (RESULTS_FILE, SweepConfig, SweepStats, finished_cells, plot_grid, read_results, run_sweep,
                           summarise)
 from scripts._cli import cli_errors, progress_bar
 

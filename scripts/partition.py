@@ -19,8 +19,10 @@ import sys
 
 import numpy as np
 
-from agents.pipeline import (PartitionConfig, PipelineError, TaskSpec, env_metadata, format_quotient, load_dataset,
-                             partition, plot_curve, write_json)
+from envs.task_table import TaskSpec
+from experiments.pipeline import (PartitionConfig, PipelineError, env_metadata, format_quotient, load_dataset,
+                                  partition)
+from experiments.results import plot_curve, write_json
 from scripts._cli import add_common, add_geometry, add_task, cli_errors, progress_bar, set_threads, task_spec
 
 
@@ -67,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
             env = spec.make()
         hook, recorder = None, None
         if args.rerun is not None:
-            from agents.rerun_log import StepRecorder
+            from experiments.rerun_log import StepRecorder
 
             recorder = StepRecorder(args.rerun, application_id="pucks_partition")
 
@@ -78,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         if recorder is not None:
             recorder.close()
         ev = res.evaluation
-        plot_curve(args.out / "partition.png", {"reward": (list(range(1, ev.episodes + 1)), ev.rewards)},
+        plot_curve(args.out / "partition.png", {"reward": (list(range(1, ev.episodes + 1)), ev.returns)},
                    "evaluation episode", "reward (goal = 10)",
                    f"quotient policy: success {ev.success_rate:.0%}", window=5)
         write_json(args.out / "partition.json", {"task": spec.to_dict(), "seed": args.seed,

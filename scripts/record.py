@@ -19,8 +19,9 @@ import gymnasium as gym
 import numpy as np
 import rerun as rr
 
-import sim
+import envs  # noqa: F401  (registers the gymnasium ids)
 from agents.scripted import scripted_action
+from envs.task_table import PUCK_IDS
 from sim.atomic import atomic_path
 from sim.seeding import make_rng
 from sim.workspace import PUCK_HEIGHT
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     if args.env not in gym.registry or not args.env.startswith("pucks/"):
-        parser.error(f"unknown puck-world env {args.env!r}; choose one of {sorted(sim.registration.PUCK_IDS)}")
+        parser.error(f"unknown puck-world env {args.env!r}; choose one of {sorted(PUCK_IDS)}")
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     kwargs = {} if args.num_pucks is None else {"num_pucks": args.num_pucks}

@@ -1,14 +1,10 @@
-"""Puck world: workspace geometry, world state and rules, tasks, MuJoCo scene, gymnasium envs.
+"""The puck world: workspace geometry, world state and rules, tasks, MuJoCo scene, height maps.
 
-Importing this package is cheap (no MuJoCo import); the envs are registered on import.
-It also picks MuJoCo's headless EGL renderer unless ``MUJOCO_GL`` is set already, which must
-happen before anything imports ``mujoco``.
+Importing this package is cheap (no MuJoCo import). It picks MuJoCo's headless EGL renderer
+unless ``MUJOCO_GL`` is set already, which must happen before anything imports ``mujoco``.
+The gymnasium envs live one layer up, in :mod:`envs`.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-
-from sim.registration import register_envs
-
-register_envs()

@@ -17,15 +17,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.errors import PucksError
 from sim.state import NOT_HELD, ON_TABLE, WorldState
 from sim.workspace import Workspace
-
 
 STABILITY_MARGIN = 0.002
 """How far inside the rim of every puck below a placed puck's centre must lie [m]."""
 
 
-class RuleError(RuntimeError):
+class RuleError(PucksError, RuntimeError):
     """An action that does not apply to the hand state (pick while holding, place while empty)."""
 
 

@@ -6,11 +6,17 @@ import random
 
 import numpy as np
 
+from sim.errors import PucksError
+
+
+class SeedError(PucksError, ValueError):
+    """A seed that is not a non-negative integer."""
+
 
 def make_rng(seed: int | None) -> np.random.Generator:
     """A numpy generator from an integer seed (``None`` gives fresh entropy)."""
     if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
-        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+        raise SeedError(f"seed must be a non-negative integer or None, got {seed!r}")
     return np.random.default_rng(seed)
 
 
@@ -29,3 +35,8 @@ def seed_everything(seed: int) -> np.random.Generator:
     else:
         torch.manual_seed(seed)
     return rng
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """Reset seed of episode ``episode`` of a run with ``seed`` (independent streams)."""
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.errors import PucksError
 from sim.state import NOT_HELD, WorldState
 from sim.workspace import Workspace
 
@@ -13,7 +14,7 @@ COMPONENT_GAP = 0.02
 """Two table pucks are neighbours when their rims are at most this far apart [m]."""
 
 
-class TaskError(ValueError):
+class TaskError(PucksError, ValueError):
     """An unknown task or a task parameter that cannot work."""
 
 

@@ -12,11 +12,13 @@ from functools import cached_property
 
 import numpy as np
 
+from sim.errors import PucksError
+
 PUCK_HEIGHT = 0.02
 """Height of every puck [m]."""
 
 
-class WorkspaceError(ValueError):
+class WorkspaceError(PucksError, ValueError):
     """A workspace parameter or a pixel/point outside the workspace."""
 
 

@@ -1,5 +1,7 @@
 """Executors of the pick-at / place-at skills: ``kinematic`` (rules only) and ``arm`` (UR5)."""
 
-from skills.executor import EXECUTORS, Executor, ExecutorError, SkillOutcome, make_executor
+from skills.executor import Executor, ExecutorError, SkillOutcome
+from skills.factory import EXECUTORS, make_executor
+from skills.results import FailureReason
 
-__all__ = ["EXECUTORS", "Executor", "ExecutorError", "SkillOutcome", "make_executor"]
+__all__ = ["EXECUTORS", "Executor", "ExecutorError", "FailureReason", "SkillOutcome", "make_executor"]

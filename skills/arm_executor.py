@@ -91,8 +91,8 @@ class ArmExecutor(Executor):
     def place(self, state: WorldState, x: float, y: float) -> SkillOutcome:
         if self.place_check == "rules" and rules.placement_target(state, self.workspace, x, y) is None:
             why = _placement_refusal(state, self.workspace, x, y)
-            return SkillOutcome(state, False, f"{FailureReason.NOT_ALLOWED.value}: {why}",
-                                {"decided_by": "rules", "sim_time": 0.0, "physics_steps": 0})
+            return SkillOutcome(False, FailureReason.NOT_ALLOWED, why, state=state,
+                                info={"decided_by": "rules", "sim_time": 0.0, "physics_steps": 0})
         return self._run(state, x, y, place_at)
 
     def _run(self, state: WorldState, x: float, y: float, skill) -> SkillOutcome:
@@ -111,21 +111,21 @@ class ArmExecutor(Executor):
         }
         if np.isfinite(result.placement_error):
             info["placement_error"] = result.placement_error
-        if result.success:
+        if result.succeeded:
             try:
                 new = read_state(result.puck_positions, result.puck_quaternions, state.radii, arm.held,
                                  self.workspace, state.puck_height)
             except ReadbackError as exc:
-                result.success, result.reason, result.detail = False, FailureReason.UNSTABLE_PLACEMENT, str(exc)
+                result.succeeded, result.reason, result.detail = False, FailureReason.UNSTABLE_PLACEMENT, str(exc)
             else:
                 self._heightmap = None
-                return SkillOutcome(new, True, "", info)
+                return SkillOutcome(True, state=new, info=info)
         moved = np.linalg.norm(arm.scene.puck_positions() - before, axis=1)
         if state.held != NOT_HELD:
             moved[state.held] = 0.0
         info["disturbance"] = float(moved.max()) if len(moved) else 0.0
         arm.restore(snap)
-        return SkillOutcome(state, False, result.message, info)
+        return SkillOutcome(False, result.reason, result.detail, state=state, info=info)
 
     def close(self) -> None:
         self.arm.close()

@@ -1,4 +1,4 @@
-"""The interface every executor implements, and the factory the envs use."""
+"""The interface every executor implements (the factory is :mod:`skills.factory`)."""
 
 from __future__ import annotations
 
@@ -8,28 +8,26 @@ from typing import Any
 
 import numpy as np
 
+from sim.errors import PucksError
 from sim.state import WorldState
 from sim.workspace import Workspace
+from skills.results import Outcome
 
 
-class ExecutorError(ValueError):
+class ExecutorError(PucksError, ValueError):
     """An unknown executor name or bad executor option."""
 
 
 @dataclass
-class SkillOutcome:
-    """What one pick or place did.
+class SkillOutcome(Outcome):
+    """What one pick or place did to the world (the executor's answer to the env).
 
-    Attributes:
+    Attributes (besides :class:`~skills.results.Outcome`'s ``succeeded``, ``reason``, ``detail``):
         state: the world state afterwards (the input state object on a no-op).
-        succeeded: whether the skill changed the world (picked or placed a puck).
-        reason: why it did not succeed, empty on success.
         info: executor-specific details (simulated seconds, physics steps, ...).
     """
 
-    state: WorldState
-    succeeded: bool
-    reason: str = ""
+    state: WorldState | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
 
@@ -40,6 +38,10 @@ class Executor(ABC):
     """
 
     name: str = ""
+    applies_rules_exactly: bool = False
+    """Whether every outcome is exactly the world rules' decision (:mod:`sim.rules`): then a pick
+    on a pixel that shows the bare table is a no-op and a skill moves only the puck it acts on,
+    which lets the env skip the call and repaint only that puck."""
 
     def __init__(self, workspace: Workspace, num_pucks: int) -> None:
         self.workspace = workspace
@@ -66,19 +68,3 @@ class Executor(ABC):
 
     def close(self) -> None:
         """Release renderers and simulations."""
-
-
-def make_executor(name: str, workspace: Workspace, num_pucks: int, **options: Any) -> Executor:
-    """Build the executor called ``name`` (``"kinematic"`` or ``"arm"``)."""
-    if name not in EXECUTORS:
-        raise ExecutorError(f"unknown executor {name!r}; choose one of {sorted(EXECUTORS)}")
-    if name == "kinematic":
-        from skills.kinematic import KinematicExecutor
-
-        return KinematicExecutor(workspace, num_pucks, **options)
-    from skills.arm_executor import ArmExecutor
-
-    return ArmExecutor(workspace, num_pucks, **options)
-
-
-EXECUTORS = ("kinematic", "arm")

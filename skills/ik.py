@@ -24,6 +24,7 @@ import mink  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sim.errors import PucksError
 from skills import ur5_model  # noqa: E402
 from skills.ur5_model import NAMES  # noqa: E402
 
@@ -42,7 +43,7 @@ JOINT_SPEED = (3.15, 3.15, 3.15, 3.2, 3.2, 3.2)
 """URDF joint speed limits [rad/s]."""
 
 
-class IKError(RuntimeError):
+class IKError(PucksError, RuntimeError):
     """A bad IK request (non-finite target); unreachable targets are results, not errors."""
 
 

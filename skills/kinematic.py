@@ -8,12 +8,14 @@ from sim import rules
 from sim.state import WorldState
 from sim.workspace import Workspace
 from skills.executor import Executor, ExecutorError, SkillOutcome
+from skills.results import FailureReason
 
 
 class KinematicExecutor(Executor):
     """No physics: the outcome of each skill is the rule's decision (for learning at speed)."""
 
     name = "kinematic"
+    applies_rules_exactly = True
 
     def __init__(self, workspace: Workspace, num_pucks: int, **options: Any) -> None:
         if options:
@@ -22,8 +24,9 @@ class KinematicExecutor(Executor):
 
     def pick(self, state: WorldState, x: float, y: float) -> SkillOutcome:
         new, ok = rules.pick(state, x, y)
-        return SkillOutcome(new, ok, "" if ok else "nothing pickable under the cup")
+        return SkillOutcome(ok, None if ok else FailureReason.NOTHING_PICKABLE, state=new)
 
     def place(self, state: WorldState, x: float, y: float) -> SkillOutcome:
         new, ok = rules.place(state, self.workspace, x, y)
-        return SkillOutcome(new, ok, "" if ok else "placement not allowed (overhang, collision or outside)")
+        return SkillOutcome(ok, None if ok else FailureReason.NOT_ALLOWED,
+                            "" if ok else "overhang, collision or outside", state=new)

@@ -98,7 +98,7 @@ def _result(arm: ArmSim, stats0: StepStats, success: bool, reason: FailureReason
             detail: str = "", **extra: float) -> SkillResult:
     s = arm.stats
     return SkillResult(
-        success=success, reason=reason, detail=detail,
+        succeeded=success, reason=reason, detail=detail,
         puck_positions=arm.scene.puck_positions().copy(), puck_quaternions=arm.scene.puck_quaternions().copy(),
         held=arm.held, sim_time=(s.steps - stats0.steps) * arm.model.opt.timestep, physics_steps=s.steps - stats0.steps,
         ik_solves=s.ik_solves - stats0.ik_solves, ik_time=s.ik_time - stats0.ik_time, **extra,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.errors import PucksError
 from sim.state import NOT_HELD, ON_TABLE, WorldState
 from sim.workspace import Workspace
 
@@ -13,7 +14,7 @@ LEVEL_TOLERANCE = 0.004
 """Largest distance [m] of a puck's height from a whole stack level."""
 
 
-class ReadbackError(RuntimeError):
+class ReadbackError(PucksError, RuntimeError):
     """The simulated pucks are not in a world-rule configuration (tilted, floating, outside)."""
 
 

@@ -21,11 +21,45 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from sim.errors import PucksError
 from skills.arm_sim import ArmSim
 from skills.ur5_model import NAMES
 
 
-class RerunRecorder:
+class RecordingError(PucksError, ValueError):
+    """Data that cannot be logged as asked (e.g. per-action values that fit no image)."""
+
+
+class RerunStream:
+    """A headless rerun recording written to an ``.rrd`` file: the part every recorder shares.
+
+    Args:
+        path: output ``.rrd`` (its folder is created).
+        application_id: rerun application id.
+    """
+
+    def __init__(self, path: str | Path, application_id: str) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self.path = Path(path)
+        self.stream = rr.RecordingStream(application_id)
+        self.stream.save(str(path))
+
+    def log_heightmap(self, entity: str, heightmap: np.ndarray) -> None:
+        """A height map [m above the table] as a depth image."""
+        self.stream.log(entity, rr.DepthImage(np.asarray(heightmap, np.float32), meter=1.0))
+
+    def log_scalar(self, step: int, name: str, value: float) -> None:
+        """One value of the series ``scalars/<name>`` on the ``step`` timeline."""
+        self.stream.set_time("step", sequence=int(step))
+        self.stream.log(f"scalars/{name}", rr.Scalars([float(value)]))
+
+    def close(self) -> None:
+        """Flush the recording to disk and close the file."""
+        self.stream.flush()
+        self.stream.disconnect()
+
+
+class RerunRecorder(RerunStream):
     """An :class:`~skills.arm_sim.Observer` that logs the arm, the pucks and the suction state.
 
     Args:
@@ -34,9 +68,7 @@ class RerunRecorder:
     """
 
     def __init__(self, path: str | Path, application_id: str = "pucks_arm") -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self.stream = rr.RecordingStream(application_id)
-        self.stream.save(str(path))
+        super().__init__(path, application_id)
         self.step_index = 0
 
     def __call__(self, arm: ArmSim) -> None:
@@ -74,7 +106,4 @@ class RerunRecorder:
         self.stream.set_time("physics", duration=float(arm.stats.sim_time))
         self._log_pucks(arm)
         if heightmap is not None:
-            self.stream.log("camera/heightmap", rr.DepthImage(np.asarray(heightmap, np.float32), meter=1.0))
-
-    def close(self) -> None:
-        self.stream.flush()
+            self.log_heightmap("camera/heightmap", heightmap)

@@ -1,4 +1,4 @@
-"""Result objects and failure reasons of the arm skills."""
+"""The one vocabulary of skill outcomes: succeeded or not, and why (a :class:`FailureReason`)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+
+from sim.errors import PucksError
 
 
 class FailureReason(str, Enum):
@@ -20,24 +22,46 @@ class FailureReason(str, Enum):
     PHYSICS_WARNING = "physics warning"
     NO_CONTACT = "no contact before the end of the descent"
     DISTURBED = "the scene was disturbed"
+    NOTHING_PICKABLE = "nothing pickable under the cup"
 
 
-class SkillError(RuntimeError):
+class SkillError(PucksError, RuntimeError):
     """A skill called in the wrong hand state (pick while holding, place with an empty hand)."""
 
 
-class PhysicsInstability(RuntimeError):
+class PhysicsInstability(PucksError, RuntimeError):
     """MuJoCo raised a warning (bad qacc, NaN) or the state became non-finite."""
 
 
 @dataclass
-class SkillResult:
-    """What one pick_at / place_at did in the simulation.
+class Outcome:
+    """Whether a skill changed the world, and why not.
 
     Attributes:
-        success: whether the world changed as the skill intends (a puck picked / placed).
+        succeeded: whether the world changed as the skill intends (a puck picked / placed).
         reason: why not, ``None`` on success.
         detail: human-readable detail of the reason.
+    """
+
+    succeeded: bool
+    reason: FailureReason | None = None
+    detail: str = ""
+
+    @property
+    def message(self) -> str:
+        """Reason and detail as one line ('' on success)."""
+        if self.succeeded:
+            return ""
+        if self.reason is None:
+            return self.detail
+        return f"{self.reason.value}: {self.detail}" if self.detail else str(self.reason.value)
+
+
+@dataclass
+class SkillResult(Outcome):
+    """What one pick_at / place_at did in the simulation.
+
+    Attributes (besides :class:`Outcome`'s ``succeeded``, ``reason``, ``detail``):
         puck_positions: (N, 3) puck centres after settling [m], world frame.
         puck_quaternions: (N, 4) puck orientations (w, x, y, z) after settling.
         held: index of the puck in the cup afterwards, -1 if none.
@@ -49,9 +73,6 @@ class SkillResult:
         placement_error: horizontal distance [m] of the placed puck from the target, NaN if n/a.
     """
 
-    success: bool
-    reason: FailureReason | None = None
-    detail: str = ""
     puck_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     puck_quaternions: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     held: int = -1
@@ -61,10 +82,3 @@ class SkillResult:
     ik_time: float = 0.0
     contact_height: float = float("nan")
     placement_error: float = float("nan")
-
-    @property
-    def message(self) -> str:
-        """Reason and detail as one line ('' on success)."""
-        if self.success:
-            return ""
-        return f"{self.reason.value}: {self.detail}" if self.detail else str(self.reason.value)

@@ -27,6 +27,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sim.errors import PucksError
+
 PACKAGE_SUBDIR = Path("cmeel.prefix/share/example-robot-data/robots/ur_description")
 URDF_NAME = "urdf/ur5_robot.urdf"
 PREFIX = "ur5/"
@@ -79,7 +81,7 @@ CONTYPE_ARM = 2
 """contype bit of arm geoms: they touch pucks and the table, not each other."""
 
 
-class UR5ModelError(RuntimeError):
+class UR5ModelError(PucksError, RuntimeError):
     """The example-robot-data package or its UR5 files cannot be found or read."""
 
 

@@ -8,19 +8,18 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from abstraction.blocks_world import (
+from envs.blocks_world import (
     ENV_ID,
     NUM_ACTIONS,
     NUM_TASKS,
     BlocksWorldEnv,
     BlocksWorldError,
-    TrialConfig,
     blocks_world_arrays,
     blocks_world_mdp,
-    register_blocks_envs,
-    run_trial,
     task_goal,
 )
+from envs.registration import register_envs
+from experiments.blocks_world import TrialConfig, run_trial
 from abstraction.classifiers import TreeClassifier
 from abstraction.exact import minimize
 from abstraction.opi import OPIConfig, online_partition_iteration
@@ -66,8 +65,8 @@ def test_exact_minimisation_compresses_the_blocks_world() -> None:
 
 
 def test_env_steps_and_registration() -> None:
-    register_blocks_envs()
-    register_blocks_envs()  # idempotent
+    register_envs()
+    register_envs()  # idempotent
     env = gym.make(ENV_ID, task=3)
     obs, info = env.reset(seed=1)
     assert env.observation_space.contains(obs)

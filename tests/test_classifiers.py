@@ -9,7 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import sim  # noqa: F401  (registers the gymnasium ids)
+import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import ClassifierError, NotFittedError
 from abstraction.classifiers.cnn import CNNClassifier
 from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier
@@ -18,7 +18,6 @@ from abstraction.classifiers.training import (
     TrainingError,
     balanced_accuracy,
     deduplicate_states,
-    heightmaps_to_metres,
     oversample_indices,
     stratified_holdout,
 )
@@ -67,15 +66,6 @@ def test_balanced_accuracy_weights_classes_equally() -> None:
     assert balanced_accuracy(y, y) == 1.0
 
 
-def test_heightmaps_in_millimetres_become_metres() -> None:
-    mm = np.array([[[0, 20], [40, 60]]], dtype=np.uint16)
-    assert np.allclose(heightmaps_to_metres(mm), [[[0, 0.02], [0.04, 0.06]]])
-    assert np.allclose(heightmaps_to_metres(mm.astype(np.uint8)), heightmaps_to_metres(mm))
-    assert heightmaps_to_metres(mm.astype(np.float32) / 1000).dtype == np.float32
-    with pytest.raises(ClassifierError, match="bool"):
-        heightmaps_to_metres(np.zeros((1, 2, 2), dtype=bool))
-
-
 def test_deduplicate_states_groups_identical_states() -> None:
     h = np.zeros((5, 4, 4), np.float32)
     h[1, 0, 0] = h[3, 0, 0] = 0.02
@@ -90,12 +80,12 @@ def test_config_validation_and_thesis_presets() -> None:
     with pytest.raises(TrainingError, match="1.5"):
         TrainConfig(holdout_fraction=1.5)
     drn = TrainConfig.thesis_drn()
-    assert (drn.steps, drn.batch_size, drn.lr, drn.lr_milestones, drn.optimizer) == (
+    assert (drn.steps, drn.batch_size, drn.learning_rate, drn.lr_milestones, drn.optimizer) == (
         1500, 64, 0.1, (500, 1000), "sgd")
     assert drn.momentum == 0.9 and drn.weight_decay == 1e-4
     assert DRNClassifier(64, thesis_scale=True).config == drn
     cnn = TrainConfig.thesis_cnn()
-    assert (cnn.lr, cnn.batch_size, cnn.weight_decay, cnn.patience) == (1e-3, 32, 1e-4, 1000)
+    assert (cnn.learning_rate, cnn.batch_size, cnn.weight_decay, cnn.patience) == (1e-3, 32, 1e-4, 1000)
 
 
 # ---------------------------------------------------------------------- CNN (grid world)
@@ -223,7 +213,7 @@ def test_drn_learns_pixel_on_puck_versus_table() -> None:
     train["heightmap"] = np.round(train["heightmap"] * 1000).astype(np.uint16)  # compact storage
     # 64 pairs per step share ~27 forward passes (pairs of one state share one)
     clf = DRNClassifier(r * r, TrainConfig(
-        steps=80, batch_size=64, optimizer="sgd", lr=0.05, momentum=0.9, eval_every=25,
+        steps=80, batch_size=64, optimizer="sgd", learning_rate=0.05, momentum=0.9, eval_every=25,
         eval_batch_states=16))
     clf.fit(train, np.array(acts), np.array(labels), 2, seed=0)
     pred = clf.predict_proba(take(states, slice(30, 40))).argmax(-1)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-import sim  # noqa: F401  (registers the pucks/* ids)
+import envs  # noqa: F401  (registers the gymnasium ids)
 from agents.dqn import (
     ActionSpec,
     CheckpointError,
@@ -68,7 +68,7 @@ def test_learns_grid_two_puck_stack() -> None:
     result = train_dqn(env, config, seed=0, steps=700)
     assert result.env_steps >= 700 and not result.stopped_early
     scores = evaluate(result.agent, env, episodes=100, seed=123)
-    assert scores["success_rate"] >= 0.9, scores
+    assert scores.success_rate >= 0.9, scores.evaluation_summary()
 
 
 def test_push_external_transitions_and_export() -> None:

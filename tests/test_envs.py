@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import sim
-from sim.registration import PUCK_IDS
+import envs  # noqa: F401  (registers the gymnasium ids)
+from sim import rules
+from envs.task_table import PUCK_IDS
 from sim.tasks import TaskError
 from skills.executor import ExecutorError
 
@@ -69,7 +70,7 @@ def test_reset_never_goal_nor_overlapping():
         for seed in range(30):
             _, info = env.reset(seed=seed)
             assert not info["is_goal"]
-            sim.rules.check_invariants(env.unwrapped.state, env.unwrapped.workspace)
+            rules.check_invariants(env.unwrapped.state, env.unwrapped.workspace)
 
 
 def test_goal_reward_and_termination():

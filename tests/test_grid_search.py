@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from agents.sweep import RESULTS_FILE, SweepConfig, SweepError, read_results
+from experiments.sweep import RESULTS_FILE, SweepConfig, SweepError, read_results
 from scripts import grid_search
 
 

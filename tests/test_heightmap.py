@@ -80,7 +80,7 @@ def test_pixel_axes():
 def test_incremental_repaint_equals_full_rasterisation(env_id):
     import gymnasium as gym
 
-    import sim  # noqa: F401  (registers the envs)
+    import envs  # noqa: F401  (registers the gymnasium ids)
     from agents.scripted import scripted_action
 
     env = gym.make(env_id).unwrapped

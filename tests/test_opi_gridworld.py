@@ -6,12 +6,12 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 
-import sim  # noqa: F401  (registers the gymnasium ids)
+import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.cnn import CNNClassifier
 from abstraction.classifiers.training import TrainConfig
 from abstraction.opi import OPIConfig, online_partition_iteration
 from abstraction.quotient import QuotientMDP, QuotientPolicy
-from agents.pipeline import random_transitions
+from experiments.pipeline import random_transitions
 from agents.quotient_agent import obs_batch
 from sim.seeding import make_rng
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from agents.dqn import DQNAgent, DQNConfig
-from agents.pipeline import TaskSpec, UnknownTaskError
+from envs.task_table import TaskSpec, UnknownTaskError
 from scripts import collect, partition, transfer
 
 TASK = ["--task", "grid-stack", "--num-pucks", "2", "--grid-size", "3"]
@@ -135,7 +135,7 @@ def test_collect_resumed_from_a_checkpoint_equals_an_uninterrupted_run(tmp_path)
 
     import gymnasium
 
-    from agents.pipeline import CollectConfig, collect
+    from experiments.pipeline import CollectConfig, collect
 
     def env():
         return gymnasium.make("pucks/GridStack-v0", grid_size=2, num_pucks=2)

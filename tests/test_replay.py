@@ -7,14 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.replay import (
-    HeightmapRangeError,
-    PrioritizedReplay,
-    ReplayStateError,
-    SumTree,
-    dequantize_heightmap,
-    quantize_heightmap,
-)
+from agents.replay import PrioritizedReplay, ReplayStateError, SumTree
+from sim.heights import HeightmapRangeError, to_metres, to_millimetres
 
 R = 8
 
@@ -34,14 +28,14 @@ def _fill(buf: PrioritizedReplay, n: int) -> None:
 
 def test_quantize_round_trip_and_range() -> None:
     h = np.array([[0.0, 0.02], [0.04, 0.2549]], np.float32)
-    q = quantize_heightmap(h)
+    q = to_millimetres(h)
     assert q.dtype == np.uint8 and q.tolist() == [[0, 20], [40, 255]]
-    assert np.allclose(dequantize_heightmap(q), h, atol=0.0005)
-    assert quantize_heightmap(np.full((2, 2), -0.003, np.float32)).max() == 0  # noise below table
+    assert np.allclose(to_metres(q), h, atol=0.0005)
+    assert to_millimetres(np.full((2, 2), -0.003, np.float32)).max() == 0  # noise below table
     with pytest.raises(HeightmapRangeError, match="0.3000 m"):
-        quantize_heightmap(np.full((2, 2), 0.3, np.float32))
+        to_millimetres(np.full((2, 2), 0.3, np.float32))
     with pytest.raises(HeightmapRangeError, match="NaN"):
-        quantize_heightmap(np.full((2, 2), np.nan, np.float32))
+        to_millimetres(np.full((2, 2), np.nan, np.float32))
 
 
 def test_sum_tree_prefix_matches_cumsum() -> None:

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-import sim
+import envs  # noqa: F401  (registers the gymnasium ids)
 from agents.scripted import scripted_action
 from sim import rules
+from envs.task_table import PUCK_IDS
 from sim.state import WorldState
 from sim.tasks import Task, is_component, is_stack, is_stairs, is_two_stacks, sample_start
 from sim.workspace import Workspace
@@ -103,7 +104,7 @@ def test_goal_predicates():
     assert not is_component(broken, 3) and is_component(broken, 2)
 
 
-@pytest.mark.parametrize("env_id", sorted(sim.registration.PUCK_IDS))
+@pytest.mark.parametrize("env_id", sorted(PUCK_IDS))
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_scripted_solver_reaches_goal(env_id, seed):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import sim  # noqa: F401  (registers the envs)
+import envs  # noqa: F401  (registers the gymnasium ids)
 from sim import rules
 from sim.state import WorldState
 from sim.tasks import Task, sample_start
@@ -76,7 +76,7 @@ def test_unreachable_target_fails_with_reason(executor: ArmExecutor) -> None:
     state = WorldState.on_table(np.array([[0.0, 0.0], [0.1, 0.1], [-0.1, 0.1]]), np.full(3, 0.03))
     executor.reset(state)
     result = pick_at(executor.arm, 1.5, 0.0, None)
-    assert not result.success and result.reason is FailureReason.UNREACHABLE
+    assert not result.succeeded and result.reason is FailureReason.UNREACHABLE
     assert result.physics_steps == 0
 
 
@@ -91,7 +91,7 @@ def test_physics_instability_is_reported_and_env_recovers() -> None:
 
     ex.arm.observers.append(explode)
     out = ex.pick(state, *state.positions[0])
-    assert not out.succeeded and FailureReason.PHYSICS_WARNING.value in out.reason
+    assert not out.succeeded and out.reason is FailureReason.PHYSICS_WARNING
     ex.arm.observers.remove(explode)
     assert np.all(np.isfinite(ex.arm.data.qpos))
     obs, info = env.reset(seed=4)

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 import torch
 
-import sim  # noqa: F401
+import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.classifiers.training import unpack_states
 from abstraction.quotient import QuotientMDP
 from agents.dqn import DQNAgent, DQNConfig
-from agents.transfer import (OptionValues, TrainingCurve, TransferConfig, make_options, run_option,
+from agents.episodes import EpisodeLog
+from agents.transfer import (OptionValues, TransferConfig, make_options, run_option,
                              steps_to_threshold, train_with_options)
 from sim.seeding import make_rng
 
@@ -164,8 +165,8 @@ def test_train_with_options_learns_option_values(env) -> None:
 
 
 def test_steps_to_threshold() -> None:
-    curve = TrainingCurve(end_steps=list(range(10, 110, 10)),
-                          successes=[False] * 4 + [True] * 6)
+    curve = EpisodeLog.from_columns(end_steps=list(range(10, 110, 10)),
+                                    successes=[False] * 4 + [True] * 6)
     assert steps_to_threshold(curve, window=5, threshold=0.8) == 80  # episodes 4..8: 4 of 5
     assert steps_to_threshold(curve, window=20, threshold=0.8) is None
-    assert steps_to_threshold(TrainingCurve(end_steps=[1, 2], successes=[False, False]), 2) is None
+    assert steps_to_threshold(EpisodeLog.from_columns(end_steps=[1, 2], successes=[False, False]), 2) is None

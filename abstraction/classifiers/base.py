@@ -22,9 +22,10 @@ import numpy as np
 
 from abstraction.partition import LabelOutOfRangeError
 from abstraction.transitions import LengthMismatchError, StateBatch, num_states
+from sim.errors import PucksError
 
 
-class ClassifierError(ValueError):
+class ClassifierError(PucksError, ValueError):
     """Bad input to a classifier."""
 
 
@@ -32,7 +33,7 @@ class ActionOutOfRangeError(ClassifierError):
     """An action index is outside ``[0, num_actions)``."""
 
 
-class NotFittedError(RuntimeError):
+class NotFittedError(PucksError, RuntimeError):
     """``predict_proba`` was called before ``fit``."""
 
 

@@ -16,8 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.errors import PucksError
 
-class CalibrationError(ValueError):
+
+class CalibrationError(PucksError, ValueError):
     """Bad logits, labels or temperature."""
 
 

@@ -85,7 +85,7 @@ class CNNClassifier(TorchClassifier):
 
     @classmethod
     def default_config(cls) -> TrainConfig:
-        return TrainConfig(steps=200, batch_size=32, optimizer="adam", lr=1e-3, eval_every=50)
+        return TrainConfig(steps=200, batch_size=32, optimizer="adam", learning_rate=1e-3, eval_every=50)
 
     def check_resolution(self, resolution: int) -> None:
         if resolution % (4 * self.grid_size) != 0:

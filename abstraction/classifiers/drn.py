@@ -136,7 +136,7 @@ class DRNClassifier(TorchClassifier):
     def default_config(cls) -> TrainConfig:
         # Momentum SGD as in the thesis (batch-normalised nets train faster with it than with
         # Adam in short runs), at a CPU-sized step count.
-        return TrainConfig(steps=200, batch_size=64, optimizer="sgd", lr=0.05, momentum=0.9,
+        return TrainConfig(steps=200, batch_size=64, optimizer="sgd", learning_rate=0.05, momentum=0.9,
                            eval_every=25, eval_batch_states=16)
 
     def check_resolution(self, resolution: int) -> None:

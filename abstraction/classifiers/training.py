@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import math
 import time
 from abc import abstractmethod
 from dataclasses import asdict, dataclass, field, replace
@@ -35,12 +34,11 @@ from torch.nn import functional as F
 
 from abstraction.classifiers.base import ClassifierError, StateActionClassifier
 from abstraction.classifiers.calibration import fit_temperature
+from abstraction.optim import OptimizerError, check_optimizer, make_optimizer
 from abstraction.transitions import StateBatch, num_states
+from sim.heights import to_metres
 from sim.seeding import make_rng
 from sim.workspace import PUCK_HEIGHT
-
-INTEGER_HEIGHT_UNIT_M = 0.001
-"""Integer (compact uint16 / uint8) height maps are millimetres."""
 
 
 class TrainingError(ClassifierError):
@@ -57,7 +55,7 @@ class TrainConfig:
     """State-action pairs per mini-batch."""
     optimizer: str = "adam"
     """``"adam"`` or ``"sgd"`` (SGD with ``momentum``)."""
-    lr: float = 1e-3
+    learning_rate: float = 1e-3
     """Initial learning rate."""
     momentum: float = 0.9
     """Momentum of SGD (ignored by Adam)."""
@@ -89,12 +87,10 @@ class TrainConfig:
             raise TrainingError(f"steps must be >= 1, got {self.steps}")
         if self.batch_size < 1:
             raise TrainingError(f"batch_size must be >= 1, got {self.batch_size}")
-        if self.optimizer not in ("adam", "sgd"):
-            raise TrainingError(f"optimizer must be 'adam' or 'sgd', got {self.optimizer!r}")
-        if not (self.lr > 0 and math.isfinite(self.lr)):
-            raise TrainingError(f"lr must be a positive number, got {self.lr}")
-        if not 0.0 <= self.momentum < 1.0:
-            raise TrainingError(f"momentum must be in [0, 1), got {self.momentum}")
+        try:
+            check_optimizer(self.optimizer, self.learning_rate, self.momentum, self.weight_decay)
+        except OptimizerError as exc:
+            raise TrainingError(str(exc)) from None
         if self.weight_decay < 0:
             raise TrainingError(f"weight_decay must be >= 0, got {self.weight_decay}")
         if not 0.0 <= self.holdout_fraction < 1.0:
@@ -114,14 +110,14 @@ class TrainConfig:
     @classmethod
     def thesis_drn(cls, **overrides: Any) -> "TrainConfig":
         """Thesis 4.3: 1500 steps, batch 64, momentum 0.9, lr 0.1 divided by 10 at 500 and 1000."""
-        base = cls(steps=1500, batch_size=64, optimizer="sgd", lr=0.1, momentum=0.9,
+        base = cls(steps=1500, batch_size=64, optimizer="sgd", learning_rate=0.1, momentum=0.9,
                    weight_decay=1e-4, lr_milestones=(500, 1000), lr_gamma=0.1, eval_every=100)
         return replace(base, **overrides)
 
     @classmethod
     def thesis_cnn(cls, **overrides: Any) -> "TrainConfig":
         """Thesis 4.1: lr 0.001, batch 32, weight decay 1e-4, early stopping after 1000 steps."""
-        base = cls(steps=10000, batch_size=32, optimizer="adam", lr=1e-3, weight_decay=1e-4,
+        base = cls(steps=10000, batch_size=32, optimizer="adam", learning_rate=1e-3, weight_decay=1e-4,
                    eval_every=100, patience=1000)
         return replace(base, **overrides)
 
@@ -199,16 +195,6 @@ def balanced_accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
     return float(np.mean(recalls))
 
 
-def heightmaps_to_metres(heightmap: np.ndarray) -> np.ndarray:
-    """Height maps as float32 metres: floats pass through, integers are millimetres."""
-    h = np.asarray(heightmap)
-    if np.issubdtype(h.dtype, np.integer):
-        return h.astype(np.float32) * np.float32(INTEGER_HEIGHT_UNIT_M)
-    if np.issubdtype(h.dtype, np.floating):
-        return h.astype(np.float32, copy=False)
-    raise ClassifierError(f"heightmap must be a float or integer array, got dtype {h.dtype}")
-
-
 def unpack_states(states: StateBatch) -> tuple[np.ndarray, np.ndarray]:
     """``(heightmaps (N, R, R) float32 metres, holding (N,) int64 in {0, 1})`` of a state dict."""
     if not isinstance(states, Mapping) or "heightmap" not in states or "holding" not in states:
@@ -217,7 +203,7 @@ def unpack_states(states: StateBatch) -> tuple[np.ndarray, np.ndarray]:
             f"neural classifiers need states as a dict with 'heightmap' and 'holding', got {got}"
         )
     n = num_states(states)
-    h = heightmaps_to_metres(states["heightmap"])
+    h = to_metres(states["heightmap"])
     if h.ndim != 3 or h.shape[1] != h.shape[2]:
         raise ClassifierError(f"heightmap must be (N, R, R), got shape {h.shape}")
     hold = np.asarray(states["holding"]).reshape(n).astype(np.int64)
@@ -324,12 +310,8 @@ def train_pairs(
         select_idx = np.sort(rng.choice(held_idx, size=config.max_eval_pairs, replace=False))
 
     params = [p for p in model.parameters() if p.requires_grad]
-    if config.optimizer == "sgd":
-        opt: torch.optim.Optimizer = torch.optim.SGD(
-            params, lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay
-        )
-    else:
-        opt = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+    opt = make_optimizer(params, config.optimizer, config.learning_rate, momentum=config.momentum,
+                         weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, list(config.lr_milestones), config.lr_gamma)
 
     t0 = time.perf_counter()

@@ -14,17 +14,27 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs.task_table import resolve_task
+from sim.errors import PucksError
 from sim.heightmap import paint_puck, puck_box, rasterize, repaint
 from sim.state import WorldState
-from sim.tasks import TASK_KINDS, Task, TaskError, check_fits, parse_task, sample_start
+from sim.tasks import Task, TaskError, check_fits, sample_start
 from sim.workspace import PUCK_HEIGHT, Workspace
-from skills.executor import make_executor
+from skills.factory import make_executor
 
 GOAL_REWARD = 10.0
 GRID_CELL_PX = 28
 """Pixels per grid-world cell."""
 DEFAULT_PIXEL_SIZE = 0.004
 """Metres per pixel at the default 0.448 m / 112 px workspace."""
+
+
+class ActionOutOfSpaceError(PucksError, ValueError):
+    """An action index outside the env's action space."""
+
+
+class EnvUsageError(PucksError, RuntimeError):
+    """An env used out of order (a step before reset) or with an unsupported mode."""
 
 
 class PuckWorldEnv(gym.Env):
@@ -77,7 +87,7 @@ class PuckWorldEnv(gym.Env):
         if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
             raise TaskError(f"max_steps must be a positive integer, got {max_steps!r}")
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"unsupported render_mode {render_mode!r}; use 'rgb_array' or None")
+            raise EnvUsageError(f"unsupported render_mode {render_mode!r}; use 'rgb_array' or None")
         self.workspace = Workspace(size=float(workspace_size), resolution=int(resolution))
         radius_range = (float(radius_range[0]), float(radius_range[1]))
         check_fits(self.workspace, num_pucks, radius_range)
@@ -89,7 +99,6 @@ class PuckWorldEnv(gym.Env):
         self.grid_size = grid_size
         self.max_steps = int(max_steps)
         self.render_mode = render_mode
-        self.executor_name = executor
         self.executor = make_executor(executor, self.workspace, self.num_pucks, **(executor_options or {}))
         res = self.workspace.resolution
         self.observation_space = spaces.Dict(
@@ -101,7 +110,7 @@ class PuckWorldEnv(gym.Env):
         num_actions = grid_size * grid_size if grid_size is not None else res * res
         self.action_space = spaces.Discrete(num_actions)
         self._num_actions = num_actions
-        self._pick_shortcut = executor == "kinematic" and grid_size is None
+        self._pick_shortcut = self.executor.applies_rules_exactly and grid_size is None
         self._action_xy = self._action_table().tolist()  # Python floats: cheaper to index per step
         self.state: WorldState | None = None
         self._heights = np.zeros((res, res), np.float32)
@@ -137,12 +146,12 @@ class PuckWorldEnv(gym.Env):
 
     def _check_action(self, action: Any) -> None:
         if not (isinstance(action, (int, np.integer)) and 0 <= action < self._num_actions):
-            raise ValueError(f"action {action!r} is outside Discrete({self._num_actions})")
+            raise ActionOutOfSpaceError(f"action {action!r} is outside Discrete({self._num_actions})")
 
     def _on_state_change(self, previous: WorldState | None = None, moved: int | None = None) -> None:
         """Recompute what depends on the state; no-op steps reuse it (no rendering).
 
-        ``moved`` names the one puck a kinematic pick or place moved from ``previous``: only
+        ``moved`` names the one puck a rule-exact pick or place moved from ``previous``: only
         its pixels change.
         """
         observed = self.executor.heightmap(self.state)
@@ -187,7 +196,7 @@ class PuckWorldEnv(gym.Env):
 
     def step(self, action: int):
         if self.state is None:
-            raise RuntimeError("call reset() before step()")
+            raise EnvUsageError("call reset() before step()")
         self._check_action(action)
         if self._bare_table_pick(action):
             # Shortcut of the pick rule: the top-puck map is drawn with the rule's own disc
@@ -199,16 +208,16 @@ class PuckWorldEnv(gym.Env):
         outcome = self.executor.execute(self.state, x, y)
         if outcome.succeeded:
             previous, self.state = self.state, outcome.state
-            if self.executor_name == "kinematic":
+            if self.executor.applies_rules_exactly:  # only the acted-on puck moved
                 self._on_state_change(previous, previous.held if previous.held >= 0 else self.state.held)
-            else:  # the arm may nudge every puck: redraw all
+            else:  # e.g. the arm may nudge every puck: redraw all
                 self._on_state_change()
         self._steps += 1
         goal = self._is_goal
         truncated = (not goal) and self._steps >= self.max_steps
         info = self._info(outcome.succeeded)
-        if outcome.reason:
-            info["reason"] = outcome.reason
+        if not outcome.succeeded:
+            info["reason"] = outcome.message
         if outcome.info:
             info.update(outcome.info)
         return self._obs(), GOAL_REWARD if goal else 0.0, goal, truncated, info
@@ -223,27 +232,11 @@ class PuckWorldEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self.state is None:
-            raise RuntimeError("call reset() before render()")
+            raise EnvUsageError("call reset() before render()")
         return colour_image(self._heights, self._top, self.num_pucks, self.state.holding)
 
     def close(self) -> None:
         self.executor.close()
-
-
-DEFAULT_PUCKS = {"stack": 3, "two_stacks": 4, "component": 3, "stairs": 3}
-
-
-def resolve_task(task: Task | str, num_pucks: int | None) -> Task:
-    """The task an env is asked for; a bare kind takes its size from ``num_pucks``."""
-    if isinstance(task, Task):
-        return task
-    if task in TASK_KINDS:
-        n = DEFAULT_PUCKS[task] if num_pucks is None else num_pucks
-        if not isinstance(n, (int, np.integer)) or n < 2:
-            raise TaskError(f"num_pucks must be an integer >= 2, got {num_pucks!r}")
-        size = {"stack": n, "component": n, "two_stacks": n // 2, "stairs": 3}[task]
-        return Task(task, int(size))
-    return parse_task(task)
 
 
 def colour_image(heights: np.ndarray, top: np.ndarray, num_pucks: int, holding: int) -> np.ndarray:

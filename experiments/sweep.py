@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.pipeline import PipelineError, TaskSpec
+from envs.task_table import TaskSpec
+from experiments.pipeline import PipelineError
 
 RESULTS_FILE = "cells.jsonl"
 """Name of the append-only per-cell results file inside ``OUT``."""
@@ -173,9 +174,9 @@ class CellKey:
 # ---------------------------------------------------------------------------------- jobs
 def collect_job(config: SweepConfig, task: str, seed: int) -> Any:
     """Scripted + random experience for (task, seed): a :class:`~abstraction.transitions.Transitions`."""
+    from abstraction.compute import set_threads
     from agents.dqn import DQNConfig
-    from agents.pipeline import CollectConfig, collect
-    from scripts._cli import set_threads
+    from experiments.pipeline import CollectConfig, collect
 
     set_threads(config.threads)
     env = config.task_spec(task).make()
@@ -191,9 +192,9 @@ def collect_job(config: SweepConfig, task: str, seed: int) -> Any:
 def partition_job(config: SweepConfig, key: CellKey, data: Any) -> dict[str, Any]:
     """OPI with the cell's (T_a, T_c) on ``data`` (Transitions or an .npz path) and the quotient
     policy's evaluation; returns the cell's result record."""
+    from abstraction.compute import set_threads
     from abstraction.opi import OPIConfig
-    from agents.pipeline import PartitionConfig, load_dataset, make_classifier, partition
-    from scripts._cli import set_threads
+    from experiments.pipeline import PartitionConfig, load_dataset, make_classifier, partition
 
     t0 = time.perf_counter()
     set_threads(config.threads)
@@ -471,7 +472,7 @@ def plot_grid(path: Path, config: SweepConfig, summary: dict[str, Any]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.pipeline import save_figure
+    from experiments.results import save_figure
 
     n = len(config.tasks)
     fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.6), sharey=True, squeeze=False)

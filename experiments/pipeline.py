@@ -9,14 +9,12 @@ are thin command lines over the functions here:
 * :func:`partition` -- OPI on a dataset (CNN classifier for grid worlds, DRN for pixels), the
   quotient MDP, and the quotient policy's success rate over seeded evaluation episodes.
 
-Everything written to disk goes through :func:`atomic_write` (temporary file + ``os.replace``).
+Everything written to disk goes through :mod:`experiments.results` (atomic writes).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import io
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,81 +23,22 @@ from typing import Any, Callable
 import gymnasium
 import numpy as np
 
-from sim.atomic import atomic_write_bytes
-
-import sim  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.classifiers.cnn import CNNClassifier
 from abstraction.classifiers.drn import DRNClassifier
 from abstraction.classifiers.training import TrainConfig
 from abstraction.opi import OPIConfig, OPIResult, online_partition_iteration
 from abstraction.transitions import Transitions, check_metadata
-from agents.dqn import DQNAgent, DQNConfig, episode_seed, play_training_episode
-from agents.quotient_agent import QuotientAgent, QuotientEvaluation, StepHook, evaluate_quotient_agent, obs_batch
+from agents.dqn import DQNAgent, DQNConfig, play_training_episode
+from agents.episodes import EpisodeLog
+from agents.quotient_agent import QuotientAgent, StepHook, evaluate_quotient_agent, obs_batch
 from agents.scripted import scripted_action
-from sim.registration import PUCK_IDS
-from sim.seeding import make_rng, seed_everything
+from sim.errors import PucksError
+from sim.seeding import episode_seed, make_rng, seed_everything
 
 
-class PipelineError(ValueError):
+class PipelineError(PucksError, ValueError):
     """Bad input to an experiment (the CLIs print its message and exit non-zero)."""
-
-
-class UnknownTaskError(PipelineError):
-    """A task name that is neither a registered env id nor a known alias."""
-
-
-TASK_ALIASES = {
-    "stack": "pucks/Stack-v0",
-    "two-stacks": "pucks/TwoStacks-v0",
-    "component": "pucks/Component-v0",
-    "stairs": "pucks/Stairs-v0",
-    "grid-stack": "pucks/GridStack-v0",
-    "grid-two-stacks": "pucks/GridTwoStacks-v0",
-}
-"""Short names of the puck-world env ids."""
-
-
-# ---------------------------------------------------------------------------------- tasks
-@dataclass(frozen=True)
-class TaskSpec:
-    """Which env to make: an env id (or alias) plus the overrides of its defaults."""
-
-    env_id: str
-    """Registered gymnasium id, e.g. ``pucks/GridStack-v0``, or an alias from TASK_ALIASES."""
-    num_pucks: int | None = None
-    """Pucks in the scene (None: the id's default)."""
-    grid_size: int | None = None
-    """C of the C x C grid world (None: the id's default; pixel ids have none)."""
-    resolution: int | None = None
-    """Height-map side R for pixel tasks (None: the id's default, 112)."""
-    max_steps: int = 20
-    """Steps before an episode is truncated (thesis: 20)."""
-
-    def __post_init__(self) -> None:
-        env_id = TASK_ALIASES.get(self.env_id, self.env_id)
-        if env_id not in PUCK_IDS:
-            known = ", ".join(sorted(TASK_ALIASES) + sorted(PUCK_IDS))
-            raise UnknownTaskError(f"unknown task {self.env_id!r}; known tasks: {known}")
-        object.__setattr__(self, "env_id", env_id)
-
-    @property
-    def is_grid(self) -> bool:
-        return self.grid_size is not None or "grid_size" in PUCK_IDS[self.env_id]
-
-    def make(self, executor: str = "kinematic", **kwargs: Any) -> gymnasium.Env:
-        """The env (``executor`` "kinematic" or "arm")."""
-        opts: dict[str, Any] = {"executor": executor, "max_steps": self.max_steps, **kwargs}
-        if self.num_pucks is not None:
-            opts["num_pucks"] = self.num_pucks
-        if self.grid_size is not None:
-            opts["grid_size"] = self.grid_size
-        if self.resolution is not None and not self.is_grid:
-            opts["resolution"] = self.resolution
-        return gymnasium.make(self.env_id, **opts)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
 
 
 def env_metadata(env: gymnasium.Env) -> dict[str, Any]:
@@ -127,61 +66,6 @@ def make_classifier(env: gymnasium.Env, train: TrainConfig | None = None) -> Sta
     n = int(env.action_space.n)
     cls = CNNClassifier if u.grid_size is not None else DRNClassifier
     return cls(n, train)
-
-
-# ---------------------------------------------------------------------------------- output
-def atomic_write(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write ``data`` via a temporary file in the same folder and ``os.replace``."""
-    return atomic_write_bytes(path, data)
-
-
-def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
-    """Atomically write ``obj`` as indented JSON (numpy scalars converted)."""
-    return atomic_write(path, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
-
-
-def save_figure(fig: Any, path: str | os.PathLike[str]) -> Path:
-    """Atomically save a matplotlib figure as PNG and close it."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    return atomic_write(path, buf.getvalue())
-
-
-def plot_curve(path: str | os.PathLike[str], series: dict[str, tuple[list[float], list[float]]],
-               xlabel: str, ylabel: str, title: str, window: int = 20) -> Path:
-    """A PNG of one or more (x, y) series with a running mean over ``window`` points."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name, (x, y) in series.items():
-        y = np.asarray(y, dtype=float)
-        if len(y) == 0:
-            continue
-        w = max(1, min(window, len(y)))
-        smooth = np.convolve(y, np.ones(w) / w, mode="valid")
-        ax.plot(np.asarray(x)[w - 1:], smooth, label=name)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    if series:
-        ax.legend()
-    return save_figure(fig, path)
 
 
 # ---------------------------------------------------------------------------------- collect
@@ -258,14 +142,13 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
     while agent.env_steps < config.steps:
         scripted, scripted_rng = behaviour(agent.episodes)
         act = (lambda obs: scripted_action(env.unwrapped, scripted_rng)) if scripted else None
-        ret, length, success = play_training_episode(env, agent, reset_seed=episode_seed(seed, agent.episodes),
-                                                     act=act)
-        agent.history.add(ret, length, success, agent.env_steps)
+        record = play_training_episode(env, agent, reset_seed=episode_seed(seed, agent.episodes), act=act)
+        agent.history.add(record)
         agent.episodes += 1
         if checkpoint_path is not None and config.checkpoint_every and agent.episodes % config.checkpoint_every == 0:
             agent.save_checkpoint(checkpoint_path)
         if progress is not None:
-            progress(length)
+            progress(record.length)
     if checkpoint_path is not None:
         agent.save_checkpoint(checkpoint_path)
     behaviours = ["scripted" if behaviour(e)[0] else "dqn" for e in range(agent.episodes)]
@@ -338,7 +221,7 @@ class PartitionResult:
 
     opi: OPIResult
     agent: QuotientAgent
-    evaluation: QuotientEvaluation
+    evaluation: EpisodeLog
     summary: dict[str, Any]
 
 
@@ -388,7 +271,7 @@ def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *,
                                    confidence_threshold=opi_config.confidence_threshold, seed=seed)
     evaluation = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=seed,
                                          hook=hook, progress=progress)
-    summary = {"quotient": quotient_summary(result, agent), "evaluation": evaluation.to_dict(),
+    summary = {"quotient": quotient_summary(result, agent), "evaluation": evaluation.evaluation_summary(),
                "metadata": dict(data.metadata), "num_transitions": len(data)}
     return PartitionResult(result, agent, evaluation, summary)
 

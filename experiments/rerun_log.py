@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from skills.recording import RecordingError, RerunStream
+
 
 def action_image(values: np.ndarray, resolution: int) -> np.ndarray:
     """Per-action values ``(A,)`` as an ``(R, R)`` image: pixels directly, grid cells blown up."""
@@ -22,7 +24,7 @@ def action_image(values: np.ndarray, resolution: int) -> np.ndarray:
         return values.reshape(resolution, resolution)
     c = int(round(np.sqrt(a)))
     if c * c != a or resolution % c:
-        raise ValueError(f"{a} actions fit neither {resolution}x{resolution} pixels nor a square grid")
+        raise RecordingError(f"{a} actions fit neither {resolution}x{resolution} pixels nor a square grid")
     cell = resolution // c
     return np.repeat(np.repeat(values.reshape(c, c), cell, axis=0), cell, axis=1)
 
@@ -36,7 +38,7 @@ def action_pixel(action: int, num_actions: int, resolution: int) -> tuple[float,
     return float((action % c + 0.5) * cell), float((action // c + 0.5) * cell)
 
 
-class StepRecorder:
+class StepRecorder(RerunStream):
     """Logs height map, Q-map, predicted blocks and action of each step to an ``.rrd`` file.
 
     Args:
@@ -47,10 +49,7 @@ class StepRecorder:
 
     def __init__(self, path: str | Path, application_id: str = "pucks_agent",
                  num_blocks: int | None = None) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self.path = Path(path)
-        self.stream = rr.RecordingStream(application_id)
-        self.stream.save(str(path))
+        super().__init__(path, application_id)
         if num_blocks is not None:
             self.stream.log("world/blocks", rr.AnnotationContext(
                 [(k, f"block {k}") for k in range(num_blocks)]), static=True)
@@ -62,7 +61,7 @@ class StepRecorder:
         s.set_time("step", sequence=int(step))
         h = np.asarray(heightmap, dtype=np.float32)
         r = h.shape[0]
-        s.log(f"{prefix}/heightmap", rr.DepthImage(h, meter=1.0))
+        self.log_heightmap(f"{prefix}/heightmap", h)
         num_actions = None
         if q_values is not None:
             num_actions = len(q_values)
@@ -74,16 +73,6 @@ class StepRecorder:
             s.log(f"{prefix}/action", rr.Points2D([action_pixel(action, num_actions, r)], radii=2.0,
                                                    colors=[[255, 40, 40]]))
         s.log("scalars/action", rr.Scalars([float(action)]))
-
-    def log_scalar(self, step: int, name: str, value: float) -> None:
-        """Log one scalar series value on the ``step`` timeline."""
-        self.stream.set_time("step", sequence=int(step))
-        self.stream.log(f"scalars/{name}", rr.Scalars([float(value)]))
-
-    def close(self) -> None:
-        """Flush the recording to disk and close the file."""
-        self.stream.flush()
-        self.stream.disconnect()
 
 
 def _normalise(img: np.ndarray) -> np.ndarray:

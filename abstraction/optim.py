@@ -1,0 +1,42 @@
+"""The one optimiser builder of the project's networks (the classifiers g and the DQN).
+
+Two optimisers, one name each: ``"sgd"`` (stochastic gradient descent with ``momentum``; the
+thesis's "Momentum optimizer" at momentum 0.9) and ``"adam"``. It lives at the lowest layer that
+trains a network, so the learners above use the same code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import torch
+
+from sim.errors import PucksError
+
+OPTIMIZERS = ("sgd", "adam")
+"""Names :func:`make_optimizer` accepts."""
+
+
+class OptimizerError(PucksError, ValueError):
+    """An unknown optimiser name or a bad optimiser setting."""
+
+
+def check_optimizer(name: str, learning_rate: float, momentum: float = 0.0, weight_decay: float = 0.0) -> None:
+    """Raise :class:`OptimizerError` naming the bad value, if any."""
+    if name not in OPTIMIZERS:
+        raise OptimizerError(f"optimizer must be one of {OPTIMIZERS}, got {name!r}")
+    if not (learning_rate > 0 and float(learning_rate) < float("inf")):
+        raise OptimizerError(f"learning_rate must be a positive number, got {learning_rate}")
+    if not 0.0 <= momentum < 1.0:
+        raise OptimizerError(f"momentum must be in [0, 1), got {momentum}")
+    if weight_decay < 0:
+        raise OptimizerError(f"weight_decay must be >= 0, got {weight_decay}")
+
+
+def make_optimizer(params: Iterable[torch.nn.Parameter], name: str, learning_rate: float, *,
+                   momentum: float = 0.9, weight_decay: float = 0.0) -> torch.optim.Optimizer:
+    """``name`` over ``params``: SGD with ``momentum`` or Adam (``momentum`` ignored)."""
+    check_optimizer(name, learning_rate, momentum, weight_decay)
+    if name == "sgd":
+        return torch.optim.SGD(params, lr=learning_rate, momentum=momentum, weight_decay=weight_decay)
+    return torch.optim.Adam(params, lr=learning_rate, weight_decay=weight_decay)

@@ -1,0 +1,1 @@
+"""Experiments: pipeline steps, sweeps and campaigns (local pool or Ray), result files, plots, rerun logs."""
