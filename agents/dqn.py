@@ -37,8 +37,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from abstraction.compute import ComputeError, autocast, channels_last, check_precision, resolve_device, resolve_precision
 from abstraction.optim import OptimizerError, check_optimizer, make_optimizer
-from agents.episodes import EpisodeLog, EpisodeRecord, play_episode
+from agents.episodes import EpisodeLog, EpisodeRecord, play_episode, play_episodes_lockstep
 from agents.replay import PrioritizedReplay
 from sim.atomic import atomic_path
 from sim.errors import PucksError
@@ -114,13 +115,17 @@ class DQNConfig:
     """Hidden units of the grid-world head."""
     device: str = "auto"
     """'auto' (cuda when available), 'cpu', 'cuda' or 'cuda:N'."""
+    precision: str = "auto"
+    """Forward passes in 'bf16' (autocast; fp32 weights, optimiser and loss), 'fp32', or 'auto'
+    (bf16 where the CPU or GPU has bf16 matrix units; see abstraction.compute)."""
     checkpoint_interval: int = 1_000
     """Env steps between checkpoints (written at the next episode end) when a path is given."""
 
     def __post_init__(self) -> None:
         try:
             check_optimizer(self.optimizer, self.learning_rate, self.momentum, self.weight_decay)
-        except OptimizerError as exc:
+            check_precision(self.precision)
+        except (OptimizerError, ComputeError) as exc:
             raise DQNError(str(exc)) from None
         if not 0.0 <= self.gamma <= 1.0:
             raise DQNError(f"gamma must lie in [0, 1], got {self.gamma}")
@@ -154,16 +159,6 @@ class DQNConfig:
             device="cpu",
         )
         return dataclasses.replace(base, **overrides)
-
-
-def resolve_device(name: str) -> torch.device:
-    """The torch device for a config's ``device`` field."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise DQNError(f"device {name!r} requested but CUDA is not available")
-    return device
 
 
 # ---------------------------------------------------------------------------------- spec
@@ -236,20 +231,49 @@ class FCQNetwork(nn.Module):
                 nn.Linear(grid_hidden, 2 * c * c),
             )
 
-    def forward(self, heightmap_mm: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
-        """Q-values (B, num_actions) for uint8-mm height maps (B, R, R) and holding (B,)."""
-        x = heightmap_mm.unsqueeze(1).to(torch.float32) * self.input_scale
+    def _selected(self, heightmap_mm: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
+        """The hand state's coarse Q-map (B, R/8, R/8) for pixels, or its Q-values (B, C*C)."""
+        x = channels_last(heightmap_mm.unsqueeze(1).to(torch.float32) * self.input_scale)
         features = self.trunk(x)
         batch = torch.arange(x.shape[0], device=x.device)
         hand = holding.to(torch.long)
         if self.spec.grid_size is None:
-            maps = self.head(features)  # (B, 2, R/8, R/8)
-            chosen = maps[batch, hand].unsqueeze(1)
+            return self.head(features)[batch, hand]  # (B, R/8, R/8)
+        return self.head(features).view(x.shape[0], 2, self.spec.num_actions)[batch, hand]
+
+    def forward(self, heightmap_mm: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
+        """Q-values (B, num_actions) for uint8-mm height maps (B, R, R) and holding (B,)."""
+        q = self._selected(heightmap_mm, holding)
+        if self.spec.grid_size is not None:
+            return q
+        r = self.spec.resolution
+        up = F.interpolate(q.unsqueeze(1), size=(r, r), mode="bilinear", align_corners=False)
+        return up.reshape(q.shape[0], r * r)
+
+    def q_of_actions(self, heightmap_mm: torch.Tensor, holding: torch.Tensor,
+                     actions: torch.Tensor) -> torch.Tensor:
+        """``forward(...)[b, actions[b]]`` (B,) in float32, without upsampling the whole map.
+
+        A bilinearly upsampled pixel is a fixed weighted sum of (at most four) coarse cells, so
+        the Q-value of one pixel per sample is a row of the upsampling matrix times the coarse
+        map: the update's gradient skips the full R x R upsampling and its backward pass.
+        """
+        q = self._selected(heightmap_mm, holding).float()
+        if self.spec.grid_size is not None:
+            return q.gather(1, actions[:, None]).squeeze(1)
+        weights = self._upsampling_rows(q.shape[-2], q.shape[-1], q.device)[actions]  # (B, h*w)
+        return (weights * q.flatten(1)).sum(1)
+
+    def _upsampling_rows(self, h: int, w: int, device: torch.device) -> torch.Tensor:
+        """(R*R, h*w) matrix of F.interpolate(bilinear, align_corners=False) from h x w to R x R."""
+        key = (h, w, str(device))
+        cache = self.__dict__.setdefault("_upsampling_cache", {})
+        if key not in cache:
             r = self.spec.resolution
-            up = F.interpolate(chosen, size=(r, r), mode="bilinear", align_corners=False)
-            return up.flatten(1)
-        q = self.head(features).view(x.shape[0], 2, self.spec.num_actions)
-        return q[batch, hand]
+            basis = torch.eye(h * w, device=device).view(h * w, 1, h, w)
+            up = F.interpolate(basis, size=(r, r), mode="bilinear", align_corners=False)
+            cache[key] = up.reshape(h * w, r * r).T.contiguous()
+        return cache[key]
 
 
 # ---------------------------------------------------------------------------------- agent
@@ -266,12 +290,17 @@ class DQNAgent:
     def __init__(self, spec: ActionSpec, config: DQNConfig, *, seed: int) -> None:
         self.spec = spec
         self.config = config
-        self.device = resolve_device(config.device)
+        try:
+            self.device = resolve_device(config.device)
+        except ComputeError as exc:
+            raise DQNError(str(exc)) from None
+        self.precision = resolve_precision(config.precision, self.device)
         with torch.random.fork_rng(devices=[]):  # initialise without touching global RNG state
             torch.manual_seed(seed)
             self.online = FCQNetwork(spec, config.height_scale, config.grid_hidden)
-        self.online.to(self.device)
-        self.target = FCQNetwork(spec, config.height_scale, config.grid_hidden).to(self.device)
+        self.online.to(self.device, memory_format=torch.channels_last)
+        self.target = FCQNetwork(spec, config.height_scale, config.grid_hidden).to(
+            self.device, memory_format=torch.channels_last)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = make_optimizer(self.online.parameters(), config.optimizer, config.learning_rate,
@@ -325,7 +354,29 @@ class DQNAgent:
         input.
         """
         hm, hold = self._obs_tensors(obs)
-        return self.online(hm, hold)[0].float().cpu().numpy()
+        with autocast(self.precision, self.device):
+            q = self.online(hm, hold)
+        return q[0].float().cpu().numpy()
+
+    @torch.no_grad()
+    def q_values_batch(self, observations: list[dict[str, Any]]) -> np.ndarray:
+        """Online-network Q-values ``(N, num_actions)`` of several observations, one forward pass."""
+        hm = torch.from_numpy(np.stack([to_millimetres(o["heightmap"]) for o in observations])).to(self.device)
+        hold = torch.tensor([int(o["holding"]) for o in observations], device=self.device)
+        with autocast(self.precision, self.device):
+            q = self.online(hm, hold)
+        return q.float().cpu().numpy()
+
+    def act_batch(self, observations: list[dict[str, Any]], epsilon: float = 0.0) -> list[int]:
+        """Epsilon-greedy actions for several observations (one forward pass for the greedy ones)."""
+        explore = self.rng.random(len(observations)) < epsilon
+        actions = [int(self.rng.integers(self.spec.num_actions)) if e else -1 for e in explore]
+        greedy = [i for i, e in enumerate(explore) if not e]
+        if greedy:
+            best = self.q_values_batch([observations[i] for i in greedy]).argmax(axis=1)
+            for i, a in zip(greedy, best):
+                actions[i] = int(a)
+        return actions
 
     def act(self, obs: dict[str, Any], epsilon: float | None = None) -> int:
         """Epsilon-greedy action (``epsilon`` None: the scheduled value); ties go to the first."""
@@ -389,15 +440,16 @@ class DQNAgent:
         rewards = torch.from_numpy(batch.rewards).to(dev)
         not_done = torch.from_numpy(~batch.terminated).to(dev, torch.float32)
         weights = torch.from_numpy(batch.weights).to(dev)
-        q = self.online(obs, hold).gather(1, actions[:, None]).squeeze(1)
-        with torch.no_grad():
-            q_next = self.target(nxt, next_hold)
-            if c.double_dqn:
-                best = self.online(nxt, next_hold).argmax(1, keepdim=True)
-                bootstrap = q_next.gather(1, best).squeeze(1)
-            else:
-                bootstrap = q_next.max(1).values
-            target = rewards + c.gamma * not_done * bootstrap
+        with autocast(self.precision, self.device):
+            q = self.online.q_of_actions(obs, hold, actions)
+            with torch.no_grad():
+                q_next = self.target(nxt, next_hold).float()
+                if c.double_dqn:
+                    best = self.online(nxt, next_hold).argmax(1, keepdim=True)
+                    bootstrap = q_next.gather(1, best).squeeze(1)
+                else:
+                    bootstrap = q_next.max(1).values
+        target = rewards + c.gamma * not_done * bootstrap
         td = q - target
         loss = (weights * F.smooth_l1_loss(q, target, reduction="none")).mean()
         self.optimizer.zero_grad(set_to_none=True)
@@ -651,19 +703,23 @@ def play_training_episode(env: Any, agent: DQNAgent, *, reset_seed: int,
                         end_step=lambda: agent.env_steps)
 
 
-def evaluate(agent: DQNAgent, env: Any, *, episodes: int, seed: int, epsilon: float = 0.0) -> EpisodeLog:
+def evaluate(agent: DQNAgent, env: Any, *, episodes: int, seed: int, epsilon: float = 0.0,
+             lockstep_envs: list[Any] | None = None) -> EpisodeLog:
     """``episodes`` epsilon-greedy episodes (success rate, mean return and length on the log).
 
-    Uses a separate generator for exploration so that evaluation leaves the agent's RNG (and
-    hence a resumed training run) untouched.
+    With ``lockstep_envs`` (copies of ``env``'s task) the episodes run in lockstep over them,
+    one batched forward pass a step. Uses a separate generator for exploration so that
+    evaluation leaves the agent's RNG (and hence a resumed training run) untouched.
     """
     saved = agent.rng
     agent.rng = np.random.default_rng(np.random.SeedSequence([seed, 2**31 - 1]))
-    log_ = EpisodeLog()
+    seeds = [episode_seed(seed, 1_000_000 + e) for e in range(episodes)]
     try:
-        for e in range(episodes):
-            log_.add(play_episode(env, lambda obs: agent.act(obs, epsilon),
-                                  reset_seed=episode_seed(seed, 1_000_000 + e)))
+        if lockstep_envs:
+            return play_episodes_lockstep(list(lockstep_envs), lambda obs: agent.act_batch(obs, epsilon), seeds)
+        log_ = EpisodeLog()
+        for reset_seed in seeds:
+            log_.add(play_episode(env, lambda obs: agent.act(obs, epsilon), reset_seed=reset_seed))
+        return log_
     finally:
         agent.rng = saved
-    return log_

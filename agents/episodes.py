@@ -195,3 +195,46 @@ class EpisodeLog:
         return cls.from_columns(successes=state["successes"], end_steps=state["end_steps"],
                                 returns=state["returns"], lengths=state["lengths"],
                                 choices=state.get("choices"))
+
+
+BatchPolicy = Callable[[list[Observation]], list[int]]
+"""``batch_policy([obs, ...]) -> [action, ...]``: one (batched) decision for several envs."""
+
+
+def play_episodes_lockstep(envs: list[Any], batch_policy: BatchPolicy, reset_seeds: list[int]) -> EpisodeLog:
+    """Episodes ``reset_seeds[e]`` played in lockstep over the envs, one batched decision a step.
+
+    Each env plays one episode at a time; a finished env starts the next unplayed episode. The
+    log lists the episodes in the order of ``reset_seeds`` whatever order they finished in, so
+    the result depends on the seeds and the number of envs, not on timing.
+    """
+    if not envs:
+        raise EpisodeLogError("play_episodes_lockstep needs at least one env")
+    records: list[EpisodeRecord | None] = [None] * len(reset_seeds)
+    # per env: (episode index, observation, rewards so far, success so far)
+    running: dict[int, tuple[int, Observation, list[float], bool]] = {}
+    next_episode = 0
+
+    def start(slot: int) -> None:
+        nonlocal next_episode
+        if next_episode < len(reset_seeds):
+            obs, _ = envs[slot].reset(seed=int(reset_seeds[next_episode]))
+            running[slot] = (next_episode, obs, [], False)
+            next_episode += 1
+
+    for slot in range(len(envs)):
+        start(slot)
+    while running:
+        slots = sorted(running)
+        actions = batch_policy([running[s][1] for s in slots])
+        for slot, action in zip(slots, actions):
+            episode, obs, rewards, success = running.pop(slot)
+            next_obs, reward, terminated, truncated, info = envs[slot].step(int(action))
+            rewards.append(float(reward))
+            success = success or bool(info.get("is_goal", terminated))
+            if terminated or truncated:
+                records[episode] = EpisodeRecord(float(sum(rewards)), len(rewards), success)
+                start(slot)
+            else:
+                running[slot] = (episode, next_obs, rewards, success)
+    return EpisodeLog([r for r in records if r is not None])

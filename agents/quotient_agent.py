@@ -19,7 +19,7 @@ import numpy as np
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.opi import OPIResult
 from abstraction.quotient import QuotientError, QuotientMDP, QuotientPolicy, QuotientValues
-from agents.episodes import EpisodeLog, play_episode
+from agents.episodes import EpisodeLog, play_episode, play_episodes_lockstep
 from sim.heights import to_millimetres
 from sim.seeding import episode_seed, make_rng
 
@@ -80,6 +80,11 @@ class QuotientAgent:
         """The quotient policy's action in ``obs``."""
         return self.act_from_proba(self.proba(obs))
 
+    def act_batch(self, observations: list[dict[str, Any]]) -> list[int]:
+        """The quotient policy's actions in several states: one classifier call for all."""
+        proba = self.classifier.predict_proba(obs_batch(observations))
+        return [int(a) for a in self.policy.act(proba, self.rng)]
+
     def action_q(self, proba: np.ndarray) -> np.ndarray:
         """Quotient Q-value of every action: ``Q'(predicted block)`` (a "Q-map", shape (A,))."""
         return self.values.block_q[proba.argmax(axis=-1)]
@@ -87,14 +92,26 @@ class QuotientAgent:
 
 def evaluate_quotient_agent(agent: QuotientAgent, env: Any, *, episodes: int, seed: int,
                             hook: StepHook | None = None,
-                            progress: Callable[[], None] | None = None) -> EpisodeLog:
+                            progress: Callable[[], None] | None = None,
+                            lockstep_envs: list[Any] | None = None) -> EpisodeLog:
     """Run ``episodes`` episodes (reset seeds from ``seed``); ``hook`` sees every step.
 
-    The log's :meth:`~agents.episodes.EpisodeLog.evaluation_summary` is the evaluation's JSON.
+    With ``lockstep_envs`` (copies of ``env``'s task) and no hook, the episodes run in lockstep
+    over those envs with one classifier call per step for all of them (the same episodes, the
+    same seeds; the within-block sampling draws in another order, so individual results differ
+    from a sequential run). The log's :meth:`~agents.episodes.EpisodeLog.evaluation_summary` is
+    the evaluation's JSON.
     """
     if episodes < 1:
         raise QuotientError(f"episodes must be >= 1, got {episodes}")
     agent.rng = make_rng(seed)
+    seeds = [episode_seed(seed, 2_000_000 + e) for e in range(episodes)]
+    if lockstep_envs and hook is None:
+        log = play_episodes_lockstep(list(lockstep_envs), agent.act_batch, seeds)
+        if progress is not None:
+            for _ in range(episodes):
+                progress()
+        return log
     log = EpisodeLog()
     step = 0
 
@@ -107,8 +124,8 @@ def evaluate_quotient_agent(agent: QuotientAgent, env: Any, *, episodes: int, se
         step += 1
         return action
 
-    for e in range(episodes):
-        log.add(play_episode(env, policy, reset_seed=episode_seed(seed, 2_000_000 + e)))
+    for reset_seed in seeds:
+        log.add(play_episode(env, policy, reset_seed=reset_seed))
         if progress is not None:
             progress()
     return log

@@ -57,14 +57,26 @@ def load_dataset(path: str | os.PathLike[str], expect: dict[str, Any] | None = N
     return Transitions.load(path, expect_metadata=expect)
 
 
-def make_classifier(env: gymnasium.Env, train: TrainConfig | None = None) -> StateActionClassifier:
+def lockstep_copies(env: gymnasium.Env, n: int) -> list[gymnasium.Env] | None:
+    """``n`` fresh copies of ``env`` for lockstep evaluation, or None where that does not pay:
+    ``n`` <= 1, an env without a spec, or an executor that simulates (the arm)."""
+    if n <= 1 or env.spec is None or not env.unwrapped.executor.applies_rules_exactly:
+        return None
+    return [gymnasium.make(env.spec) for _ in range(n)]
+
+
+def make_classifier(env: gymnasium.Env, train: TrainConfig | None = None,
+                    precision: str | None = None) -> StateActionClassifier:
     """g for ``env``: the grid-world CNN for grid actions, the DRN for pixel actions.
 
-    ``train`` None uses the classifier's own default training settings.
+    ``train`` None uses the classifier's own default training settings; ``precision`` (if given)
+    replaces their ``precision``.
     """
     u = env.unwrapped
     n = int(env.action_space.n)
     cls = CNNClassifier if u.grid_size is not None else DRNClassifier
+    if precision is not None:
+        train = dataclasses.replace(train or cls.default_config(), precision=precision)
     return cls(n, train)
 
 
@@ -206,6 +218,11 @@ class PartitionConfig:
     """Discount of the quotient MDP's value iteration."""
     eval_episodes: int = 50
     """Evaluation episodes of the quotient policy (thesis: 50)."""
+    precision: str = "auto"
+    """Classifier g's forward passes: 'auto', 'fp32' or 'bf16' (abstraction.compute)."""
+    eval_lockstep: int = 10
+    """Evaluation envs stepped in lockstep, one classifier call a step for all (1: one env at a
+    time; used only for rule-exact executors and without a step hook)."""
 
     @classmethod
     def tiny(cls) -> "PartitionConfig":
@@ -264,13 +281,14 @@ def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *,
     quotient policy in ``env`` for ``config.eval_episodes`` seeded episodes."""
     check_metadata(data.metadata, env_metadata(env), source="dataset")
     seed_everything(seed)
-    classifier = make_classifier(env, config.train)
+    classifier = make_classifier(env, config.train, config.precision)
     opi_config = dataclasses.replace(config.opi, seed=seed)
     result = online_partition_iteration(data, classifier, opi_config)
     agent = QuotientAgent.from_opi(result, data.rewards, gamma=config.gamma,
                                    confidence_threshold=opi_config.confidence_threshold, seed=seed)
     evaluation = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=seed,
-                                         hook=hook, progress=progress)
+                                         hook=hook, progress=progress,
+                                         lockstep_envs=lockstep_copies(env, config.eval_lockstep))
     summary = {"quotient": quotient_summary(result, agent), "evaluation": evaluation.evaluation_summary(),
                "metadata": dict(data.metadata), "num_transitions": len(data)}
     return PartitionResult(result, agent, evaluation, summary)
@@ -301,7 +319,7 @@ def transfer_experiment(source_data: Transitions, source_env: gymnasium.Env, tar
     quotient: dict[str, Any] | None = None
     if "options" in methods:
         seed_everything(seed)
-        classifier = make_classifier(source_env, partition_config.train)
+        classifier = make_classifier(source_env, partition_config.train, partition_config.precision)
         result = online_partition_iteration(source_data, classifier, dataclasses.replace(partition_config.opi, seed=seed))
         agent = QuotientAgent.from_opi(result, source_data.rewards, gamma=partition_config.gamma,
                                        confidence_threshold=partition_config.opi.confidence_threshold, seed=seed)

@@ -77,6 +77,8 @@ class SweepConfig:
     """Ray cluster address (``auto``, ``ray://host:10001``, ...); None: local pool."""
     threads: int = 1
     """Torch threads per job."""
+    precision: str = "auto"
+    """Classifier g's forward passes: 'auto', 'fp32' or 'bf16' (abstraction.compute)."""
 
     def __post_init__(self) -> None:
         if not self.tasks:
@@ -207,7 +209,8 @@ def partition_job(config: SweepConfig, key: CellKey, data: Any) -> dict[str, Any
         # g's own optimiser and learning rate (the DRN: momentum SGD), at the sweep's budget
         train=dataclasses.replace(make_classifier(env).config, steps=config.train_steps,
                                   batch_size=config.train_batch,
-                                  eval_every=max(1, config.train_steps // 3), device="cpu"),
+                                  eval_every=max(1, config.train_steps // 3), device="cpu",
+                                  precision=config.precision),
         eval_episodes=config.eval_episodes)
     res = partition(data, env, pc, seed=key.seed)
     env.close()

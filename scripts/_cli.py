@@ -38,7 +38,7 @@ def progress_bar(total: int, desc: str, enabled: bool = True) -> Any:
 
 
 def add_common(p: Any, out_default: str) -> None:
-    """--seed, --tiny, --out, --rerun, --threads, --no-progress."""
+    """--seed, --tiny, --out, --rerun, --threads, --no-progress, --precision."""
     from pathlib import Path
 
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
@@ -47,6 +47,16 @@ def add_common(p: Any, out_default: str) -> None:
     p.add_argument("--rerun", type=Path, default=None, metavar="PATH", help="write a rerun .rrd recording")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    add_precision(p)
+
+
+def add_precision(p: Any, default: str | None = "auto") -> None:
+    """--precision of every network the command trains or evaluates."""
+    from abstraction.compute import PRECISIONS
+
+    p.add_argument("--precision", choices=list(PRECISIONS), default=default,
+                   help="network forward passes: auto (bf16 where the CPU/GPU has bf16 matrix units), "
+                        "fp32 or bf16 (default auto)")
 
 
 def add_dqn_options(p: Any) -> None:
@@ -67,8 +77,9 @@ def with_dqn_options(dqn: Any, args: Any) -> Any:
 
     from experiments.pipeline import PipelineError
 
-    changes = {k: getattr(args, k) for k in ("train_frequency", "exploration_steps", "optimizer", "learning_rate")
-               if getattr(args, k) is not None}
+    changes = {k: getattr(args, k) for k in ("train_frequency", "exploration_steps", "optimizer", "learning_rate",
+                                             "precision")
+               if getattr(args, k, None) is not None}
     try:
         return dataclasses.replace(dqn, **changes)
     except ValueError as exc:

@@ -41,7 +41,7 @@ from envs.task_table import TaskSpec
 from experiments.pipeline import CollectConfig, PartitionConfig, PipelineError, collect, format_quotient, partition
 from experiments.results import plot_curve, save_figure, write_json
 from sim.heights import to_metres
-from scripts._cli import cli_errors, progress_bar, set_threads
+from scripts._cli import add_precision, cli_errors, progress_bar, set_threads
 
 
 @dataclass
@@ -236,6 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rerun", action="store_true", help="skip the .rrd recording")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    add_precision(p)
     return p
 
 
@@ -252,6 +253,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.arm_episodes < 0:
                 raise PipelineError(f"--arm-episodes must be >= 0, got {args.arm_episodes}")
             config = dataclasses.replace(config, arm_episodes=args.arm_episodes)
+        config = dataclasses.replace(
+            config, collect=dataclasses.replace(config.collect, dqn=dataclasses.replace(config.collect.dqn, precision=args.precision)),
+            partition=dataclasses.replace(config.partition, precision=args.precision))
         run_demo(config, seed=args.seed, out=args.out, rerun=not args.no_rerun,
                  progress=not args.no_progress)
         return 0

@@ -41,7 +41,7 @@ from typing import Any
 from experiments.results import write_json
 from experiments.sweep import (RESULTS_FILE, SweepConfig, SweepStats, finished_cells, plot_grid, read_results, run_sweep,
                           summarise)
-from scripts._cli import cli_errors, progress_bar
+from scripts._cli import add_precision, cli_errors, progress_bar
 
 
 def _floats(s: str) -> tuple[float, ...]:
@@ -67,7 +67,7 @@ OVERRIDES = {  # flag dest -> SweepConfig field
     "seeds": "seeds", "num_pucks": "num_pucks", "resolution": "resolution", "steps": "collect_steps",
     "scripted_fraction": "scripted_fraction", "train_steps": "train_steps", "max_blocks": "max_blocks",
     "max_iterations": "max_iterations", "episodes": "eval_episodes", "workers": "workers",
-    "ray_address": "ray_address", "threads": "threads",
+    "ray_address": "ray_address", "threads": "threads", "precision": "precision",
 }
 
 
@@ -97,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     scale.add_argument("--full", action="store_true", help="thesis scale")
     p.add_argument("--out", type=Path, default=Path("runs/grid_search"), help="output folder (default runs/grid_search)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_precision(p, default=None)
     return p
 
 

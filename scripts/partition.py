@@ -52,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     with cli_errors():
         set_threads(args.threads)
         config = PartitionConfig.tiny() if args.tiny else PartitionConfig()
+        config = dataclasses.replace(config, precision=args.precision)
         if args.episodes is not None:
             config = dataclasses.replace(config, eval_episodes=args.episodes)
         opi = {k: v for k, v in (("size_threshold", args.size_threshold),

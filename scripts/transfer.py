@@ -60,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
             raise PipelineError(f"no source DQN checkpoint at {ckpt} (needed by dqn_shared_weights)")
         config = TransferConfig.tiny() if args.tiny else TransferConfig()
         pconfig = PartitionConfig.tiny() if args.tiny else PartitionConfig()
+        pconfig = dataclasses.replace(pconfig, precision=args.precision)
         if args.steps is not None:
             config = dataclasses.replace(config, steps=args.steps)
         config = dataclasses.replace(config, dqn=with_dqn_options(config.dqn, args))

@@ -154,7 +154,9 @@ def test_cnn_learns_occupancy_and_hand_state_blocks(grid_states) -> None:
 def test_drn_scores_all_112px_pixels_for_both_hand_states_in_one_forward_pass() -> None:
     states = env_states("pucks/Stack-v0", 6, num_pucks=3)
     r = 112
-    clf = DRNClassifier(r * r, TrainConfig(steps=2, batch_size=4, eval_every=2, eval_batch_states=8))
+    # fp32: the test recomputes the head's output by hand and compares exactly
+    clf = DRNClassifier(r * r, TrainConfig(steps=2, batch_size=4, eval_every=2, eval_batch_states=8,
+                                           precision="fp32"))
     with pytest.raises(NotFittedError):
         clf.predict_proba(states)
     rng = np.random.default_rng(0)

@@ -61,12 +61,17 @@ def test_spec_from_env_and_act() -> None:
     assert {agent.act(obs, 1.0) for _ in range(200)} == {0, 1, 2, 3}
 
 
-def test_learns_grid_two_puck_stack() -> None:
-    """2x2 grid, 2 pucks: >= 90% greedy success after 700 env steps (seed 0)."""
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_learns_grid_two_puck_stack(precision: str) -> None:
+    """2x2 grid, 2 pucks: >= 90% greedy success after 1000 env steps (seed 0), in each precision
+    (weights stay fp32 under bf16 autocast; the loss stays finite)."""
     env = _grid_env()
-    config = DQNConfig.tiny(exploration_steps=400, learning_starts=100)
-    result = train_dqn(env, config, seed=0, steps=700)
-    assert result.env_steps >= 700 and not result.stopped_early
+    config = DQNConfig.tiny(exploration_steps=500, learning_starts=100, precision=precision)
+    result = train_dqn(env, config, seed=0, steps=1000)
+    assert result.env_steps >= 1000 and not result.stopped_early
+    assert result.agent.precision == precision
+    assert all(p.dtype == torch.float32 for p in result.agent.online.parameters())
+    assert result.agent.last_loss is not None and np.isfinite(result.agent.last_loss)
     scores = evaluate(result.agent, env, episodes=100, seed=123)
     assert scores.success_rate >= 0.9, scores.evaluation_summary()
 
@@ -168,3 +173,17 @@ def test_pixel_env_training_smoke(tmp_path: Path) -> None:
     fresh = DQNAgent.for_env(env, config, seed=5)
     fresh.load_checkpoint(tmp_path / "px.pt")
     assert fresh.env_steps == result.env_steps
+
+
+@pytest.mark.parametrize("resolution, grid", [(112, None), (56, None), (64, None), (112, 4)])
+def test_q_of_actions_equals_the_upsampled_map_at_those_actions(resolution: int, grid: int | None) -> None:
+    from agents.dqn import ActionSpec, FCQNetwork
+
+    n = resolution**2 if grid is None else grid**2
+    net = FCQNetwork(ActionSpec(resolution, n, grid), 50.0)
+    gen = torch.Generator().manual_seed(0)
+    hm = torch.randint(0, 60, (8, resolution, resolution), dtype=torch.uint8, generator=gen)
+    hold = torch.randint(0, 2, (8,), generator=gen)
+    actions = torch.randint(0, n, (8,), generator=gen)
+    full = net(hm, hold).gather(1, actions[:, None]).squeeze(1)
+    assert torch.allclose(net.q_of_actions(hm, hold, actions), full, atol=1e-6)

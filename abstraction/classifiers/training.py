@@ -34,6 +34,7 @@ from torch.nn import functional as F
 
 from abstraction.classifiers.base import ClassifierError, StateActionClassifier
 from abstraction.classifiers.calibration import fit_temperature
+from abstraction.compute import ComputeError, autocast, channels_last, check_precision, resolve_device, resolve_precision
 from abstraction.optim import OptimizerError, check_optimizer, make_optimizer
 from abstraction.transitions import StateBatch, num_states
 from sim.heights import to_metres
@@ -81,6 +82,9 @@ class TrainConfig:
     """States per forward pass when evaluating or predicting."""
     device: str | None = None
     """Torch device (``"cpu"``, ``"cuda"``, ...); None picks CUDA when available."""
+    precision: str = "auto"
+    """Forward passes in ``"bf16"`` (autocast; fp32 weights, optimiser and loss), ``"fp32"``, or
+    ``"auto"`` (bf16 where the hardware has bf16 matrix units; see abstraction.compute)."""
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -89,7 +93,8 @@ class TrainConfig:
             raise TrainingError(f"batch_size must be >= 1, got {self.batch_size}")
         try:
             check_optimizer(self.optimizer, self.learning_rate, self.momentum, self.weight_decay)
-        except OptimizerError as exc:
+            check_precision(self.precision)
+        except (OptimizerError, ComputeError) as exc:
             raise TrainingError(str(exc)) from None
         if self.weight_decay < 0:
             raise TrainingError(f"weight_decay must be >= 0, got {self.weight_decay}")
@@ -124,16 +129,6 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (for logs)."""
         return asdict(self)
-
-
-def resolve_device(device: str | None) -> torch.device:
-    """``device`` as a :class:`torch.device`; None gives CUDA when available, else CPU."""
-    if device is None:
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        return torch.device(device)
-    except RuntimeError as exc:
-        raise TrainingError(f"unknown torch device {device!r}: {exc}") from exc
 
 
 # ---------------------------------------------------------------------- data helpers
@@ -261,8 +256,10 @@ def eval_logits(
     state_index: np.ndarray,
     actions: np.ndarray,
     batch_states: int,
+    precision: str = "fp32",
 ) -> np.ndarray:
-    """Logits ``(M, K)`` of many pairs, grouped by state, ``batch_states`` states per forward."""
+    """Logits ``(M, K)`` of many pairs, grouped by state, ``batch_states`` states per forward
+    (under :func:`~abstraction.compute.autocast` of the resolved ``precision``)."""
     was_training = model.training
     model.eval()
     device = images.device
@@ -271,7 +268,8 @@ def eval_logits(
     for start in range(0, len(uniq), batch_states):
         sel = np.flatnonzero((inv >= start) & (inv < start + batch_states))
         s = torch.as_tensor(uniq[start : start + batch_states], device=device)
-        logits = model(images[s], holding[s])
+        with autocast(precision, device):
+            logits = model(images[s], holding[s])
         rows = torch.as_tensor(inv[sel] - start, device=device)
         acts = torch.as_tensor(actions[sel], device=device)
         got = logits[rows, acts].float().cpu().numpy()
@@ -302,6 +300,7 @@ def train_pairs(
     rng = make_rng(seed)
     torch.manual_seed(seed)
     device = images.device
+    precision = resolve_precision(config.precision, device)
     labels = np.asarray(labels, dtype=np.int64)
     train_idx, held_idx = stratified_holdout(labels, config.holdout_fraction, rng)
     pool = train_idx[oversample_indices(labels[train_idx], rng)] if config.balance else train_idx
@@ -331,7 +330,8 @@ def train_pairs(
             cursor = 0
         batch = torch.as_tensor(pool[order[cursor : cursor + config.batch_size]], device=device)
         cursor += config.batch_size
-        logits = pair_logits(model, images, holding, st_all[batch], act_all[batch])
+        with autocast(precision, device):
+            logits = pair_logits(model, images, holding, st_all[batch], act_all[batch])
         loss = F.cross_entropy(logits.float(), lab_all[batch])
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -340,7 +340,7 @@ def train_pairs(
         losses.append(float(loss.detach()))
         if len(select_idx) and (step % config.eval_every == 0 or step == config.steps):
             z = eval_logits(model, images, holding, state_index[select_idx], actions[select_idx],
-                            config.eval_batch_states)
+                            config.eval_batch_states, precision)
             acc = balanced_accuracy(labels[select_idx], z.argmax(axis=1))
             history.append((step, acc, float(np.mean(losses))))
             losses = []
@@ -356,7 +356,7 @@ def train_pairs(
     model.eval()
     if len(held_idx):
         z_held = eval_logits(model, images, holding, state_index[held_idx], actions[held_idx],
-                             config.eval_batch_states)
+                             config.eval_batch_states, precision)
     else:
         z_held = np.zeros((0, 0), dtype=np.float32)
     report = TrainReport(
@@ -386,7 +386,11 @@ class TorchClassifier(StateActionClassifier):
         self.config = config if config is not None else self.default_config()
         if not isinstance(self.config, TrainConfig):
             raise TrainingError(f"config must be a TrainConfig, got {type(self.config).__name__}")
-        self.device = resolve_device(self.config.device)
+        try:
+            self.device = resolve_device(self.config.device)
+        except ComputeError as exc:
+            raise TrainingError(str(exc)) from None
+        self.precision = resolve_precision(self.config.precision, self.device)
         self.model: nn.Module | None = None
         self.resolution: int | None = None
         self.temperature: float = 1.0
@@ -408,7 +412,7 @@ class TorchClassifier(StateActionClassifier):
     # -------------------------------------------------------------- tensors
     def _images(self, heightmaps_m: np.ndarray) -> torch.Tensor:
         x = torch.as_tensor(heightmaps_m, device=self.device).unsqueeze(1)
-        return x * (1.0 / PUCK_HEIGHT)  # heights in puck levels (~0..num_pucks)
+        return channels_last(x * (1.0 / PUCK_HEIGHT))  # heights in puck levels (~0..num_pucks)
 
     def _prepare(self, states: StateBatch) -> tuple[np.ndarray, np.ndarray]:
         h, hold = unpack_states(states)
@@ -429,7 +433,7 @@ class TorchClassifier(StateActionClassifier):
         first, inverse = deduplicate_states(h, hold)
         torch.manual_seed(seed)
         self.resolution = int(h.shape[1])
-        self.model = self.build_model(self.resolution, num_classes).to(self.device)
+        self.model = self.build_model(self.resolution, num_classes).to(self.device, memory_format=torch.channels_last)
         self.temperature = 1.0
         images = self._images(h[first])
         holding = torch.as_tensor(hold[first], device=self.device)
@@ -461,7 +465,9 @@ class TorchClassifier(StateActionClassifier):
         bs = self.config.eval_batch_states
         for start in range(0, len(h), bs):
             x = self._images(h[start : start + bs])
-            z = self.model(x, torch.as_tensor(hold[start : start + bs], device=self.device)).float()
+            with autocast(self.precision, self.device):
+                z = self.model(x, torch.as_tensor(hold[start : start + bs], device=self.device))
+            z = z.float()
             if temperature is not None:
                 z = torch.softmax(z / temperature, dim=-1)
             out[start : start + bs] = z.cpu().numpy()

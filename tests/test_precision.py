@@ -1,0 +1,95 @@
+"""Precision parity: bf16 autocast learns what fp32 learns; weights and checkpoints stay fp32.
+
+The grid-world DQN learning test runs in both precisions in tests/test_dqn.py.
+
+Never timings: the speed of each precision is measured by benchmarks/learning_speed.py.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import envs  # noqa: F401  (registers the gymnasium ids)
+from abstraction.classifiers.drn import DRNClassifier
+from abstraction.classifiers.training import TrainConfig, TrainingError, balanced_accuracy
+from abstraction.compute import ComputeError, cpu_has_bf16_units, resolve_precision
+from agents.dqn import DQNAgent, DQNConfig, DQNError, train_dqn
+from tests.test_classifiers import env_states, take
+
+
+def test_auto_precision_follows_the_hardware() -> None:
+    expected = "bf16" if cpu_has_bf16_units() else "fp32"
+    assert resolve_precision("auto", torch.device("cpu")) == expected
+    assert resolve_precision("fp32", torch.device("cpu")) == "fp32"
+    assert resolve_precision("bf16", torch.device("cpu")) == "bf16"
+    with pytest.raises(ComputeError, match="fp16"):
+        resolve_precision("fp16", torch.device("cpu"))
+    with pytest.raises(DQNError, match="fp16"):
+        DQNConfig(precision="fp16")
+    with pytest.raises(TrainingError, match="fp16"):
+        TrainConfig(precision="fp16")
+
+
+def test_pixel_dqn_losses_stay_finite_in_bf16() -> None:
+    env = gym.make("pucks/Stack-v0", num_pucks=2, resolution=56)
+    config = DQNConfig.tiny(learning_starts=40, precision="bf16", replay_capacity=300)
+    result = train_dqn(env, config, seed=0, steps=120)
+    assert result.agent.grad_steps > 50 and np.isfinite(result.agent.last_loss)
+    q = result.agent.q_values(env.reset(seed=0)[0])
+    assert q.dtype == np.float32 and np.all(np.isfinite(q))
+
+
+def test_checkpoint_written_under_bf16_loads_under_fp32_and_back(tmp_path) -> None:
+    env = gym.make("pucks/Stack-v0", num_pucks=2, resolution=56)
+    bf16 = DQNConfig.tiny(learning_starts=20, precision="bf16", replay_capacity=200)
+    trained = train_dqn(env, bf16, seed=1, steps=60).agent
+    path = tmp_path / "bf16.pt"
+    trained.save_checkpoint(path)
+    fp32 = DQNAgent.for_env(env, DQNConfig.tiny(learning_starts=20, precision="fp32", replay_capacity=200), seed=2)
+    fp32.load_checkpoint(path)
+    for a, b in zip(trained.online.parameters(), fp32.online.parameters()):
+        assert torch.equal(a, b)
+    obs = env.reset(seed=3)[0]
+    # the same weights score the same state alike in both precisions (bf16 keeps ~3 digits)
+    assert np.allclose(trained.q_values(obs), fp32.q_values(obs), atol=0.05 * (1 + np.abs(fp32.q_values(obs)).max()))
+    path2 = tmp_path / "fp32.pt"
+    fp32.save_checkpoint(path2)
+    again = DQNAgent.for_env(env, bf16, seed=4)
+    again.load_checkpoint(path2)
+    for a, b in zip(again.online.parameters(), fp32.online.parameters()):
+        assert torch.equal(a, b)
+
+
+def test_drn_balanced_accuracy_agrees_across_precisions() -> None:
+    """The same DRN fit on a fixed small dataset: held-out balanced accuracy within 2 points.
+
+    The thesis's schedule in shape (momentum SGD, lr 0.1 divided by 10 at one and two thirds),
+    so that both runs converge rather than stop at a noisy point of their trajectories."""
+    r = 56
+    states = env_states("pucks/Stack-v0", 40, seed=100, num_pucks=3, resolution=r)
+    flat = states["heightmap"].reshape(40, -1) > 0
+    rng = np.random.default_rng(0)
+    s_idx, acts, labels = [], [], []
+    for i in range(30):
+        on = rng.choice(np.flatnonzero(flat[i]), 16)
+        off = rng.choice(np.flatnonzero(~flat[i]), 48)
+        s_idx += [i] * 64
+        acts += [*on, *off]
+        labels += [1] * 16 + [0] * 48
+    train = take(states, np.array(s_idx))
+    scores = {}
+    for precision in ("fp32", "bf16"):
+        clf = DRNClassifier(r * r, TrainConfig(steps=150, batch_size=64, optimizer="sgd", learning_rate=0.1,
+                                               lr_milestones=(50, 100), momentum=0.9, weight_decay=1e-4,
+                                               eval_every=25, eval_batch_states=16,
+                                               precision=precision, device="cpu"))
+        clf.fit(train, np.array(acts), np.array(labels), 2, seed=0)
+        assert clf.precision == precision
+        assert np.all(np.isfinite(clf.train_report.history[-1][2]))  # mean training loss
+        pred = clf.predict_proba(take(states, slice(30, 40))).argmax(-1)
+        scores[precision] = balanced_accuracy(flat[30:].astype(int).ravel(), pred.ravel())
+    assert scores["fp32"] >= 0.95 and scores["bf16"] >= 0.95, scores
+    assert abs(scores["fp32"] - scores["bf16"]) <= 0.02, scores
