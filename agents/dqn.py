@@ -37,7 +37,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from abstraction.compute import ComputeError, autocast, channels_last, check_precision, resolve_device, resolve_precision
+from abstraction.compute import (
+    ComputeError,
+    autocast,
+    channels_last,
+    check_precision,
+    resolve_device,
+    resolve_precision,
+)
 from abstraction.optim import OptimizerError, check_optimizer, make_optimizer
 from agents.episodes import EpisodeLog, EpisodeRecord, play_episode, play_episodes_lockstep
 from agents.replay import PrioritizedReplay

@@ -21,8 +21,17 @@ import gymnasium
 from agents.dqn import DQNAgent, DQNConfig
 from experiments.pipeline import CollectConfig, collect
 from experiments.results import plot_curve, write_json
-from scripts._cli import (add_common, add_dqn_options, add_geometry, add_task, cli_errors, progress_bar,
-                          set_threads, task_spec, with_dqn_options)
+from scripts._cli import (
+    add_common,
+    add_dqn_options,
+    add_geometry,
+    add_task,
+    cli_errors,
+    progress_bar,
+    set_threads,
+    task_spec,
+    with_dqn_options,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,8 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def record(agent: DQNAgent, env: gymnasium.Env, path: Path, seed: int, episodes: int = 3) -> None:
     """Greedy episodes of ``agent`` with its Q-map, to a rerun file."""
-    from sim.seeding import episode_seed
     from experiments.rerun_log import StepRecorder
+    from sim.seeding import episode_seed
 
     rec = StepRecorder(path, application_id="pucks_collect")
     step = 0

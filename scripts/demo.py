@@ -38,10 +38,17 @@ import numpy as np
 
 from agents.quotient_agent import evaluate_quotient_agent
 from envs.task_table import TaskSpec
-from experiments.pipeline import CollectConfig, PartitionConfig, PipelineError, collect, format_quotient, partition
+from experiments.pipeline import (
+    CollectConfig,
+    PartitionConfig,
+    PipelineError,
+    collect,
+    format_quotient,
+    partition,
+)
 from experiments.results import plot_curve, save_figure, write_json
-from sim.heights import to_metres
 from scripts._cli import add_precision, cli_errors, progress_bar, set_threads
+from sim.heights import to_metres
 
 
 @dataclass

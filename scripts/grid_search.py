@@ -39,8 +39,16 @@ from pathlib import Path
 from typing import Any
 
 from experiments.results import write_json
-from experiments.sweep import (RESULTS_FILE, SweepConfig, SweepStats, finished_cells, plot_grid, read_results, run_sweep,
-                          summarise)
+from experiments.sweep import (
+    RESULTS_FILE,
+    SweepConfig,
+    SweepStats,
+    finished_cells,
+    plot_grid,
+    read_results,
+    run_sweep,
+    summarise,
+)
 from scripts._cli import add_precision, cli_errors, progress_bar
 
 

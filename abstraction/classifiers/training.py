@@ -34,7 +34,14 @@ from torch.nn import functional as F
 
 from abstraction.classifiers.base import ClassifierError, StateActionClassifier
 from abstraction.classifiers.calibration import fit_temperature
-from abstraction.compute import ComputeError, autocast, channels_last, check_precision, resolve_device, resolve_precision
+from abstraction.compute import (
+    ComputeError,
+    autocast,
+    channels_last,
+    check_precision,
+    resolve_device,
+    resolve_precision,
+)
 from abstraction.optim import OptimizerError, check_optimizer, make_optimizer
 from abstraction.transitions import StateBatch, num_states
 from sim.heights import to_metres
