@@ -316,6 +316,28 @@ class _LocalRunner:
             self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
 
 
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Raise :class:`SweepError` unless a TCP connection to a ``host:port`` (or
+    ``ray://host:port``) cluster address opens within ``timeout_s``.
+
+    ``ray.init`` retries an unreachable address for minutes; this fails in seconds with the
+    address named. ``auto`` and other non-``host:port`` forms are left to ray.
+    """
+    import socket
+
+    target = address.split("://", 1)[-1]
+    host, sep, port = target.rpartition(":")
+    if not sep or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise SweepError(f"cannot reach the Ray cluster at {address!r} ({exc.strerror or exc}); start one "
+                         f"with `ray get-auth-token --generate` and `ray start --head`, or check the "
+                         f"address") from None
+
+
 class _RayRunner:
     """Jobs as Ray tasks on the cluster at ``address``."""
 
@@ -327,7 +349,12 @@ class _RayRunner:
                              f"install the extra: pip install -e '.[sweeps]'") from None
         self.ray = ray
         if not ray.is_initialized():
-            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+            check_reachable(address)
+            try:
+                ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+            except (ConnectionError, ray.exceptions.RaySystemError, RuntimeError) as exc:
+                raise SweepError(f"cannot connect to the Ray cluster at {address!r}: "
+                                 f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
         self.remote = {}
         self.threads = threads
 

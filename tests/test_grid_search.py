@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+import socket
+import subprocess
+import sys
 
 import pytest
 
@@ -75,16 +79,62 @@ def test_bad_input_names_the_value(tmp_path, capsys, argv, needle):
     assert not (tmp_path / RESULTS_FILE).exists()
 
 
-def test_ray_address_without_ray_is_a_clear_error(tmp_path, capsys):
-    try:
-        import ray  # noqa: F401
-        pytest.skip("ray is installed")
-    except ImportError:
-        pass
+def test_ray_address_without_ray_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if ray were not installed
     with pytest.raises(SystemExit):
         grid_search.main(["--tiny", "--no-progress", "--out", str(tmp_path), "--ray-address", "auto"])
     err = capsys.readouterr().err
     assert "needs ray" in err and "sweeps" in err
+
+
+def test_unreachable_ray_cluster_is_a_one_line_error(tmp_path, capsys):
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(SystemExit) as exc:
+        grid_search.main(["--tiny", "--no-progress", "--out", str(tmp_path), "--ray-address", f"127.0.0.1:{port}"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: SweepError") and f"127.0.0.1:{port}" in err
+
+
+@pytest.fixture(scope="module")
+def ray_cluster(tmp_path_factory):
+    """A single-node Ray cluster on this machine, started as a user would:
+    ``ray get-auth-token --generate`` then ``ray start --head`` (HOME points at a temporary
+    folder, so the token and the session files stay out of the user's home)."""
+    pytest.importorskip("ray", reason="ray is a dev dependency; install the project with [dev]")
+    home = tmp_path_factory.mktemp("ray_home")
+    env = {**os.environ, "HOME": str(home), "RAY_USAGE_STATS_ENABLED": "0"}
+    ray_cli = [sys.executable, "-m", "ray.scripts.scripts"]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    subprocess.run([*ray_cli, "get-auth-token", "--generate"], env=env, check=True, capture_output=True)
+    subprocess.run([*ray_cli, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}",
+                    "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
+                   env=env, check=True, capture_output=True, timeout=120)
+    old_home = os.environ.get("HOME")
+    os.environ["HOME"] = str(home)  # the driver reads the same token
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        import ray
+
+        ray.shutdown()
+        if old_home is not None:
+            os.environ["HOME"] = old_home
+        subprocess.run([*ray_cli, "stop", "--force"], env=env, capture_output=True, timeout=120)
+
+
+def test_sweep_runs_on_a_local_ray_cluster(ray_cluster, tiny_run, tmp_path):
+    out = tmp_path / "ray"
+    stats = _run(out, "--ray-address", ray_cluster)
+    assert stats.total_cells == 2 and stats.new_cells == 2
+    local_out, _ = tiny_run
+    on_ray = sorted((r["size_threshold"], r["mean_reward"]) for r in read_results(out / RESULTS_FILE))
+    local = sorted((r["size_threshold"], r["mean_reward"]) for r in read_results(local_out / RESULTS_FILE))
+    assert on_ray == local  # the same cells, the same values, wherever they ran
 
 
 def test_config_validation_direct():
