@@ -17,8 +17,15 @@ Networks (input: height map [m] times ``height_scale``, one channel):
 Learning: Huber loss weighted by importance weights, target network copied every
 ``target_update_interval`` env steps, optional double DQN, epsilon linear from
 ``epsilon_start`` to ``epsilon_end`` over ``exploration_steps`` env steps, beta linear from
-``beta_start`` to 1 over ``beta_anneal_steps``. Time-limit truncation bootstraps; only goal
-termination is absorbing.
+``beta_start`` to 1 over ``beta_anneal_steps``. By default time-limit truncation bootstraps
+and only goal termination is absorbing (``timeout_terminal`` makes timeouts absorbing too).
+
+Presets: :meth:`DQNConfig.thesis_pixel` is the original FC-DQN's learning rule
+(``ondrejbiza/aamas_19``, ``abstract/agents/dqn_fc.py``): momentum SGD 1e-4 on the *summed*
+importance-weighted Huber losses, He initialisation, no gradient clipping, greedy ties broken by
+``U[0, 0.01)`` noise, timeouts terminal, learning from step 60. :meth:`DQNConfig.thesis_grid` is
+the original grid-world DQN's (``abstract/agents/dqn_branch.py``): Adam 1e-4, summed loss,
+per-variable clipping at 1, uniform replay. REPRODUCTION.md ("DQN") lists what each piece does.
 """
 
 from __future__ import annotations
@@ -88,6 +95,24 @@ class DQNConfig:
     """L2 weight decay of the optimiser."""
     max_grad_norm: float | None = 10.0
     """Gradient-norm clip per update (None: no clipping)."""
+    clip_per_tensor: bool = False
+    """Clip each parameter tensor's gradient to ``max_grad_norm`` on its own (the original grid
+    DQN's ``tf.clip_by_norm`` per variable) instead of the global norm of all of them."""
+    loss_reduction: str = "mean"
+    """'mean' or 'sum' of the importance-weighted per-sample Huber losses. The original TF code
+    minimises the vector of per-sample losses, i.e. their sum (batch_size x the mean's step)."""
+    huber_delta: float = 1.0
+    """Huber loss threshold (the original's: 1.0)."""
+    init: str = "default"
+    """'default' (PyTorch's) or 'he': truncated-normal He/MSRA kernels (variance scaling, factor 2,
+    fan-in, as the original's ``variance_scaling_initializer(2.0, 'FAN_IN', uniform=False)``) and
+    zero biases."""
+    tie_break_noise: float = 0.0
+    """Greedy actions take argmax(q + U[0, tie_break_noise)); the original adds U[0, 0.01) so that
+    near-ties (an untrained, flat, upsampled Q-map) break at random, not always to the first pixel."""
+    timeout_terminal: bool = False
+    """Treat time-limit truncation as terminal in the TD target (the original: done at the step
+    limit). False bootstraps through truncation."""
     batch_size: int = 32
     """Transitions per gradient update."""
     replay_capacity: int = 10_000
@@ -134,6 +159,16 @@ class DQNConfig:
             check_precision(self.precision)
         except (OptimizerError, ComputeError) as exc:
             raise DQNError(str(exc)) from None
+        if self.loss_reduction not in ("mean", "sum"):
+            raise DQNError(f"loss_reduction must be 'mean' or 'sum', got {self.loss_reduction!r}")
+        if self.init not in ("default", "he"):
+            raise DQNError(f"init must be 'default' or 'he', got {self.init!r}")
+        if self.tie_break_noise < 0.0:
+            raise DQNError(f"tie_break_noise must be >= 0, got {self.tie_break_noise}")
+        if self.huber_delta <= 0.0:
+            raise DQNError(f"huber_delta must be > 0, got {self.huber_delta}")
+        if self.max_grad_norm is not None and self.max_grad_norm <= 0.0:
+            raise DQNError(f"max_grad_norm must be > 0 or None, got {self.max_grad_norm}")
         if not 0.0 <= self.gamma <= 1.0:
             raise DQNError(f"gamma must lie in [0, 1], got {self.gamma}")
         for name in ("batch_size", "replay_capacity", "train_frequency", "target_update_interval",
@@ -148,6 +183,25 @@ class DQNConfig:
     def grid(cls, **overrides: Any) -> DQNConfig:
         """Thesis 4.1 grid-world settings (lr 1e-4, epsilon over 5,000 steps, 10k replay)."""
         return dataclasses.replace(cls(exploration_steps=5_000, beta_anneal_steps=20_000), **overrides)
+
+    @classmethod
+    def thesis_pixel(cls, **overrides: Any) -> DQNConfig:
+        """The original FC-DQN's learning rule: momentum SGD 1e-4 on the summed Huber loss, He
+        init, no clipping, U[0, 0.01) tie-break, timeouts terminal, learning from step 60. Set
+        ``exploration_steps`` (and ``beta_anneal_steps``) for the run: the original's source
+        collection anneals epsilon over half of a 2-puck run, its transfer runs over all of it."""
+        base = cls(loss_reduction="sum", init="he", max_grad_norm=None, tie_break_noise=0.01,
+                   timeout_terminal=True, learning_starts=60)
+        return dataclasses.replace(base, **overrides)
+
+    @classmethod
+    def thesis_grid(cls, **overrides: Any) -> DQNConfig:
+        """The original grid-world DQN's learning rule: Adam 1e-4 on the summed Huber loss,
+        per-tensor gradient clip 1.0, U[0, 0.01) tie-break, timeouts terminal, learning from step
+        60, uniform replay (alpha 0), epsilon over 5,000 steps (thesis 4.1)."""
+        base = cls.grid(optimizer="adam", loss_reduction="sum", max_grad_norm=1.0, clip_per_tensor=True,
+                        tie_break_noise=0.01, timeout_terminal=True, learning_starts=60, priority_alpha=0.0)
+        return dataclasses.replace(base, **overrides)
 
     @classmethod
     def tiny(cls, **overrides: Any) -> DQNConfig:
@@ -217,7 +271,8 @@ class ActionSpec:
 class FCQNetwork(nn.Module):
     """The FC-DQN: conv trunk + pixel Q-maps (grid_size None) or per-cell Q-values."""
 
-    def __init__(self, spec: ActionSpec, height_scale: float, grid_hidden: int = 256) -> None:
+    def __init__(self, spec: ActionSpec, height_scale: float, grid_hidden: int = 256,
+                 init: str = "default") -> None:
         super().__init__()
         self.spec = spec
         self.input_scale = float(height_scale) * HEIGHT_UNIT_M  # uint8 mm -> scaled input
@@ -237,6 +292,10 @@ class FCQNetwork(nn.Module):
                 nn.Linear(32 * c * c, grid_hidden), nn.ReLU(),
                 nn.Linear(grid_hidden, 2 * c * c),
             )
+        if init == "he":
+            self.apply(_he_init)
+        elif init != "default":
+            raise DQNError(f"init must be 'default' or 'he', got {init!r}")
 
     def _selected(self, heightmap_mm: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         """The hand state's coarse Q-map (B, R/8, R/8) for pixels, or its Q-values (B, C*C)."""
@@ -283,6 +342,18 @@ class FCQNetwork(nn.Module):
         return cache[key]
 
 
+def _he_init(module: nn.Module) -> None:
+    """He/MSRA init of conv and linear layers as ``variance_scaling_initializer(2.0, 'FAN_IN',
+    uniform=False)``: a normal truncated at 2 std with std sqrt(1.3 * 2 / fan_in), so that the
+    truncated variance is about 2 / fan_in; zero biases."""
+    if isinstance(module, (nn.Conv2d, nn.Linear)):
+        fan_in = module.weight[0].numel()
+        std = math.sqrt(1.3 * 2.0 / fan_in)
+        nn.init.trunc_normal_(module.weight, std=std, a=-2.0 * std, b=2.0 * std)
+        if module.bias is not None:
+            nn.init.zeros_(module.bias)
+
+
 # ---------------------------------------------------------------------------------- agent
 class DQNAgent:
     """FC-DQN agent: acting, replay, learning, weight transfer and checkpoints.
@@ -304,7 +375,7 @@ class DQNAgent:
         self.precision = resolve_precision(config.precision, self.device)
         with torch.random.fork_rng(devices=[]):  # initialise without touching global RNG state
             torch.manual_seed(seed)
-            self.online = FCQNetwork(spec, config.height_scale, config.grid_hidden)
+            self.online = FCQNetwork(spec, config.height_scale, config.grid_hidden, config.init)
         self.online.to(self.device, memory_format=torch.channels_last)
         self.target = FCQNetwork(spec, config.height_scale, config.grid_hidden).to(
             self.device, memory_format=torch.channels_last)
@@ -380,7 +451,7 @@ class DQNAgent:
         actions = [int(self.rng.integers(self.spec.num_actions)) if e else -1 for e in explore]
         greedy = [i for i, e in enumerate(explore) if not e]
         if greedy:
-            best = self.q_values_batch([observations[i] for i in greedy]).argmax(axis=1)
+            best = self._break_ties(self.q_values_batch([observations[i] for i in greedy])).argmax(axis=1)
             for i, a in zip(greedy, best):
                 actions[i] = int(a)
         return actions
@@ -390,7 +461,12 @@ class DQNAgent:
         eps = self.epsilon() if epsilon is None else float(epsilon)
         if self.rng.random() < eps:
             return int(self.rng.integers(self.spec.num_actions))
-        return int(np.argmax(self.q_values(obs)))
+        return int(np.argmax(self._break_ties(self.q_values(obs))))
+
+    def _break_ties(self, q: np.ndarray) -> np.ndarray:
+        """``q`` plus ``U[0, tie_break_noise)`` (unchanged without noise: ties go to the first)."""
+        noise = self.config.tie_break_noise
+        return q + noise * self.rng.random(q.shape, dtype=np.float32) if noise > 0.0 else q
 
     # ------------------------------------------------------------------ experience
     def push(self, obs: dict[str, Any], action: int, reward: float, next_obs: dict[str, Any],
@@ -445,7 +521,8 @@ class DQNAgent:
         next_hold = torch.from_numpy(batch.next_holding).to(dev)
         actions = torch.from_numpy(batch.actions).to(dev)
         rewards = torch.from_numpy(batch.rewards).to(dev)
-        not_done = torch.from_numpy(~batch.terminated).to(dev, torch.float32)
+        done = batch.terminated | batch.truncated if c.timeout_terminal else batch.terminated
+        not_done = torch.from_numpy(~done).to(dev, torch.float32)
         weights = torch.from_numpy(batch.weights).to(dev)
         with autocast(self.precision, self.device):
             q = self.online.q_of_actions(obs, hold, actions)
@@ -458,11 +535,17 @@ class DQNAgent:
                     bootstrap = q_next.max(1).values
         target = rewards + c.gamma * not_done * bootstrap
         td = q - target
-        loss = (weights * F.smooth_l1_loss(q, target, reduction="none")).mean()
+        per_sample = weights * F.huber_loss(q, target, reduction="none", delta=c.huber_delta)
+        loss = per_sample.sum() if c.loss_reduction == "sum" else per_sample.mean()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if c.max_grad_norm is not None:
-            nn.utils.clip_grad_norm_(self.online.parameters(), c.max_grad_norm)
+            if c.clip_per_tensor:
+                for p in self.online.parameters():
+                    if p.grad is not None:
+                        nn.utils.clip_grad_norm_([p], c.max_grad_norm)
+            else:
+                nn.utils.clip_grad_norm_(self.online.parameters(), c.max_grad_norm)
         self.optimizer.step()
         self.replay.update_priorities(batch.indices, td.detach().cpu().numpy())
         self.grad_steps += 1

@@ -134,6 +134,7 @@ class ReplayBatch:
         actions: (B,) int64 action indices.
         rewards: (B,) float32.
         terminated: (B,) bool, True when the episode ended in an absorbing (goal) state.
+        truncated: (B,) bool, True when the episode was cut off by the time limit.
         weights: (B,) float32 importance-sampling weights, max 1.
     """
 
@@ -145,6 +146,7 @@ class ReplayBatch:
     next_heightmaps: np.ndarray
     next_holding: np.ndarray
     terminated: np.ndarray
+    truncated: np.ndarray
     weights: np.ndarray
 
 
@@ -336,6 +338,7 @@ class PrioritizedReplay:
             next_heightmaps=self._frames[self._next_serial[idx] % self.num_frames],
             next_holding=self._next_holding[idx],
             terminated=self._terminated[idx],
+            truncated=self._truncated[idx],
             weights=self.importance_weights(idx, beta),
         )
 

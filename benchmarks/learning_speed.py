@@ -8,10 +8,10 @@ Per torch thread count (1 and 2):
 * collection: ``train_dqn`` env steps/s on the 112 px 3-puck stack with an update every step;
 * quotient-policy evaluation: episodes/s one env at a time against 10 envs in lockstep.
 
-Three columns where they differ: ``fp32 (contiguous)`` is the network path before channels-last
-(the module's memory-format helper switched off for that row), ``fp32`` the current fp32 path
-(channels-last), ``fast`` the default on this machine (``precision="auto"``: bf16 where the CPU has
-bf16 matrix units). Achieved GFLOP/s are counted with ``torch.utils.flop_counter`` and shown beside
+Three columns: ``before`` is the fp32 network path before the learning-speed work (no
+channels-last, the update's Q gathered from the fully upsampled map, DRN prediction with its batch
+norms; switched back for that column only), ``fp32`` the current code in fp32, ``fast`` the
+default on this machine (``precision="auto"``: bf16 where the CPU has bf16 matrix units). Achieved GFLOP/s are counted with ``torch.utils.flop_counter`` and shown beside
 the core's nominal peak (AVX-512 fp32: 64 FLOP/cycle; AMX bf16: 1024 FLOP/cycle).
 
 Run: .venv/bin/python -m benchmarks.learning_speed [--quick] [--json PATH]
@@ -31,12 +31,13 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+import abstraction.classifiers.training as training_module
 import agents.dqn as dqn_module
 import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.drn import DRNClassifier
 from abstraction.classifiers.training import TrainConfig, train_pairs
 from abstraction.compute import resolve_precision, threads
-from agents.dqn import ActionSpec, DQNAgent, DQNConfig, train_dqn
+from agents.dqn import ActionSpec, DQNAgent, DQNConfig, FCQNetwork, train_dqn
 from agents.quotient_agent import obs_batch
 
 PRECISIONS = ("fp32", "auto")
@@ -54,14 +55,21 @@ def _cpu_mhz() -> float:
 
 
 @contextlib.contextmanager
-def contiguous_networks() -> Iterator[None]:
-    """The pre-channels-last network path: the DQN's memory-format helper does nothing."""
-    saved = dqn_module.channels_last
+def before_this_change() -> Iterator[None]:
+    """The network path before the learning-speed work, for the ``before`` column: fp32 inputs
+    without channels-last, the update's Q taken from the fully upsampled map, DRN prediction
+    without folded batch norms."""
+    saved = (dqn_module.channels_last, training_module.channels_last, FCQNetwork.q_of_actions,
+             DRNClassifier.inference_model)
     dqn_module.channels_last = lambda x: x
+    training_module.channels_last = lambda x: x
+    FCQNetwork.q_of_actions = lambda self, hm, hold, a: self(hm, hold).gather(1, a[:, None]).squeeze(1).float()
+    DRNClassifier.inference_model = lambda self: self.model
     try:
         yield
     finally:
-        dqn_module.channels_last = saved
+        (dqn_module.channels_last, training_module.channels_last, FCQNetwork.q_of_actions,
+         DRNClassifier.inference_model) = saved
 
 
 def _timed(fn: Callable[[], Any], repeats: int, warmup: int = 3) -> float:
@@ -98,9 +106,10 @@ def _dqn_agent(resolution: int, precision: str, contiguous: bool) -> DQNAgent:
     return agent
 
 
-def dqn_updates(resolution: int, precision: str, updates: int, contiguous: bool = False) -> tuple[float, float]:
+def dqn_updates(resolution: int, precision: str, updates: int, before: bool = False) -> tuple[float, float]:
     """(updates/s, FLOPs per update) of ``learn_step`` at batch 32."""
-    with contiguous_networks() if contiguous else contextlib.nullcontext():
+    contiguous = before
+    with before_this_change() if before else contextlib.nullcontext():
         agent = _dqn_agent(resolution, precision, contiguous)
         with FlopCounterMode(display=False) as counter:
             agent.learn_step()
@@ -117,8 +126,13 @@ def _drn_data(resolution: int, states: int) -> tuple[dict[str, np.ndarray], np.n
     return batch, actions, labels
 
 
-def drn_steps(resolution: int, precision: str, steps: int) -> tuple[float, float]:
+def drn_steps(resolution: int, precision: str, steps: int, before: bool = False) -> tuple[float, float]:
     """(DRN train steps/s at batch 64, FLOPs per step) through ``train_pairs``."""
+    with before_this_change() if before else contextlib.nullcontext():
+        return _drn_steps(resolution, precision, steps, before)
+
+
+def _drn_steps(resolution: int, precision: str, steps: int, before: bool) -> tuple[float, float]:
     states, actions, labels = _drn_data(resolution, 64)
     clf = DRNClassifier(resolution**2, TrainConfig(steps=steps, batch_size=64, holdout_fraction=0.0,
                                                    calibrate=False, precision=precision, device="cpu"))
@@ -126,7 +140,9 @@ def drn_steps(resolution: int, precision: str, steps: int) -> tuple[float, float
     images = clf._images(h)
     holding = torch.as_tensor(states["holding"])
     state_index = np.repeat(np.arange(64), 8)
-    model = clf.build_model(resolution, 4).to(memory_format=torch.channels_last)
+    model = clf.build_model(resolution, 4)
+    if not before:
+        model = model.to(memory_format=torch.channels_last)
     warm = dataclasses.replace(clf.config, steps=2)
     train_pairs(model, images, holding, state_index, actions, labels, warm, seed=0)
     with FlopCounterMode(display=False) as counter:
@@ -135,12 +151,19 @@ def drn_steps(resolution: int, precision: str, steps: int) -> tuple[float, float
     return report.steps_run / report.seconds, float(counter.get_total_flops())
 
 
-def projection(resolution: int, precision: str, states: int) -> float:
+def projection(resolution: int, precision: str, states: int, before: bool = False) -> float:
     """DRN ``predict_proba`` states/s (every action of every state)."""
+    with before_this_change() if before else contextlib.nullcontext():
+        return _projection(resolution, precision, states, before)
+
+
+def _projection(resolution: int, precision: str, states: int, before: bool) -> float:
     data, actions, labels = _drn_data(resolution, 64)
     clf = DRNClassifier(resolution**2, TrainConfig(steps=2, batch_size=16, holdout_fraction=0.0, calibrate=False,
                                                    precision=precision, device="cpu"))
     clf.fit(data, actions[:64], labels[:64] % 2, 2, seed=0)
+    if before:
+        clf.model = clf.model.to(memory_format=torch.contiguous_format)
     many = {k: np.concatenate([v] * (states // 64 + 1))[:states] for k, v in data.items()}
     clf.predict_proba({k: v[:64] for k, v in many.items()})
     t = time.perf_counter()
@@ -148,8 +171,13 @@ def projection(resolution: int, precision: str, states: int) -> float:
     return states / (time.perf_counter() - t)
 
 
-def collection(precision: str, steps: int) -> float:
+def collection(precision: str, steps: int, before: bool = False) -> float:
     """Env steps/s of train_dqn at 112 px with an update every step (epsilon 0.1)."""
+    with before_this_change() if before else contextlib.nullcontext():
+        return _collection(precision, steps)
+
+
+def _collection(precision: str, steps: int) -> float:
     env = gym.make("pucks/Stack-v0", num_pucks=3, resolution=112)
     config = DQNConfig(learning_starts=32, epsilon_start=0.1, epsilon_end=0.1, replay_capacity=2_000,
                        device="cpu", precision=precision)
@@ -184,6 +212,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="a smoke run (few repeats)")
     parser.add_argument("--json", help="write the figures to this JSON file")
+    parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts (default 1,2)")
     args = parser.parse_args()
     n_upd, n_drn, n_proj, n_col, n_eval = (5, 3, 64, 40, 10) if args.quick else (60, 12, 256, 300, 50)
     fast = resolve_precision("auto", torch.device("cpu"))
@@ -193,35 +222,41 @@ def main() -> None:
 
     def row(name: str, unit: str, values: dict[str, float]) -> None:
         rows.append({"name": name, "unit": unit, **values,
-                     "ratio": values["fast"] / values["fp32"] if "fp32" in values else None})
+                     "ratio": values["fast"] / values["fp32"] if "fp32" in values else None,
+                     "ratio_vs_before": values["fast"] / values["before"] if "before" in values else None})
         cells = "  ".join(f"{k}={v:9.2f}" for k, v in values.items())
         ratio = f"  fast/fp32={values['fast'] / values['fp32']:.2f}x" if "fp32" in values else ""
+        ratio += f"  fast/before={values['fast'] / values['before']:.2f}x" if "before" in values else ""
         print(f"{name:<40} {unit:<14} {cells}{ratio}", flush=True)
 
-    for n_threads in (1, 2):
+    for n_threads in sorted({int(t) for t in args.threads.split(",")}):
         with threads(n_threads):
             for r in (112, 56):
                 values = {}
-                values["fp32_contiguous"], _ = dqn_updates(r, "fp32", n_upd, contiguous=True)
+                values["before"], _ = dqn_updates(r, "fp32", n_upd, before=True)
                 values["fp32"], flops[f"dqn_{r}"] = dqn_updates(r, "fp32", n_upd)
                 values["fast"], _ = dqn_updates(r, "auto", n_upd)
                 row(f"FC-DQN update b32 {r}px {n_threads} thr", "updates/s", values)
             for r in (112, 56):
                 values = {}
+                values["before"], _ = drn_steps(r, "fp32", n_drn if r == 112 else 3 * n_drn, before=True)
                 values["fp32"], flops[f"drn_{r}"] = drn_steps(r, "fp32", n_drn if r == 112 else 3 * n_drn)
                 values["fast"], _ = drn_steps(r, "auto", n_drn if r == 112 else 3 * n_drn)
                 row(f"DRN train step b64 {r}px {n_threads} thr", "steps/s", values)
             row(f"projection 112px {n_threads} thr", "states/s",
-                {p if p == "fp32" else "fast": projection(112, p, n_proj) for p in PRECISIONS})
+                {"before": projection(112, "fp32", n_proj, before=True),
+                 **{p if p == "fp32" else "fast": projection(112, p, n_proj) for p in PRECISIONS}})
             row(f"collect 112px, update/step {n_threads} thr", "env steps/s",
-                {p if p == "fp32" else "fast": collection(p, n_col) for p in PRECISIONS})
+                {"before": collection("fp32", n_col, before=True),
+                 **{p if p == "fp32" else "fast": collection(p, n_col) for p in PRECISIONS}})
     with threads(1):
         seq, lock = quotient_evaluation("auto", n_eval)
         row("quotient eval 56px (fast), 1 thr", "episodes/s", {"sequential": seq, "fast": lock})
 
     def pick(prefix: str) -> dict[str, float]:
         r = next(x for x in rows if x["name"].startswith(prefix))
-        return {"fp32": r["fp32"], "fast": r["fast"], "ratio": r["ratio"]}
+        return {"fp32": r["fp32"], "fast": r["fast"], "ratio": r["ratio"],
+                "before": r["before"], "ratio_vs_before": r["ratio_vs_before"]}
 
     one = " 1 thr"
     peak = {"fp32_avx512": 64 * mhz * 1e6 / 1e9, "bf16_amx": 1024 * mhz * 1e6 / 1e9}

@@ -27,9 +27,12 @@ Levels 7 and 8 are DRN-C's "degridding" layers against dilation artefacts.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
 from torch.nn import functional as F
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from abstraction.classifiers.base import ClassifierError
 from abstraction.classifiers.training import TorchClassifier, TrainConfig
@@ -112,6 +115,23 @@ class DRN(nn.Module):
         return z.flatten(2).transpose(1, 2)  # (B, R*R, K), action = row * R + col
 
 
+def fold_batch_norms(model: nn.Module) -> nn.Module:
+    """An inference copy of ``model`` (eval mode) with every batch norm that follows a conv
+    folded into that conv's weights and bias: the same function, without the batch norms'
+    memory traffic (projection scores every pixel of every state)."""
+    fused = copy.deepcopy(model).eval()
+    for module in fused.modules():
+        if isinstance(module, BasicBlock):
+            module.conv1, module.bn1 = fuse_conv_bn_eval(module.conv1, module.bn1), nn.Identity()
+            module.conv2, module.bn2 = fuse_conv_bn_eval(module.conv2, module.bn2), nn.Identity()
+        if isinstance(module, nn.Sequential):
+            layers = list(module)
+            for i in range(len(layers) - 1):
+                if isinstance(layers[i], nn.Conv2d) and isinstance(layers[i + 1], nn.BatchNorm2d):
+                    module[i], module[i + 1] = fuse_conv_bn_eval(layers[i], layers[i + 1]), nn.Identity()
+    return fused
+
+
 class DRNClassifier(TorchClassifier):
     """Pixel-action classifier g: :class:`DRN` trained by :func:`train_pairs`.
 
@@ -147,6 +167,14 @@ class DRNClassifier(TorchClassifier):
             )
         if resolution % 4:
             raise ClassifierError(f"height map side must be divisible by 4, got {resolution}")
+
+    def inference_model(self) -> nn.Module:
+        """The fitted DRN with its batch norms folded into the convs (cached until the next fit)."""
+        assert self.model is not None
+        cached = self.__dict__.get("_folded")
+        if cached is None or cached[0] is not self.model:
+            self._folded = (self.model, fold_batch_norms(self.model))
+        return self._folded[1]
 
     def build_model(self, resolution: int, num_classes: int) -> nn.Module:
         return DRN(num_classes, channels=self.channels)

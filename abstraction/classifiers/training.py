@@ -416,6 +416,11 @@ class TorchClassifier(StateActionClassifier):
     def check_resolution(self, resolution: int) -> None:
         """Raise :class:`ClassifierError` if images of side ``resolution`` do not fit."""
 
+    def inference_model(self) -> nn.Module:
+        """The network prediction runs (default: the trained model itself, in eval mode)."""
+        assert self.model is not None
+        return self.model
+
     # -------------------------------------------------------------- tensors
     def _images(self, heightmaps_m: np.ndarray) -> torch.Tensor:
         x = torch.as_tensor(heightmaps_m, device=self.device).unsqueeze(1)
@@ -468,12 +473,13 @@ class TorchClassifier(StateActionClassifier):
         assert self.model is not None and self.num_classes is not None
         h, hold = self._prepare(states)
         self.model.eval()
+        model = self.inference_model()
         out = np.empty((len(h), self.num_actions, self.num_classes), dtype=np.float32)
         bs = self.config.eval_batch_states
         for start in range(0, len(h), bs):
             x = self._images(h[start : start + bs])
             with autocast(self.precision, self.device):
-                z = self.model(x, torch.as_tensor(hold[start : start + bs], device=self.device))
+                z = model(x, torch.as_tensor(hold[start : start + bs], device=self.device))
             z = z.float()
             if temperature is not None:
                 z = torch.softmax(z / temperature, dim=-1)
