@@ -303,9 +303,14 @@ class FCQNetwork(nn.Module):
         features = self.trunk(x)
         batch = torch.arange(x.shape[0], device=x.device)
         hand = holding.to(torch.long)
+        # The head runs in fp32 even under bf16 autocast: bf16 keeps about 3 significant digits
+        # (steps of 0.008 near Q = 1), coarser than the gaps a greedy argmax and the 0.01
+        # tie-break noise must resolve; the head is a sliver of the network's compute.
+        with torch.autocast(x.device.type, enabled=False):
+            out = self.head(features.float())
         if self.spec.grid_size is None:
-            return self.head(features)[batch, hand]  # (B, R/8, R/8)
-        return self.head(features).view(x.shape[0], 2, self.spec.num_actions)[batch, hand]
+            return out[batch, hand]  # (B, R/8, R/8)
+        return out.view(x.shape[0], 2, self.spec.num_actions)[batch, hand]
 
     def forward(self, heightmap_mm: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         """Q-values (B, num_actions) for uint8-mm height maps (B, R, R) and holding (B,)."""

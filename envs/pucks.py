@@ -26,7 +26,9 @@ GOAL_REWARD = 10.0
 GRID_CELL_PX = 28
 """Pixels per grid-world cell."""
 DEFAULT_PIXEL_SIZE = 0.004
-"""Metres per pixel at the default 0.448 m / 112 px workspace."""
+"""Metres per pixel of the grid world (and of the default 0.448 m / 112 px pixel world)."""
+DEFAULT_WORKSPACE_SIZE = 0.448
+"""Side of the pixel world's table [m] at every resolution: the table never shrinks with R."""
 
 
 class ActionOutOfSpaceError(PucksError, ValueError):
@@ -46,7 +48,9 @@ class PuckWorldEnv(gym.Env):
             ``num_pucks`` (stack and component use all pucks, two stacks half of them each).
         num_pucks: pucks in the scene (default: the task's minimum).
         resolution: image side R [px] (pixel envs; the grid world uses 28 px per cell).
-        workspace_size: side of the table square [m]; default keeps 4 mm per pixel.
+        workspace_size: side of the table square [m]; default 0.448 m for pixel actions at any
+            resolution (4 mm a pixel at 112 px, 8 mm at 56 px), 28 px cells of 4 mm pixels
+            (0.112 m a cell) in the grid world.
         radius_range: (min, max) puck radius [m].
         executor: ``"kinematic"`` (rules only) or ``"arm"`` (UR5 with physics).
         executor_options: keyword options of the executor.
@@ -83,7 +87,7 @@ class PuckWorldEnv(gym.Env):
                 raise TaskError(f"num_pucks={num_pucks} does not fit a {grid_size}x{grid_size} grid")
             resolution = GRID_CELL_PX * grid_size
         if workspace_size is None:
-            workspace_size = DEFAULT_PIXEL_SIZE * resolution
+            workspace_size = DEFAULT_PIXEL_SIZE * resolution if grid_size is not None else DEFAULT_WORKSPACE_SIZE
         if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
             raise TaskError(f"max_steps must be a positive integer, got {max_steps!r}")
         if render_mode not in (None, "rgb_array"):

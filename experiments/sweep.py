@@ -55,7 +55,7 @@ class SweepConfig:
     num_pucks: int | None = None
     """Pucks per task (None: the task's default, 3)."""
     resolution: int = 56
-    """Height-map side R in pixels (thesis 112; the table shrinks with R, pucks keep their size)."""
+    """Height-map side R in pixels (thesis 112; the 0.448 m table keeps its size: 8 mm a pixel at 56)."""
     collect_steps: int = 300
     """Env steps of experience per (task, seed); all of them form the dataset."""
     scripted_fraction: float = 0.5

@@ -10,8 +10,8 @@ For every task (default stack, component, stairs: ``pucks/Stack-v0``, ``pucks/Co
 ``(T_a, T_c)`` of the grid OPI partitions it and the quotient-MDP policy is evaluated (mean reward
 per episode, the goal gives 10).
 
-Reduced default scale (about 15 to 25 minutes on 2 CPU cores): 56 px height maps (the table
-shrinks, pucks keep their size), 3 seeds, 300 steps of experience per (task, seed) with half of
+Reduced default scale (about 15 to 25 minutes on 2 CPU cores): 56 px height maps (the 0.448 m
+table at 8 mm a pixel), 3 seeds, 300 steps of experience per (task, seed) with half of
 the episodes played by the scripted solver and the rest uniformly random (instead of the
 thesis's 15,000-episode DQN run), 60 classifier steps per OPI iteration (thesis 1500), at most 4
 OPI iterations and 10 blocks, 20 evaluation episodes (thesis 50), grid T_a in {5, 20} x T_c in

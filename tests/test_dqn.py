@@ -187,3 +187,72 @@ def test_q_of_actions_equals_the_upsampled_map_at_those_actions(resolution: int,
     actions = torch.randint(0, n, (8,), generator=gen)
     full = net(hm, hold).gather(1, actions[:, None]).squeeze(1)
     assert torch.allclose(net.q_of_actions(hm, hold, actions), full, atol=1e-6)
+
+
+def _filled_agent(config: DQNConfig, resolution: int = 56, n: int = 64) -> DQNAgent:
+    agent = DQNAgent(ActionSpec(resolution, resolution**2, None), config, seed=0)
+    env = gym.make("pucks/Stack-v0", num_pucks=2, resolution=resolution)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(n):
+        action = int(rng.integers(resolution**2))
+        nxt, reward, terminated, truncated, _ = env.step(action)
+        agent.push(obs, action, reward, nxt, terminated, truncated)
+        obs = env.reset()[0] if terminated or truncated else nxt
+    return agent
+
+
+def test_summed_loss_steps_batch_size_times_the_mean() -> None:
+    """The original minimises the vector of per-sample losses: its step is the mean's x B."""
+    grads = {}
+    for reduction in ("mean", "sum"):
+        cfg = DQNConfig(loss_reduction=reduction, max_grad_norm=None, batch_size=32, precision="fp32",
+                        device="cpu")
+        agent = _filled_agent(cfg)
+        agent.learn_step()  # the same seed samples the same batch from the same buffer
+        grads[reduction] = torch.cat([p.grad.flatten() for p in agent.online.parameters()])
+    assert grads["mean"].abs().max() > 0
+    assert torch.allclose(grads["sum"], 32 * grads["mean"], rtol=1e-4, atol=1e-7)
+
+
+def test_he_init_has_the_fan_in_variance_and_zero_biases() -> None:
+    net = FCQNetwork(ActionSpec(112, 112 * 112, None), 50.0, init="he")
+    conv = net.trunk[2]  # 64 x 32 x 8 x 8
+    fan_in = conv.weight[0].numel()
+    assert conv.weight.std().item() == pytest.approx((2.0 / fan_in) ** 0.5, rel=0.1)
+    assert all(float(m.bias.detach().abs().max()) == 0.0 for m in net.modules() if isinstance(m, torch.nn.Conv2d))
+    with pytest.raises(ValueError, match="init"):
+        DQNConfig(init="xavier")
+
+
+def test_tie_break_noise_spreads_greedy_actions_over_a_flat_q_map() -> None:
+    obs = gym.make("pucks/Stack-v0", num_pucks=2, resolution=56).reset(seed=0)[0]
+    picks = {}
+    for noise in (0.0, 0.01):
+        agent = DQNAgent(ActionSpec(56, 56 * 56, None), DQNConfig(tie_break_noise=noise, device="cpu"), seed=0)
+        for p in agent.online.head.parameters():  # a flat map: every pixel ties
+            torch.nn.init.zeros_(p)
+        picks[noise] = {agent.act(obs, epsilon=0.0) for _ in range(30)}
+    assert picks[0.0] == {0}  # without noise the first pixel always wins
+    assert len(picks[0.01]) > 20
+
+
+def test_thesis_presets_follow_the_original() -> None:
+    pixel, grid = DQNConfig.thesis_pixel(), DQNConfig.thesis_grid()
+    assert (pixel.optimizer, pixel.learning_rate, pixel.momentum, pixel.loss_reduction, pixel.init,
+            pixel.max_grad_norm, pixel.tie_break_noise, pixel.timeout_terminal, pixel.learning_starts) == (
+        "sgd", 1e-4, 0.9, "sum", "he", None, 0.01, True, 60)
+    assert (grid.optimizer, grid.learning_rate, grid.loss_reduction, grid.max_grad_norm, grid.clip_per_tensor,
+            grid.priority_alpha) == ("adam", 1e-4, "sum", 1.0, True, 0.0)
+
+
+def test_thesis_grid_preset_learns_the_grid_two_puck_stack() -> None:
+    """The original's grid rule (Adam 1e-4, summed loss, per-tensor clip, tie-break, terminal
+    time-outs), no optimiser substituted: a 3 x 3 grid, 2 pucks, reaches >= 80% of the last 50
+    (epsilon-greedy) training episodes within 1500 env steps (epsilon over 750), seed 0. The
+    4 x 4 grid's curves over 3 seeds are in benchmarks/results/dqn_learning.json."""
+    env = gym.make("pucks/GridStack-v0", num_pucks=2, grid_size=3)
+    config = DQNConfig.thesis_grid(exploration_steps=750, beta_anneal_steps=1500, replay_capacity=1500,
+                                   device="cpu")
+    result = train_dqn(env, config, seed=0, steps=1500)
+    assert result.success_rate(50) >= 0.8, result.history.successes[-50:]
