@@ -73,8 +73,9 @@ class DemoConfig:
 def _default_collect(steps: int) -> CollectConfig:
     from agents.dqn import DQNConfig
 
-    dqn = DQNConfig.grid(optimizer="adam", learning_rate=1e-3, learning_starts=300, train_frequency=8,
-                         exploration_steps=steps, grid_hidden=64, replay_capacity=steps, device="cpu")
+    # the original's grid learning rule; an update every 8 steps keeps the demo short
+    dqn = DQNConfig.thesis_grid(train_frequency=8, exploration_steps=steps, grid_hidden=64, replay_capacity=steps,
+                                device="cpu")
     return CollectConfig(steps=steps, num_transitions=steps, scripted_fraction=0.2, dqn=dqn)
 
 

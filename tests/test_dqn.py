@@ -256,3 +256,21 @@ def test_thesis_grid_preset_learns_the_grid_two_puck_stack() -> None:
                                    device="cpu")
     result = train_dqn(env, config, seed=0, steps=1500)
     assert result.success_rate(50) >= 0.8, result.history.successes[-50:]
+
+
+def test_thesis_pixel_preset_learns_the_continuous_two_puck_stack() -> None:
+    """The original's pixel rule (momentum SGD 1e-4 on the summed loss, He init, no clipping,
+    tie-break, terminal time-outs), 112 px on the 0.448 m table, 2 pucks, seed 0: the last 50
+    (epsilon-greedy, epsilon 1 -> 0.1 over 4000 steps) training episodes reach the goal in >= 80%
+    within 5000 env steps; the run stops once they do (about 2000 steps here). The 3-seed
+    curves are in benchmarks/results/dqn_learning.json."""
+    env = gym.make("pucks/Stack-v0", num_pucks=2, resolution=112)
+    config = DQNConfig.thesis_pixel(exploration_steps=4000, beta_anneal_steps=8000, device="cpu")
+    successes: list[bool] = []
+
+    def reached(stats) -> bool:
+        successes.append(stats.success)
+        return len(successes) >= 50 and float(np.mean(successes[-50:])) >= 0.8
+
+    result = train_dqn(env, config, seed=0, steps=5000, callback=reached)
+    assert result.stopped_early, f"{np.mean(successes[-50:]):.0%} of the last 50 episodes after {result.env_steps} steps"
