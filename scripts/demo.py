@@ -1,16 +1,19 @@
 """The demo: experience -> OPI -> quotient MDP -> a policy that stacks pucks, kinematic and UR5.
 
-    python -m scripts.demo                    # defaults below, a few minutes on 2 CPU cores
-    python -m scripts.demo --tiny --out /tmp/d   # seconds, kinematic world only (tests)
+    python -m scripts.demo                    # pixel actions, about 2 minutes on 2 CPU cores
+    python -m scripts.demo --grid             # the 3 x 3 grid world, about 25 s
+    python -m scripts.demo --tiny --out /tmp/d   # seconds, grid world, kinematic only (tests)
 
-Task: the 3 x 3 grid world with 2 pucks and the stack goal (``pucks/GridStack-v0``, 84 x 84 px
-height maps). Experience: an FC-DQN trained for ``--steps`` steps (epsilon annealed over all of
-them, one gradient update every 8 steps to fit the time budget), with 20% of the episodes
-played by the scripted solver so that goal transitions are frequent; all steps, scripted ones
-included, enter the DQN's replay and its newest transitions are the dataset. OPI with the
-grid-world CNN partitions them; the quotient MDP is printed and its policy is evaluated for 50
-episodes in the kinematic world, then executed with the simulated UR5 (``executor="arm"``,
-same task and resolution) for a few episodes.
+Task (default): the 2-puck stack with **pixel actions** (``pucks/Stack-v0``) on the 0.448 m
+table at 48 x 48 px (2,304 pick / place actions a state, 9.3 mm a pixel; the thesis uses 112 px,
+which does not fit the demo's time budget). Experience: 1000 steps of an FC-DQN with the
+original's pixel learning rule (``DQNConfig.thesis_pixel``), half of the episodes played by the
+scripted solver so that goal transitions are frequent; all steps enter the DQN's replay and are
+the dataset. OPI with the DRN classifier (thesis schedule in shape: momentum SGD, lr 0.1 divided
+by 10 at one and two thirds of 200 steps) partitions them; the quotient MDP is printed and its
+policy is evaluated for 50 episodes in the kinematic world, then executed with the simulated UR5
+(``executor="arm"``, same task and resolution) for a few episodes. ``--grid`` runs the 3 x 3 grid
+world instead (84 px, 9 actions, the grid CNN, 3000 DQN steps with 20% scripted episodes).
 
 Writes ``OUT/`` (default ``runs/demo``): ``summary.json``, ``partition.png`` (example states
 with the predicted block of every action), ``collect.png`` (the collection's learning curve),
@@ -55,19 +58,42 @@ from sim.heights import to_metres
 class DemoConfig:
     """Embedded defaults of the demo."""
 
-    task: TaskSpec = field(default_factory=lambda: TaskSpec("grid-stack", num_pucks=2, grid_size=3))
-    """The stacking task (kinematic and arm)."""
-    collect: CollectConfig = field(default_factory=lambda: _default_collect(3000))
+    task: TaskSpec = field(default_factory=lambda: TaskSpec("stack", num_pucks=2, resolution=48))
+    """The stacking task (kinematic and arm); pixel actions by default."""
+    collect: CollectConfig = field(default_factory=lambda: _pixel_collect(1000))
     """Experience collection."""
-    partition: PartitionConfig = field(default_factory=PartitionConfig)
+    partition: PartitionConfig = field(default_factory=lambda: _pixel_partition())
     """OPI and the kinematic evaluation (50 episodes)."""
     arm_episodes: int = 5
     """Episodes executed with the UR5 (0: skip the arm)."""
 
     @classmethod
+    def grid(cls) -> "DemoConfig":
+        """The 3 x 3 grid world (9 actions), the grid CNN."""
+        return cls(task=TaskSpec("grid-stack", num_pucks=2, grid_size=3), collect=_default_collect(3000),
+                   partition=PartitionConfig())
+
+    @classmethod
     def tiny(cls) -> "DemoConfig":
         """Seconds-long settings for tests (kinematic world only)."""
         return cls(collect=CollectConfig.tiny(), partition=PartitionConfig.tiny(), arm_episodes=0)
+
+
+def _pixel_collect(steps: int) -> CollectConfig:
+    from agents.dqn import DQNConfig
+
+    dqn = DQNConfig.thesis_pixel(exploration_steps=steps, beta_anneal_steps=steps, replay_capacity=steps,
+                                 device="cpu")
+    return CollectConfig(steps=steps, num_transitions=steps, scripted_fraction=0.5, dqn=dqn)
+
+
+def _pixel_partition() -> PartitionConfig:
+    from abstraction.classifiers.training import TrainConfig
+    from abstraction.opi import OPIConfig
+
+    train = TrainConfig(steps=200, batch_size=64, optimizer="sgd", learning_rate=0.1, momentum=0.9,
+                        weight_decay=1e-4, lr_milestones=(66, 133), eval_every=40)
+    return PartitionConfig(opi=OPIConfig(max_blocks=10, size_threshold=10, max_iterations=6), train=train)
 
 
 def _default_collect(steps: int) -> CollectConfig:
@@ -127,8 +153,10 @@ def run_demo(config: DemoConfig, *, seed: int, out: Path, rerun: bool = True,
     recorder: StepRecorder | None = None
     try:
         env = config.task.make("kinematic")
-        meta_line = f"task {env.unwrapped.task.name}, {env.unwrapped.num_pucks} pucks, " \
-                    f"{env.unwrapped.grid_size}x{env.unwrapped.grid_size} grid"
+        u = env.unwrapped
+        where = f"{u.grid_size}x{u.grid_size} grid" if u.grid_size is not None else \
+            f"{u.workspace.resolution} px pixel actions on the {u.workspace.size:.3f} m table"
+        meta_line = f"task {u.task.name}, {u.num_pucks} pucks, {where}"
         print(f"[demo] {meta_line}; collecting {config.collect.steps} steps "
               f"(DQN, {config.collect.scripted_fraction:.0%} scripted episodes)", flush=True)
         with progress_bar(config.collect.steps, "collect", progress) as bar:
@@ -239,7 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
     p.add_argument("--tiny", action="store_true", help="seconds-long configuration (kinematic only)")
-    p.add_argument("--steps", type=int, default=None, help="collection steps (default 3000)")
+    p.add_argument("--grid", action="store_true", help="the 3 x 3 grid world instead of pixel actions")
+    p.add_argument("--steps", type=int, default=None, help="collection steps (default 1000; --grid 3000)")
     p.add_argument("--arm-episodes", type=int, default=None, help="UR5 episodes (default 5)")
     p.add_argument("--no-rerun", action="store_true", help="skip the .rrd recording")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
@@ -252,11 +281,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     with cli_errors():
         set_threads(args.threads)
-        config = DemoConfig.tiny() if args.tiny else DemoConfig()
+        config = DemoConfig.tiny() if args.tiny else DemoConfig.grid() if args.grid else DemoConfig()
         if args.steps is not None:
             if args.steps < 1:
                 raise PipelineError(f"--steps must be >= 1, got {args.steps}")
-            config = dataclasses.replace(config, collect=_default_collect(args.steps))
+            grid = config.task.is_grid
+            config = dataclasses.replace(config, collect=_default_collect(args.steps) if grid else _pixel_collect(args.steps))
         if args.arm_episodes is not None:
             if args.arm_episodes < 0:
                 raise PipelineError(f"--arm-episodes must be >= 0, got {args.arm_episodes}")
