@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -141,7 +142,9 @@ def plot(runs: list[dict[str, Any]], path: Path) -> None:
             if not sel:
                 continue
             curves = np.array([curve(r, grid) for r in sel])
-            mean = np.nanmean(np.where(np.isnan(curves), np.nan, curves), axis=0) if len(sel) else None
+            with warnings.catch_warnings():  # steps before every seed's first 50 episodes are NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean = np.nanmean(curves, axis=0)
             ax.plot(grid, mean, label=f"{variant} ({len(sel)} seeds)")
             for c in curves:
                 ax.plot(grid, c, alpha=0.2, color=ax.lines[-1].get_color())

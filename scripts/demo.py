@@ -75,8 +75,9 @@ class DemoConfig:
 
     @classmethod
     def tiny(cls) -> "DemoConfig":
-        """Seconds-long settings for tests (kinematic world only)."""
-        return cls(collect=CollectConfig.tiny(), partition=PartitionConfig.tiny(), arm_episodes=0)
+        """Seconds-long settings for tests (the 3 x 3 grid world, kinematic only)."""
+        return cls(task=TaskSpec("grid-stack", num_pucks=2, grid_size=3), collect=CollectConfig.tiny(),
+                   partition=PartitionConfig.tiny(), arm_episodes=0)
 
 
 def _pixel_collect(steps: int) -> CollectConfig:

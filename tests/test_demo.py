@@ -49,3 +49,12 @@ def test_interrupted_demo_leaves_no_half_written_files(tmp_path: Path, monkeypat
         demo.main(["--tiny", "--out", str(out), "--no-progress"])
     assert exc.value.code == 130
     assert list(tmp_path.iterdir()) == []  # neither the output nor a temporary folder
+
+
+def test_the_main_job_runs_on_pixel_actions_and_the_grid_is_a_flag() -> None:
+    from scripts.demo import DemoConfig, build_parser
+
+    pixel = DemoConfig()
+    assert not pixel.task.is_grid and pixel.task.resolution == 48 and pixel.arm_episodes > 0
+    assert DemoConfig.grid().task.is_grid
+    assert build_parser().parse_args(["--grid"]).grid
