@@ -274,3 +274,22 @@ def test_thesis_pixel_preset_learns_the_continuous_two_puck_stack() -> None:
 
     result = train_dqn(env, config, seed=0, steps=5000, callback=reached)
     assert result.stopped_early, f"{np.mean(successes[-50:]):.0%} of the last 50 episodes after {result.env_steps} steps"
+
+
+def test_lockstep_evaluation_plays_the_same_episodes_as_one_env_at_a_time() -> None:
+    """Episodes in lockstep over 3 envs (one batched decision a step) give the same records, in
+    seed order, as one env at a time, for a deterministic policy that reads the observation
+    (varied lengths and outcomes, so an order mix-up would show)."""
+    from agents.episodes import EpisodeLog, play_episode, play_episodes_lockstep
+
+    def policy(obs: dict) -> int:  # pick the tallest cell; place on the other puck if its cell is even
+        cells = obs["heightmap"].reshape(2, 28, 2, 28).max(axis=(1, 3)).ravel()
+        order = np.argsort(-cells, kind="stable")
+        return int(order[0] if not obs["holding"] or order[0] % 2 == 0 else order[1])
+
+    seeds = [11, 12, 13, 14, 15, 16, 17]
+    env = _grid_env()
+    sequential = EpisodeLog([play_episode(env, policy, reset_seed=s) for s in seeds])
+    lockstep = play_episodes_lockstep([_grid_env() for _ in range(3)], lambda obs: [policy(o) for o in obs], seeds)
+    assert len({(r.length, r.success) for r in sequential.records}) > 1  # the episodes differ
+    assert lockstep.records == sequential.records
