@@ -10,8 +10,10 @@ from sim.errors import PucksError
 from sim.state import NOT_HELD, WorldState
 from sim.workspace import Workspace
 
-COMPONENT_GAP = 0.02
-"""Two table pucks are neighbours when their rims are at most this far apart [m]."""
+COMPONENT_GAP = 0.032
+"""Two table pucks are neighbours when their rims are at most this far apart [m]: the original's
+``tolerance = 8`` px at 4 mm a pixel (``abstract/envs/continuous_component.py``,
+``continuous_stairs.py`` in ondrejbiza/aamas_19), in metres so it holds at every resolution."""
 
 
 class TaskError(PucksError, ValueError):

@@ -97,10 +97,10 @@ def test_goal_predicates():
     far, _ = rules.pick(far, 0.2, 0.2)
     far, _ = rules.place(far, WS, 0.0, 0.0)
     assert not is_stairs(far)
-    # component: rims within 2 cm chain three pucks; a 3 cm gap breaks it
-    chain = WorldState.on_table([[0.0, 0.0], [0.07, 0.0], [0.14, 0.0]], [0.03] * 3)
+    # component: rims within 3.2 cm (the original's 8 px) chain three pucks; a 3.4 cm gap breaks it
+    chain = WorldState.on_table([[0.0, 0.0], [0.07, 0.0], [0.16, 0.0]], [0.03] * 3)  # gaps 1 and 3 cm
     assert is_component(chain, 3)
-    broken = WorldState.on_table([[0.0, 0.0], [0.07, 0.0], [0.16, 0.0]], [0.03] * 3)
+    broken = WorldState.on_table([[0.0, 0.0], [0.07, 0.0], [0.164, 0.0]], [0.03] * 3)  # gap 3.4 cm
     assert not is_component(broken, 3) and is_component(broken, 2)
 
 
