@@ -69,7 +69,8 @@ def plot_curve(path: str | os.PathLike[str], series: dict[str, tuple[list[float]
 
 def append_jsonl(path: str | os.PathLike[str], row: dict[str, Any]) -> None:
     """Append ``row`` as one JSON line, flushed and fsynced (a crash loses at most that line)."""
+    line = json.dumps(row, default=_json_default) + "\n"  # serialised first: a bad row writes nothing
     with open(path, "a", encoding="utf-8") as f:
-        f.write(json.dumps(row, default=_json_default) + "\n")
+        f.write(line)
         f.flush()
         os.fsync(f.fileno())

@@ -28,6 +28,7 @@ import numpy as np
 
 from envs.task_table import TaskSpec
 from experiments.pipeline import PipelineError
+from experiments.results import append_jsonl
 
 RESULTS_FILE = "cells.jsonl"
 """Name of the append-only per-cell results file inside ``OUT``."""
@@ -244,17 +245,7 @@ def read_results(path: Path) -> list[dict[str, Any]]:
 def append_result(path: Path, row: dict[str, Any]) -> None:
     """Append one finished cell as a JSON line (one ``write``, flushed and fsynced)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    line = json.dumps(row, default=_np_default) + "\n"
-    with open(path, "a") as fh:
-        fh.write(line)
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _np_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+    append_jsonl(path, row)
 
 
 def finished_cells(config: SweepConfig, rows: Iterable[dict[str, Any]]) -> dict[tuple, dict[str, Any]]:
