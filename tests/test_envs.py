@@ -127,3 +127,14 @@ def test_unknown_executor_names_value():
 def test_unknown_task_names_value():
     with pytest.raises(TaskError, match="'tower5'"):
         gym.make("pucks/Stack-v0", task="tower5")
+
+
+def test_every_spelling_of_a_task_resolves_through_the_one_table() -> None:
+    from envs.task_table import TASKS, TaskSpec, UnknownTaskError, env_id_for
+
+    for entry in TASKS:
+        spellings = {entry.env_id, entry.alias, entry.alias.replace("-", "_")}
+        assert {env_id_for(s) for s in spellings} == {entry.env_id}
+        assert TaskSpec(entry.alias).env_id == entry.env_id
+    with pytest.raises(UnknownTaskError, match="nosuchtask"):
+        env_id_for("nosuchtask")
