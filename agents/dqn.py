@@ -420,31 +420,22 @@ class DQNAgent:
         return c.beta_start + frac * (1.0 - c.beta_start)
 
     # ------------------------------------------------------------------ acting
-    def _obs_tensors(self, obs: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
-        heightmap = to_millimetres(obs["heightmap"])
-        if heightmap.shape != (self.spec.resolution, self.spec.resolution):
-            raise DQNError(f"height map shape {heightmap.shape} does not match the network's "
-                             f"{(self.spec.resolution, self.spec.resolution)}")
-        hm = torch.from_numpy(heightmap).unsqueeze(0).to(self.device)
-        hold = torch.tensor([int(obs["holding"])], device=self.device)
-        return hm, hold
-
-    @torch.no_grad()
     def q_values(self, obs: dict[str, Any]) -> np.ndarray:
         """Online-network Q-values of every action, float32 (num_actions,).
 
         The height map is quantised exactly as in replay, so acting and learning see the same
         input.
         """
-        hm, hold = self._obs_tensors(obs)
-        with autocast(self.precision, self.device):
-            q = self.online(hm, hold)
-        return q[0].float().cpu().numpy()
+        return self.q_values_batch([obs])[0]
 
     @torch.no_grad()
     def q_values_batch(self, observations: list[dict[str, Any]]) -> np.ndarray:
         """Online-network Q-values ``(N, num_actions)`` of several observations, one forward pass."""
-        hm = torch.from_numpy(np.stack([to_millimetres(o["heightmap"]) for o in observations])).to(self.device)
+        maps = np.stack([to_millimetres(o["heightmap"]) for o in observations])
+        if maps.shape[1:] != (self.spec.resolution, self.spec.resolution):
+            raise DQNError(f"height map shape {maps.shape[1:]} does not match the network's "
+                           f"{(self.spec.resolution, self.spec.resolution)}")
+        hm = torch.from_numpy(maps).to(self.device)
         hold = torch.tensor([int(o["holding"]) for o in observations], device=self.device)
         with autocast(self.precision, self.device):
             q = self.online(hm, hold)
