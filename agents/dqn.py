@@ -204,6 +204,11 @@ class DQNConfig:
         return dataclasses.replace(base, **overrides)
 
     @classmethod
+    def thesis(cls, grid: bool, **overrides: Any) -> DQNConfig:
+        """:meth:`thesis_grid` for grid actions, :meth:`thesis_pixel` for pixel actions."""
+        return cls.thesis_grid(**overrides) if grid else cls.thesis_pixel(**overrides)
+
+    @classmethod
     def tiny(cls, **overrides: Any) -> DQNConfig:
         """Small, fast settings for tests (Adam, short schedules, small buffer)."""
         base = cls(

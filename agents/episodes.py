@@ -31,6 +31,11 @@ class EpisodeLogError(PucksError, ValueError):
     """Per-episode columns of different lengths."""
 
 
+def reached_goal(info: dict[str, Any], terminated: bool) -> bool:
+    """Whether a step reached the goal: the env's ``info["is_goal"]``, else its termination."""
+    return bool(info.get("is_goal", terminated))
+
+
 @dataclass
 class Rollout:
     """What :func:`run_steps` did.
@@ -67,7 +72,7 @@ def run_steps(env: Any, obs: Observation, policy: Policy, *, on_step: StepCallba
             on_step(obs, action, float(reward), next_obs, terminated, truncated, info)
         rollout.actions.append(action)
         rollout.rewards.append(float(reward))
-        rollout.success = rollout.success or bool(info.get("is_goal", terminated))
+        rollout.success = rollout.success or reached_goal(info, terminated)
         rollout.done = terminated or truncated
         obs = next_obs
         rollout.obs = obs
@@ -231,7 +236,7 @@ def play_episodes_lockstep(envs: list[Any], batch_policy: BatchPolicy, reset_see
             episode, obs, rewards, success = running.pop(slot)
             next_obs, reward, terminated, truncated, info = envs[slot].step(int(action))
             rewards.append(float(reward))
-            success = success or bool(info.get("is_goal", terminated))
+            success = success or reached_goal(info, terminated)
             if terminated or truncated:
                 records[episode] = EpisodeRecord(float(sum(rewards)), len(rewards), success)
                 start(slot)

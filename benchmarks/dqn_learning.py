@@ -49,7 +49,7 @@ def make_config(task: str, variant: str, steps: int) -> Any:
     grid = task.startswith("grid")
     if variant == "default":
         return DQNConfig.grid(**schedule) if grid else DQNConfig(**schedule)
-    return DQNConfig.thesis_grid(**schedule) if grid else DQNConfig.thesis_pixel(**schedule)
+    return DQNConfig.thesis(grid, **schedule)
 
 
 def run_one(task: str, variant: str, seed: int, steps: int, resolution: int) -> dict[str, Any]:

@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
             # the original's rules; epsilon over half the run, as its 2-puck source collection
             schedule = {"replay_capacity": max(10_000, steps), "exploration_steps": steps // 2,
                         "beta_anneal_steps": steps}
-            dqn = DQNConfig.thesis_grid(**schedule) if spec.is_grid else DQNConfig.thesis_pixel(**schedule)
+            dqn = DQNConfig.thesis(spec.is_grid, **schedule)
             config = CollectConfig(steps=steps, num_transitions=min(steps, dqn.replay_capacity), dqn=dqn)
         if args.steps is not None and args.tiny:
             config = dataclasses.replace(config, steps=args.steps)

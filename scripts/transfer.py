@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.tiny:  # the original's transfer runs: its rules, epsilon over the whole run
             schedule = {"exploration_steps": config.steps, "beta_anneal_steps": config.steps,
                         "replay_capacity": min(100_000, max(10_000, config.steps))}
-            dqn = DQNConfig.thesis_grid(**schedule) if target.is_grid else DQNConfig.thesis_pixel(**schedule)
+            dqn = DQNConfig.thesis(target.is_grid, **schedule)
             config = dataclasses.replace(config, dqn=dqn)
         config = dataclasses.replace(config, dqn=with_dqn_options(config.dqn, args))
         bars = {m: progress_bar(config.steps, m, not args.no_progress) for m in methods}
