@@ -21,6 +21,9 @@ Decisions (thesis 3.3, as the project applies them):
   q-th percentile of its admissible actions' max-probabilities reaches T_c, and a state whose
   every prediction was filtered is never used. An unused ("unreliable") next state gets block
   ``-1``: its transitions are not counted when deciding a split and stay in b's old id.
+- Beyond the thesis, ``min_block_area = n > 1`` (robust projection) also ignores the blocks a
+  state predicts on fewer than n of its kept actions: a few misclassified pixels then no longer
+  create a phantom state block. The quotient policy applies the same rule when it acts.
 - Terminal next states (``dones``) are not projected: they form one absorbing state block, as in
   :mod:`abstraction.exact` -- store time-limit truncations as ``done=False``.
 - ``max_blocks`` caps the number of state-action blocks; splits beyond it are not applied (in
@@ -60,6 +63,7 @@ class OPIConfig:
     batch_size: int = 1024
     reward_decimals: int | None = 6
     seed: int = 0
+    min_block_area: int = 1
 
     def __post_init__(self) -> None:
         if self.size_threshold < 0:
@@ -74,6 +78,8 @@ class OPIConfig:
             raise OPIError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.batch_size < 1:
             raise OPIError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.min_block_area < 1:
+            raise OPIError(f"min_block_area must be >= 1, got {self.min_block_area}")
 
 
 @dataclass
@@ -122,24 +128,52 @@ def split_rewards(rewards: np.ndarray, decimals: int | None = 6) -> tuple[np.nda
     return labels.astype(np.int64).ravel(), len(uniq)
 
 
-def block_sets(
+def confident_predictions(
     proba: np.ndarray,
     action_mask: np.ndarray | None = None,
     confidence_threshold: float = 0.0,
-    confidence_percentile: float | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted block set of each state from ``proba[N, A, K]``.
+    min_block_area: int = 1,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The predictions of ``proba[N, A, K]`` a state's block set is made of.
 
-    Returns ``membership[N, K]`` (block k predicted for some confident admissible action) and
-    ``reliable[N]`` (see the module docstring for the confidence rules).
+    Returns ``pred[N, A]`` (predicted block), ``conf[N, A]`` (its probability), ``keep[N, A]``
+    (admissible, confidence >= T_c, and its block predicted for at least ``min_block_area``
+    kept actions of the state) and ``mask[N, A]`` (admissible). ``min_block_area = 1`` is the
+    thesis's rule; a larger area ignores blocks a state predicts on only a handful of actions
+    (pixels), the "one misclassified action out of 12,544" failure the thesis names.
     """
     n, num_a, k = proba.shape
+    if min_block_area < 1:
+        raise OPIError(f"min_block_area must be >= 1, got {min_block_area}")
     pred = proba.argmax(axis=-1)
     conf = proba.max(axis=-1)
     mask = np.ones((n, num_a), dtype=bool) if action_mask is None else np.asarray(action_mask, bool)
     if mask.shape != (n, num_a):
         raise OPIError(f"action mask has shape {mask.shape}, expected {(n, num_a)}")
     keep = mask & (conf >= confidence_threshold)
+    if min_block_area > 1:
+        counts = np.zeros((n, k), dtype=np.int64)
+        rows, cols = np.nonzero(keep)
+        np.add.at(counts, (rows, pred[rows, cols]), 1)
+        keep &= np.take_along_axis(counts, pred, axis=1) >= min_block_area
+    return pred, conf, keep, mask
+
+
+def block_sets(
+    proba: np.ndarray,
+    action_mask: np.ndarray | None = None,
+    confidence_threshold: float = 0.0,
+    confidence_percentile: float | None = None,
+    min_block_area: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted block set of each state from ``proba[N, A, K]``.
+
+    Returns ``membership[N, K]`` (block k predicted for some kept action, see
+    :func:`confident_predictions`) and ``reliable[N]`` (see the module docstring for the
+    confidence rules).
+    """
+    n, num_a, k = proba.shape
+    pred, conf, keep, mask = confident_predictions(proba, action_mask, confidence_threshold, min_block_area)
     membership = np.zeros((n, k), dtype=bool)
     rows, cols = np.nonzero(keep)
     membership[rows, pred[rows, cols]] = True
@@ -176,6 +210,7 @@ def project(
     confidence_threshold: float = 0.0,
     confidence_percentile: float | None = None,
     batch_size: int = 1024,
+    min_block_area: int = 1,
 ) -> Projection:
     """State Projection (Algorithm 4) of ``states``; ``terminal[i]`` states are not scored."""
     n = num_states(states)
@@ -192,7 +227,8 @@ def project(
         batch = take_states(states, idx)
         proba = classifier.predict_proba(batch)  # ONE call scores every action of the batch
         mask = None if action_mask_fn is None else action_mask_fn(batch)
-        members, reliable[idx] = block_sets(proba, mask, confidence_threshold, confidence_percentile)
+        members, reliable[idx] = block_sets(proba, mask, confidence_threshold, confidence_percentile,
+                                            min_block_area)
         packed[idx] = np.packbits(members, axis=1)
     key = np.concatenate([terminal[:, None].astype(np.uint8), packed], axis=1)
     state_blocks = np.full(n, -1, dtype=np.int64)
@@ -248,15 +284,8 @@ def split_all(
     return labels, num_blocks, hit_limit
 
 
-def online_partition_iteration(
-    transitions: Transitions,
-    classifier: StateActionClassifier,
-    config: OPIConfig = OPIConfig(),
-    *,
-    action_mask_fn: ActionMaskFn | None = None,
-) -> OPIResult:
-    """Run OPI (Algorithm 3); ``action_mask_fn(states) -> (N, A) bool`` gives admissible actions
-    (default: all ``classifier.num_actions`` actions)."""
+def _reward_labels(transitions: Transitions, classifier: StateActionClassifier,
+                   config: OPIConfig) -> tuple[np.ndarray, int]:
     if len(transitions) == 0:
         raise OPIError("OPI needs at least one transition")
     if transitions.actions.max() >= classifier.num_actions:
@@ -267,10 +296,42 @@ def online_partition_iteration(
     labels, k = split_rewards(transitions.rewards, config.reward_decimals)
     if k > config.max_blocks:
         raise OPIError(f"{k} distinct rewards already exceed max_blocks={config.max_blocks}")
+    return labels, k
+
+
+def fit_on_rewards(transitions: Transitions, classifier: StateActionClassifier,
+                   config: OPIConfig = OPIConfig()) -> StateActionClassifier:
+    """OPI's first fit: g trained on the SplitRewards partition with ``config.seed``.
+
+    It depends on neither threshold, so a grid of (T_a, T_c) cells on one dataset can fit once
+    and pass copies to :func:`online_partition_iteration` with ``fitted_on_rewards=True``; the
+    result is the same as letting every cell fit.
+    """
+    labels, k = _reward_labels(transitions, classifier, config)
+    classifier.fit(transitions.states, transitions.actions, labels, k, seed=config.seed)
+    return classifier
+
+
+def online_partition_iteration(
+    transitions: Transitions,
+    classifier: StateActionClassifier,
+    config: OPIConfig = OPIConfig(),
+    *,
+    action_mask_fn: ActionMaskFn | None = None,
+    fitted_on_rewards: bool = False,
+) -> OPIResult:
+    """Run OPI (Algorithm 3); ``action_mask_fn(states) -> (N, A) bool`` gives admissible actions
+    (default: all ``classifier.num_actions`` actions). With ``fitted_on_rewards`` the classifier
+    comes from :func:`fit_on_rewards` on these transitions and the first fit is skipped."""
+    labels, k = _reward_labels(transitions, classifier, config)
+    if fitted_on_rewards and classifier.num_classes != k:
+        raise OPIError(
+            f"fitted_on_rewards: the classifier has {classifier.num_classes} classes but the "
+            f"transitions have {k} distinct rewards; fit it with fit_on_rewards on the same data"
+        )
     terminal = transitions.dones.astype(bool)
 
-    def fit_and_project(lab: np.ndarray, num: int) -> Projection:
-        classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
+    def project_next_states() -> Projection:
         return project(
             classifier,
             transitions.next_states,
@@ -279,11 +340,16 @@ def online_partition_iteration(
             confidence_threshold=config.confidence_threshold,
             confidence_percentile=config.confidence_percentile,
             batch_size=config.batch_size,
+            min_block_area=config.min_block_area,
         )
+
+    def fit_and_project(lab: np.ndarray, num: int) -> Projection:
+        classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
+        return project_next_states()
 
     stop_reason = "max_iterations"
     iterations = 0
-    proj = fit_and_project(labels, k)
+    proj = project_next_states() if fitted_on_rewards else fit_and_project(labels, k)
     while iterations < config.max_iterations:
         iterations += 1
         new_labels, new_k, hit_limit = split_all(

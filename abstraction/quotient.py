@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from abstraction.exact import MinimizationResult, _validate
-from abstraction.opi import OPIResult, block_sets
+from abstraction.opi import OPIResult, block_sets, confident_predictions
 from sim.errors import PucksError
 
 
@@ -199,15 +199,19 @@ class QuotientPolicy:
     """Acts in the ground MDP from classifier probabilities via a solved quotient MDP."""
 
     def __init__(
-        self, quotient: QuotientMDP, values: QuotientValues, confidence_threshold: float = 0.0
+        self, quotient: QuotientMDP, values: QuotientValues, confidence_threshold: float = 0.0,
+        min_block_area: int = 1,
     ) -> None:
         if values.block_q.shape != (quotient.num_blocks,):
             raise QuotientError(
                 f"values have {values.block_q.shape[0]} blocks, quotient has {quotient.num_blocks}"
             )
+        if min_block_area < 1:
+            raise QuotientError(f"min_block_area must be >= 1, got {min_block_area}")
         self.quotient = quotient
         self.values = values
         self.confidence_threshold = confidence_threshold
+        self.min_block_area = min_block_area
 
     def _check(self, proba: np.ndarray, action_mask: np.ndarray | None) -> np.ndarray:
         proba = np.asarray(proba)
@@ -227,9 +231,7 @@ class QuotientPolicy:
         """One action per state from ``proba[N, A, K]`` (see the module docstring)."""
         mask = self._check(proba, action_mask)
         n, num_a, _ = proba.shape
-        pred = proba.argmax(axis=-1)
-        conf = proba.max(axis=-1)
-        valid = mask & (conf >= self.confidence_threshold)
+        pred, conf, valid, _ = confident_predictions(proba, mask, self.confidence_threshold, self.min_block_area)
         q_of_action = np.where(valid, self.values.block_q[pred], -np.inf)
         best_q = q_of_action.max(axis=1)
         # Lowest block id among the top-Q blocks, so ties are broken deterministically.
@@ -246,7 +248,7 @@ class QuotientPolicy:
     def abstract_states(self, proba: np.ndarray, action_mask: np.ndarray | None = None) -> np.ndarray:
         """Abstract state of each state: exact block-set match, else nearest by Jaccard."""
         mask = self._check(proba, action_mask)
-        sets, _ = block_sets(proba, mask, self.confidence_threshold)
+        sets, _ = block_sets(proba, mask, self.confidence_threshold, min_block_area=self.min_block_area)
         known = self.quotient.membership.astype(np.float64)
         inter = sets.astype(np.float64) @ known.T
         union = sets.sum(axis=1)[:, None] + known.sum(axis=1)[None, :] - inter

@@ -46,6 +46,7 @@ class QuotientAgent:
         values: its value-iteration solution.
         confidence_threshold: predictions below this confidence are ignored (T_c).
         seed: seeds the sampling of an action within the chosen block.
+        min_block_area: blocks a state predicts on fewer actions are ignored (1: the thesis).
     """
 
     classifier: StateActionClassifier
@@ -53,20 +54,21 @@ class QuotientAgent:
     values: QuotientValues
     confidence_threshold: float = 0.0
     seed: int = 0
+    min_block_area: int = 1
     policy: QuotientPolicy = field(init=False)
     rng: np.random.Generator = field(init=False)
 
     def __post_init__(self) -> None:
-        self.policy = QuotientPolicy(self.quotient, self.values, self.confidence_threshold)
+        self.policy = QuotientPolicy(self.quotient, self.values, self.confidence_threshold, self.min_block_area)
         self.rng = make_rng(self.seed)
 
     @classmethod
     def from_opi(cls, result: OPIResult, rewards: np.ndarray, *, gamma: float = 0.9,
-                 confidence_threshold: float = 0.0, seed: int = 0) -> "QuotientAgent":
+                 confidence_threshold: float = 0.0, seed: int = 0, min_block_area: int = 1) -> "QuotientAgent":
         """Quotient of ``result`` (``rewards`` of the partitioned transitions), solved with ``gamma``."""
         quotient = QuotientMDP.from_opi(result, rewards)
         values = quotient.value_iteration(gamma)
-        return cls(result.classifier, quotient, values, confidence_threshold, seed)
+        return cls(result.classifier, quotient, values, confidence_threshold, seed, min_block_area)
 
     def proba(self, obs: dict[str, Any]) -> np.ndarray:
         """``(A, K)`` block probabilities of every action of ``obs`` (one classifier call)."""
@@ -90,6 +92,12 @@ class QuotientAgent:
         return self.values.block_q[proba.argmax(axis=-1)]
 
 
+def evaluation_seeds(seed: int, episodes: int) -> list[int]:
+    """Reset seeds of the ``episodes`` evaluation episodes of run ``seed`` (shared by every policy
+    scored on them: the quotient policy and the reference policies)."""
+    return [episode_seed(seed, 2_000_000 + e) for e in range(episodes)]
+
+
 def evaluate_quotient_agent(agent: QuotientAgent, env: Any, *, episodes: int, seed: int,
                             hook: StepHook | None = None,
                             progress: Callable[[], None] | None = None,
@@ -105,7 +113,7 @@ def evaluate_quotient_agent(agent: QuotientAgent, env: Any, *, episodes: int, se
     if episodes < 1:
         raise QuotientError(f"episodes must be >= 1, got {episodes}")
     agent.rng = make_rng(seed)
-    seeds = [episode_seed(seed, 2_000_000 + e) for e in range(episodes)]
+    seeds = evaluation_seeds(seed, episodes)
     if lockstep_envs and hook is None:
         log = play_episodes_lockstep(list(lockstep_envs), agent.act_batch, seeds)
         if progress is not None:

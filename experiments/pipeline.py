@@ -110,6 +110,21 @@ class CollectConfig:
             raise PipelineError(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction}")
 
     @classmethod
+    def thesis(cls, grid: bool, steps: int, *, num_transitions: int | None = None,
+               scripted_fraction: float = 0.0, exploration_steps: int | None = None,
+               **dqn_overrides: Any) -> "CollectConfig":
+        """Algorithm 2's collection with the thesis DQN (:meth:`DQNConfig.thesis`): ``steps`` env
+        steps, the newest ``num_transitions`` (default: all, at most the replay) kept; epsilon
+        anneals over ``exploration_steps`` (default half the run, as the original's 2-puck source
+        collection); the replay holds max(10k, steps) unless ``replay_capacity`` is given."""
+        schedule = {"replay_capacity": max(10_000, steps),
+                    "exploration_steps": steps // 2 if exploration_steps is None else exploration_steps,
+                    "beta_anneal_steps": steps, **dqn_overrides}
+        dqn = DQNConfig.thesis(grid, **schedule)
+        kept = min(steps, dqn.replay_capacity) if num_transitions is None else num_transitions
+        return cls(steps=steps, num_transitions=kept, scripted_fraction=scripted_fraction, dqn=dqn)
+
+    @classmethod
     def tiny(cls) -> "CollectConfig":
         """Seconds-long settings for tests."""
         return cls(steps=150, num_transitions=150, scripted_fraction=0.3,
@@ -276,16 +291,23 @@ def format_quotient(summary: dict[str, Any]) -> str:
 
 def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *, seed: int,
               hook: StepHook | None = None,
-              progress: Callable[[], None] | None = None) -> PartitionResult:
+              progress: Callable[[], None] | None = None,
+              reward_fit: StateActionClassifier | None = None) -> PartitionResult:
     """OPI on ``data`` (which must match ``env``'s task / resolution), then evaluate the
-    quotient policy in ``env`` for ``config.eval_episodes`` seeded episodes."""
+    quotient policy in ``env`` for ``config.eval_episodes`` seeded episodes.
+
+    ``reward_fit``: g already fitted on ``data``'s reward partition with this ``seed``
+    (:func:`abstraction.opi.fit_on_rewards`, shared by the cells of a grid); OPI continues from it
+    (it is modified) instead of fitting a fresh classifier first.
+    """
     check_metadata(data.metadata, env_metadata(env), source="dataset")
     seed_everything(seed)
-    classifier = make_classifier(env, config.train, config.precision)
+    classifier = make_classifier(env, config.train, config.precision) if reward_fit is None else reward_fit
     opi_config = dataclasses.replace(config.opi, seed=seed)
-    result = online_partition_iteration(data, classifier, opi_config)
+    result = online_partition_iteration(data, classifier, opi_config, fitted_on_rewards=reward_fit is not None)
     agent = QuotientAgent.from_opi(result, data.rewards, gamma=config.gamma,
-                                   confidence_threshold=opi_config.confidence_threshold, seed=seed)
+                                   confidence_threshold=opi_config.confidence_threshold, seed=seed,
+                                   min_block_area=opi_config.min_block_area)
     evaluation = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=seed,
                                          hook=hook, progress=progress,
                                          lockstep_envs=lockstep_copies(env, config.eval_lockstep))

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import gymnasium
 
-from agents.dqn import DQNAgent, DQNConfig
+from agents.dqn import DQNAgent
 from experiments.pipeline import CollectConfig, collect
 from experiments.results import plot_curve, write_json
 from scripts._cli import (
@@ -80,12 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.tiny:
             config = CollectConfig.tiny()
         else:
-            steps = args.steps or 5000
-            # the original's rules; epsilon over half the run, as its 2-puck source collection
-            schedule = {"replay_capacity": max(10_000, steps), "exploration_steps": steps // 2,
-                        "beta_anneal_steps": steps}
-            dqn = DQNConfig.thesis(spec.is_grid, **schedule)
-            config = CollectConfig(steps=steps, num_transitions=min(steps, dqn.replay_capacity), dqn=dqn)
+            config = CollectConfig.thesis(spec.is_grid, args.steps or 5000)
         if args.steps is not None and args.tiny:
             config = dataclasses.replace(config, steps=args.steps)
         config = dataclasses.replace(config, dqn=with_dqn_options(config.dqn, args))

@@ -83,17 +83,15 @@ class DemoConfig:
 def _pixel_collect(steps: int) -> CollectConfig:
     from agents.dqn import DQNConfig
 
-    dqn = DQNConfig.thesis_pixel(exploration_steps=steps, beta_anneal_steps=steps, replay_capacity=steps,
-                                 device="cpu")
-    return CollectConfig(steps=steps, num_transitions=steps, scripted_fraction=0.5, dqn=dqn)
+    return CollectConfig.thesis(False, steps, scripted_fraction=0.5, exploration_steps=steps,
+                                replay_capacity=steps, device="cpu")
 
 
 def _pixel_partition() -> PartitionConfig:
     from abstraction.classifiers.training import TrainConfig
     from abstraction.opi import OPIConfig
 
-    train = TrainConfig(steps=200, batch_size=64, optimizer="sgd", learning_rate=0.1, momentum=0.9,
-                        weight_decay=1e-4, lr_milestones=(66, 133), eval_every=40)
+    train = TrainConfig.thesis_drn(200, eval_every=40)
     return PartitionConfig(opi=OPIConfig(max_blocks=10, size_threshold=10, max_iterations=6), train=train)
 
 

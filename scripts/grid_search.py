@@ -1,27 +1,34 @@
 """Grid search over OPI's block size threshold T_a and confidence threshold T_c (thesis Figure 4.5).
 
-    python -m scripts.grid_search --out runs/grid_search                 # reduced scale, 2 workers
+    python -m scripts.grid_search --out runs/grid_search                 # reported scale, 2 workers
     python -m scripts.grid_search --tiny --out /tmp/g                     # seconds (tests)
-    python -m scripts.grid_search --full --out runs/grid_full             # thesis scale (days on a CPU)
+    python -m scripts.grid_search --full --out runs/grid_full             # thesis scale (a GPU cluster's job)
     python -m scripts.grid_search --ray-address auto --workers 0 ...      # on a Ray cluster
+    python -m scripts.reproduce figure-4-5                                # the reported run, published
 
 For every task (default stack, component, stairs: ``pucks/Stack-v0``, ``pucks/Component-v0``,
-``pucks/Stairs-v0`` with 3 pucks) and seed, experience is collected once; then for every
-``(T_a, T_c)`` of the grid OPI partitions it and the quotient-MDP policy is evaluated (mean reward
-per episode, the goal gives 10).
+``pucks/Stairs-v0`` with 3 pucks) and seed, experience is collected once (Algorithm 2: the FC-DQN
+with the thesis preset trained on the task, a declared share of its episodes played by the
+scripted solver; its newest transitions form the dataset); g's first fit (on the reward
+partition, which no threshold affects) and the floor / ceiling (a random policy and the scripted
+solver on the cells' evaluation episodes) run once per dataset; then for every ``(T_a, T_c)`` of
+the grid OPI partitions the dataset and the quotient-MDP policy is evaluated (mean reward per
+episode, the goal gives 10).
 
-Reduced default scale (about 15 to 25 minutes on 2 CPU cores): 56 px height maps (the 0.448 m
-table at 8 mm a pixel), 3 seeds, 300 steps of experience per (task, seed) with half of
-the episodes played by the scripted solver and the rest uniformly random (instead of the
-thesis's 15,000-episode DQN run), 60 classifier steps per OPI iteration (thesis 1500), at most 4
-OPI iterations and 10 blocks, 20 evaluation episodes (thesis 50), grid T_a in {5, 20} x T_c in
-{0, 0.9}. ``--full`` is the thesis scale: 112 px, 20 seeds, 10,000 steps, 1500 classifier steps,
-50 episodes, T_a in {10, 50, 100, 200} x T_c in {0, 0.5, 0.9}. Every flag overrides either.
+Reported default scale (see ``SweepConfig``): 56 px height maps (the 0.448 m table at 8 mm a
+pixel), 5 seeds, 10,000 DQN steps per (task, seed), all 10,000 transitions kept, half of the
+episodes scripted, the DRN on the thesis schedule with 300 steps per OPI iteration (thesis 1500),
+at most 10 blocks and 20 iterations, 50 evaluation episodes, T_a in {10, 50} x T_c in {0, 0.9}.
+``--full`` is the thesis scale: 112 px, 20 seeds, 800k DQN steps, the newest 20k transitions, no
+scripted episodes, 1500 DRN steps, T_a in {10, 50, 100, 200} x T_c in {0, 0.5, 0.9}. Every flag
+overrides either.
 
 Writes ``OUT/cells.jsonl`` (one line per finished (task, seed, T_a, T_c); a rerun with the same
-``OUT`` skips them), ``OUT/datasets/`` (the collected experience), ``OUT/grid_search.json``
-(config, per-cell mean / std over seeds and raw values, wall time) and ``OUT/grid_search.png``
-(one panel per task: reward vs T_a, one line per T_c, std error bars), the last two atomically.
+``OUT`` skips them), ``OUT/references.jsonl``, ``OUT/datasets/`` (experience, collection
+summaries, g's reward fits), ``OUT/grid_search.json`` (config, scale, per-cell mean / std over
+seeds and raw values, references, wall time) and ``OUT/grid_search.png`` (one panel per task:
+reward vs T_a, one line per T_c, std error bars, the references as grey lines), the last two
+atomically; ``--publish NAME`` also writes them as ``benchmarks/results/NAME.json`` / ``.png``.
 Same seed, same result (torch runs single-threaded per job unless ``--threads``).
 
 Ray: ``--ray-address ADDR`` needs ``pip install -e '.[sweeps]'`` here and the project importable
@@ -73,6 +80,7 @@ def _names(s: str) -> tuple[str, ...]:
 OVERRIDES = {  # flag dest -> SweepConfig field
     "tasks": "tasks", "size_thresholds": "size_thresholds", "confidence_thresholds": "confidence_thresholds",
     "seeds": "seeds", "num_pucks": "num_pucks", "resolution": "resolution", "steps": "collect_steps",
+    "transitions": "num_transitions", "min_block_areas": "min_block_areas",
     "scripted_fraction": "scripted_fraction", "train_steps": "train_steps", "max_blocks": "max_blocks",
     "max_iterations": "max_iterations", "episodes": "eval_episodes", "workers": "workers",
     "ray_address": "ray_address", "threads": "threads", "precision": "precision",
@@ -86,17 +94,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated tasks (default stack,component,stairs)")
     p.add_argument("--size-thresholds", type=_ints, default=None, help="T_a values, e.g. 5,20")
     p.add_argument("--confidence-thresholds", type=_floats, default=None, help="T_c values, e.g. 0,0.9")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 3; --full 20)")
+    p.add_argument("--min-block-areas", type=_ints, default=None,
+                   help="projections: 1 is the thesis's, n > 1 ignores blocks a state predicts on fewer "
+                        "than n actions (robust), e.g. 1,8 (default 1)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 5; --full 20)")
     p.add_argument("--seed", type=int, default=0, help="base seed: seeds are SEED, SEED+1, ... (default 0)")
     p.add_argument("--num-pucks", type=int, default=None, help="pucks (default: the task's, 3)")
     p.add_argument("--resolution", type=int, default=None, help="height-map side (default 56; --full 112)")
-    p.add_argument("--steps", type=int, default=None, help="experience steps per (task, seed) (default 300)")
+    p.add_argument("--steps", type=int, default=None, help="DQN steps of experience per (task, seed) (default 10000)")
+    p.add_argument("--transitions", type=int, default=None, help="newest transitions kept (default 10000)")
     p.add_argument("--scripted-fraction", type=float, default=None,
                    help="fraction of scripted episodes in the experience (default 0.5)")
-    p.add_argument("--train-steps", type=int, default=None, help="classifier steps per OPI iteration (default 60)")
+    p.add_argument("--train-steps", type=int, default=None, help="DRN steps per OPI iteration (default 300)")
     p.add_argument("--max-blocks", type=int, default=None, help="OPI block limit (default 10)")
-    p.add_argument("--max-iterations", type=int, default=None, help="OPI iteration limit (default 4)")
-    p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per cell (default 20)")
+    p.add_argument("--max-iterations", type=int, default=None, help="OPI iteration limit (default 20)")
+    p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per cell (default 50)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default 2; 0: inline)")
     p.add_argument("--ray-address", default=None, metavar="ADDR", help="run on the Ray cluster at ADDR")
     p.add_argument("--threads", type=int, default=None, help="torch threads per job (default 1)")
@@ -105,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     scale.add_argument("--full", action="store_true", help="thesis scale")
     p.add_argument("--out", type=Path, default=Path("runs/grid_search"), help="output folder (default runs/grid_search)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--publish", default=None, metavar="NAME",
+                   help="also write benchmarks/results/NAME.json and NAME.png (the reported run)")
+    p.add_argument("--publish-dir", type=Path, default=Path("benchmarks/results"), help=argparse.SUPPRESS)
     add_precision(p, default=None)
     return p
 
@@ -120,9 +135,11 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
     return SweepConfig(**over)
 
 
-def write_outputs(out: Path, config: SweepConfig, stats: SweepStats, command: str = "") -> dict[str, Any]:
-    """grid_search.json and grid_search.png from all finished cells."""
-    summary = summarise(config, stats.rows)
+def write_outputs(out: Path, config: SweepConfig, stats: SweepStats, command: str = "",
+                  published: Path | None = None) -> dict[str, Any]:
+    """grid_search.json and grid_search.png from all finished cells (and, with ``published``,
+    the same as ``published.json`` / ``published.png``)."""
+    summary = summarise(config, stats.rows, stats.references, stats.collect_summaries)
     doc = {"experiment": "thesis Figure 4.5: OPI grid search over T_a x T_c", "config": config.to_dict(),
            "command": command,
            **summary,
@@ -131,8 +148,10 @@ def write_outputs(out: Path, config: SweepConfig, stats: SweepStats, command: st
                    "cell_wall_s_sum": sum(float(r["wall_s"]) for r in stats.rows),
                    "results_file": str(out / RESULTS_FILE), "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
                    "machine": {"python": platform.python_version(), "platform": platform.platform()}}}
-    write_json(out / "grid_search.json", doc)
-    plot_grid(out / "grid_search.png", config, summary)
+    targets = [out / "grid_search"] + ([] if published is None else [published])
+    for target in targets:
+        write_json(target.with_suffix(".json"), doc)
+        plot_grid(target.with_suffix(".png"), config, summary)
     return doc
 
 
@@ -151,11 +170,16 @@ def main(argv: list[str] | None = None) -> SweepStats:
                                     f"T_c={row['confidence_threshold']:g}: {row['mean_reward']:.1f}")
             stats = run_sweep(config, args.out, on_cell=on_cell)
         command = "python -m scripts.grid_search " + " ".join(sys.argv[1:] if argv is None else argv)
-        doc = write_outputs(args.out, config, stats, command)
+        published = None if args.publish is None else args.publish_dir / args.publish
+        doc = write_outputs(args.out, config, stats, command, published)
         for t, entry in doc["tasks"].items():
-            cells = ", ".join(f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g}: "
+            cells = ", ".join(f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g}"
+                              f"{'' if c['min_block_area'] == 1 else ' area>=' + str(c['min_block_area'])}: "
                               f"{c['mean_reward']:.2f}+-{c['std_reward']:.2f}" for c in entry["cells"] if c["n"])
-            print(f"{t}: {cells}")
+            refs = entry["references"]
+            floor_ceiling = "" if refs["random"]["mean_reward"] is None else (
+                f" (random {refs['random']['mean_reward']:.2f}, scripted {refs['scripted']['mean_reward']:.2f})")
+            print(f"{t}: {cells}{floor_ceiling}")
         print(f"{stats.new_cells} new cells, {stats.skipped_cells} resumed, {stats.wall_s:.0f} s; "
               f"wrote {args.out / 'grid_search.json'} and {args.out / 'grid_search.png'}")
         return stats

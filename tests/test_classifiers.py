@@ -84,6 +84,10 @@ def test_config_validation_and_thesis_presets() -> None:
         1500, 64, 0.1, (500, 1000), "sgd")
     assert drn.momentum == 0.9 and drn.weight_decay == 1e-4
     assert DRNClassifier(64, thesis_scale=True).config == drn
+    short = TrainConfig.thesis_drn(300)  # the schedule keeps its shape at a reduced scale
+    assert (short.steps, short.lr_milestones, short.learning_rate, short.batch_size) == (300, (100, 200), 0.1, 64)
+    with pytest.raises(TrainingError, match="2"):
+        TrainConfig.thesis_drn(2)
     cnn = TrainConfig.thesis_cnn()
     assert (cnn.learning_rate, cnn.batch_size, cnn.weight_decay, cnn.patience) == (1e-3, 32, 1e-4, 1000)
 

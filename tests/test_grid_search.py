@@ -37,12 +37,23 @@ def test_tiny_end_to_end_writes_json_png_and_cells(tiny_run):
     assert doc["config"]["tasks"] == ["stack"] and doc["run"]["wall_s"] > 0
     assert (out / "grid_search.png").stat().st_size > 1000
     assert len(read_results(out / RESULTS_FILE)) == 2
+    scale = doc["scale"]
+    assert (scale["resolution"], scale["workspace_m"], scale["transitions"], scale["seeds"]) == (32, 0.448, 80, 1)
+    refs = doc["tasks"]["stack"]["references"]
+    assert refs["scripted"]["rewards"] == [10.0]  # the solver's ceiling on the 2-puck stack
+    assert 0.0 <= refs["random"]["rewards"][0] < 10.0 and refs["random"]["seeds"] == [0]
+    assert doc["tasks"]["stack"]["collection"]["seeds"] == [0]
+    assert doc["tasks"]["stack"]["best_cell"]["1"]["n"] == 1
 
 
-def test_resume_does_no_new_work(tiny_run):
+def test_resume_does_no_new_work_and_publishes(tiny_run, tmp_path):
     out, first = tiny_run
-    again = _run(out)
+    fits = sorted((out / "datasets").glob("*_g0.pkl"))
+    assert len(fits) == 1  # g's reward fit, shared by both cells
+    again = _run(out, "--publish", "fig", "--publish-dir", str(tmp_path))
     assert again.new_cells == 0 and again.skipped_cells == 2 and again.collections == 0
+    assert json.loads((tmp_path / "fig.json").read_text())["tasks"]["stack"]["cells"][0]["n"] == 1
+    assert (tmp_path / "fig.png").stat().st_size > 1000
     assert len(read_results(out / RESULTS_FILE)) == 2
     assert sorted(r["mean_reward"] for r in again.rows) == sorted(r["mean_reward"] for r in first.rows)
 
@@ -141,4 +152,22 @@ def test_config_validation_direct():
     with pytest.raises(SweepError, match="T_a"):
         SweepConfig(size_thresholds=(-3,))
     assert SweepConfig.tiny().cells()[0].env_id == "pucks/Stack-v0"
-    assert len(SweepConfig().cells()) == 3 * 3 * 2 * 2
+    assert len(SweepConfig().cells()) == 3 * 5 * 2 * 2
+    with pytest.raises(SweepError, match="num_transitions=200"):
+        SweepConfig(collect_steps=100, num_transitions=200)
+    with pytest.raises(SweepError, match="train_steps"):
+        SweepConfig(train_steps=2)
+
+
+def test_robust_projection_is_a_column_of_its_own(tiny_run, tmp_path):
+    """A robust column reuses the datasets and g's reward fit of the thesis column: no collection."""
+    out, _ = tiny_run
+    import shutil
+
+    shutil.copytree(out, tmp_path / "g")
+    stats = _run(tmp_path / "g", "--min-block-areas", "1,4")
+    assert stats.collections == 0 and stats.skipped_cells == 2 and stats.new_cells == 2
+    doc = json.loads((tmp_path / "g" / "grid_search.json").read_text())
+    cells = doc["tasks"]["stack"]["cells"]
+    assert [c["min_block_area"] for c in cells] == [1, 1, 4, 4]
+    assert set(doc["tasks"]["stack"]["best_cell"]) == {"1", "4"}

@@ -15,6 +15,7 @@ from abstraction.opi import (
     OPIConfig,
     OPIError,
     block_sets,
+    fit_on_rewards,
     online_partition_iteration,
     split_all,
     split_rewards,
@@ -115,6 +116,35 @@ def test_max_blocks_limit_stops_iteration() -> None:
     assert out.classifier.num_classes == 4  # g refitted on the final labels
 
 
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), t_a=st.integers(0, 3), max_blocks=st.integers(2, 12),
+       tree=st.booleans())
+def test_a_shared_reward_fit_gives_the_same_partition_as_fitting_first(seed, t_a, max_blocks, tree) -> None:
+    import copy
+
+    rng = np.random.default_rng(seed)
+    nxt, rew, term = planted_mdp(rng, 5, 3, 2, num_rewards=2, terminal_frac=0.2)
+    if np.all(term):
+        term[0] = False
+    data, *_ = covering_experience(rng, nxt, rew, term)
+    make = (lambda: TreeClassifier(3)) if tree else (lambda: NearestNeighborClassifier(3))  # noqa: E731
+    config = OPIConfig(size_threshold=t_a, max_blocks=max_blocks, seed=seed % 1000)
+    shared = fit_on_rewards(data, make(), config)
+    plain = online_partition_iteration(data, make(), config)
+    continued = online_partition_iteration(data, copy.deepcopy(shared), config, fitted_on_rewards=True)
+    assert np.array_equal(plain.sa_labels, continued.sa_labels)
+    assert np.array_equal(plain.next_state_blocks, continued.next_state_blocks)
+    assert (plain.iterations, plain.stop_reason) == (continued.iterations, continued.stop_reason)
+
+
+def test_a_reward_fit_from_other_data_is_refused() -> None:
+    data = Transitions(np.zeros((3, 1)), np.zeros(3, dtype=int), [0.0, 1.0, 0.0], np.zeros((3, 1)), np.zeros(3))
+    other = Transitions(np.zeros((3, 1)), np.zeros(3, dtype=int), [0.0, 1.0, 2.0], np.zeros((3, 1)), np.zeros(3))
+    fitted = fit_on_rewards(other, NearestNeighborClassifier(1))
+    with pytest.raises(OPIError, match="3 classes but the transitions have 2"):
+        online_partition_iteration(data, fitted, fitted_on_rewards=True)
+
+
 def test_projection_batches_do_not_change_the_result() -> None:
     rng = np.random.default_rng(5)
     nxt, rew, term = planted_mdp(rng, 6, 3, 2, terminal_frac=0.2)
@@ -203,3 +233,33 @@ def test_vectorised_split_equals_nested_loop(seed, n, k, m, t_a, max_blocks) -> 
     want = naive_split(labels, k0, state_blocks, m, t_a, max(max_blocks, k0))
     got = split_all(labels, k0, state_blocks, m, t_a, max(max_blocks, k0))
     assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), area=st.integers(1, 6))
+def test_robust_projection_drops_exactly_the_blocks_predicted_on_too_few_actions(seed, area) -> None:
+    rng = np.random.default_rng(seed)
+    proba = rng.dirichlet(np.ones(3), size=(4, 12))
+    members, reliable = block_sets(proba, min_block_area=area)
+    counts = np.stack([np.bincount(p, minlength=3) for p in proba.argmax(-1)])
+    assert np.array_equal(members, counts >= area)
+    assert np.array_equal(reliable, members.any(axis=1))
+    if area == 1:
+        assert np.array_equal(members, block_sets(proba)[0])  # the thesis's rule
+
+
+def test_robust_projection_ignores_a_single_misclassified_pixel_when_acting() -> None:
+    from abstraction.quotient import QuotientMDP, QuotientPolicy
+
+    q = QuotientMDP(membership=np.array([[True, True], [False, False]]), terminal=np.array([False, True]),
+                    block_next=np.array([0, 1]), block_reward=np.array([0.0, 10.0]))
+    proba = np.zeros((1, 20, 2))
+    proba[0, :, 0] = 1.0
+    proba[0, 7] = [0.0, 1.0]  # one pixel says "this action reaches the goal"
+    rng = np.random.default_rng(0)
+    thesis = QuotientPolicy(q, q.value_iteration(0.9))
+    robust = QuotientPolicy(q, q.value_iteration(0.9), min_block_area=3)
+    assert thesis.act(proba, rng)[0] == 7
+    assert robust.act(proba, rng)[0] != 7
+    with pytest.raises(OPIError, match="min_block_area"):
+        OPIConfig(min_block_area=0)

@@ -120,10 +120,15 @@ class TrainConfig:
             raise TrainingError(f"lr_milestones must be increasing, got {self.lr_milestones}")
 
     @classmethod
-    def thesis_drn(cls, **overrides: Any) -> "TrainConfig":
-        """Thesis 4.3: 1500 steps, batch 64, momentum 0.9, lr 0.1 divided by 10 at 500 and 1000."""
-        base = cls(steps=1500, batch_size=64, optimizer="sgd", learning_rate=0.1, momentum=0.9,
-                   weight_decay=1e-4, lr_milestones=(500, 1000), lr_gamma=0.1, eval_every=100)
+    def thesis_drn(cls, steps: int = 1500, **overrides: Any) -> "TrainConfig":
+        """Thesis 4.3: 1500 steps, batch 64, momentum 0.9, weight decay 1e-4, lr 0.1 divided by 10
+        at one third and two thirds of the run (500 and 1000). A shorter ``steps`` keeps the
+        schedule's shape: the milestones move to ``steps // 3`` and ``2 * steps // 3``."""
+        if steps < 3:
+            raise TrainingError(f"the thesis DRN schedule needs steps >= 3, got {steps}")
+        base = cls(steps=steps, batch_size=64, optimizer="sgd", learning_rate=0.1, momentum=0.9,
+                   weight_decay=1e-4, lr_milestones=(steps // 3, 2 * steps // 3), lr_gamma=0.1,
+                   eval_every=max(1, min(100, steps // 3)))
         return replace(base, **overrides)
 
     @classmethod
