@@ -554,8 +554,9 @@ class DQNAgent:
         return self.last_loss
 
     # ------------------------------------------------------------------ transfer
-    def copy_weights_from(self, other: DQNAgent | str | os.PathLike[str]) -> None:
-        """Load online (and target) weights from another agent or a checkpoint file.
+    def copy_weights_from(self, other: DQNAgent | dict[str, Any] | str | os.PathLike[str]) -> None:
+        """Load online (and target) weights from another agent, a :meth:`weights_state`, or a
+        checkpoint or weights file.
 
         Optimiser, replay and counters are left as they are (the 'shared weights' baseline).
         Raises :class:`CheckpointMismatchError` when the layouts differ.
@@ -563,6 +564,9 @@ class DQNAgent:
         if isinstance(other, DQNAgent):
             _check_compatible(self, _spec_dict(other.spec), _structural(other.config), "agent")
             state = other.online.state_dict()
+        elif isinstance(other, dict):  # a weights_state() already in memory
+            _check_compatible(self, other["spec"], other["structure"], "weights")
+            state = other["online"]
         else:
             ckpt = _read_checkpoint(other)
             _check_compatible(self, ckpt["spec"], ckpt["structure"], str(other))
@@ -594,6 +598,17 @@ class DQNAgent:
             "history": self.history.to_dict(),
             "rng": rng_state,
         }
+
+    def weights_state(self) -> dict[str, Any]:
+        """Only the online network with its layout: what :meth:`copy_weights_from` reads from a
+        file, without the replay a full checkpoint carries (``torch.save`` it)."""
+        return {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "spec": _spec_dict(self.spec),
+                "structure": _structural(self.config), "online": self.online.state_dict()}
+
+    def save_weights(self, path: str | os.PathLike[str]) -> None:
+        """Write :meth:`weights_state` atomically."""
+        with atomic_path(path) as tmp:
+            torch.save(self.weights_state(), tmp)
 
     def save_checkpoint(self, path: str | os.PathLike[str]) -> None:
         """Write :meth:`state_dict` atomically (temporary file, fsync, ``os.replace``)."""

@@ -188,6 +188,14 @@ class TransferConfig:
     """The target-task DQN (all three methods)."""
 
     @classmethod
+    def thesis(cls, grid: bool, steps: int, **overrides: Any) -> "TransferConfig":
+        """The original's target-task runs: the thesis DQN (:meth:`DQNConfig.thesis`) with epsilon
+        annealed over the whole run and a replay of min(100k, max(10k, steps))."""
+        dqn = DQNConfig.thesis(grid, exploration_steps=steps, beta_anneal_steps=steps,
+                               replay_capacity=min(100_000, max(10_000, steps)))
+        return dataclasses.replace(cls(steps=steps, dqn=dqn), **overrides)
+
+    @classmethod
     def tiny(cls) -> "TransferConfig":
         """Seconds-long settings for tests."""
         return cls(steps=80, option_step_cap=4, window=5,

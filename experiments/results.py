@@ -68,9 +68,18 @@ def plot_curve(path: str | os.PathLike[str], series: dict[str, tuple[list[float]
 
 
 def append_jsonl(path: str | os.PathLike[str], row: dict[str, Any]) -> None:
-    """Append ``row`` as one JSON line, flushed and fsynced (a crash loses at most that line)."""
+    """Append ``row`` as one JSON line, flushed and fsynced (a crash loses at most that line).
+
+    A last line torn by an interrupted append is closed first, so the new row stays readable.
+    """
     line = json.dumps(row, default=_json_default) + "\n"  # serialised first: a bad row writes nothing
-    with open(path, "a", encoding="utf-8") as f:
-        f.write(line)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+b") as f:
+        f.seek(0, os.SEEK_END)
+        if f.tell() > 0:
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) != b"\n":
+                line = "\n" + line
+        f.write(line.encode("utf-8"))
         f.flush()
         os.fsync(f.fileno())

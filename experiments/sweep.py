@@ -25,7 +25,6 @@ the finished cells; a run with other settings refuses the file instead of mixing
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import time
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from envs.task_table import TaskSpec
+from experiments.jobs import fingerprint, jsonable, make_runner, read_results
 from experiments.pipeline import PipelineError
 from experiments.results import append_jsonl, write_json
 
@@ -173,23 +173,23 @@ class SweepConfig:
 
     def collect_fingerprint(self, task: str) -> str:
         """Hash of what determines a (task, seed) dataset."""
-        keys = {"task": self.task_spec(task).to_dict(), "collect": _jsonable(self.collect_config()),
+        keys = {"task": self.task_spec(task).to_dict(), "collect": jsonable(self.collect_config()),
                 "threads": self.threads, "collector": "thesis DQN v1"}
-        return _hash(keys)
+        return fingerprint(keys)
 
     def reward_fit_fingerprint(self, task: str) -> str:
         """Hash of what determines g's first fit on a (task, seed) dataset."""
-        return _hash({"collect": self.collect_fingerprint(task), "train": _jsonable(self.train_config())})
+        return fingerprint({"collect": self.collect_fingerprint(task), "train": jsonable(self.train_config())})
 
     def reference_fingerprint(self, task: str) -> str:
         """Hash of what determines the reference policies' scores for a (task, seed)."""
-        return _hash({"task": self.task_spec(task).to_dict(), "eval_episodes": self.eval_episodes})
+        return fingerprint({"task": self.task_spec(task).to_dict(), "eval_episodes": self.eval_episodes})
 
     def cell_fingerprint(self, task: str) -> str:
         """Hash of what determines a cell's value besides (seed, T_a, T_c)."""
         keys = {"reward_fit": self.reward_fit_fingerprint(task), "max_blocks": self.max_blocks,
                 "max_iterations": self.max_iterations, "eval_episodes": self.eval_episodes}
-        return _hash(keys)
+        return fingerprint(keys)
 
     def scale(self) -> dict[str, Any]:
         """The scale a result was produced at (reported beside every number)."""
@@ -214,12 +214,6 @@ class SweepConfig:
         return dataclasses.asdict(self)
 
 
-def _hash(obj: Any) -> str:
-    return hashlib.sha1(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:12]
-
-
-def _jsonable(config: Any) -> Any:
-    return json.loads(json.dumps(dataclasses.asdict(config), default=str))
 
 
 @dataclass(frozen=True)
@@ -331,22 +325,6 @@ def _final_accuracy(classifier: Any) -> float | None:
 
 
 # ---------------------------------------------------------------------------------- results file
-def read_results(path: Path) -> list[dict[str, Any]]:
-    """Finished cells of ``path`` (a torn last line from an interrupted append is ignored)."""
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return rows
-
-
 def append_result(path: Path, row: dict[str, Any]) -> None:
     """Append one finished cell as a JSON line (one ``write``, flushed and fsynced)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -369,115 +347,6 @@ def finished_cells(config: SweepConfig, rows: Iterable[dict[str, Any]]) -> dict[
         done[(env_id, int(r["seed"]), int(r["size_threshold"]), float(r["confidence_threshold"]),
               int(r.get("min_block_area", 1)))] = r
     return done
-
-
-# ---------------------------------------------------------------------------------- executors
-class _LocalRunner:
-    """Jobs on a spawn process pool, or inline with ``workers=0``."""
-
-    def __init__(self, workers: int) -> None:
-        self.pool = None
-        if workers > 0:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
-        if self.pool is not None:
-            return self.pool.submit(fn, *args)
-        from concurrent.futures import Future
-
-        fut: Future = Future()
-        try:
-            fut.set_result(fn(*args))
-        except BaseException as exc:  # noqa: BLE001 -- re-raised by result()
-            fut.set_exception(exc)
-        return fut
-
-    def wait_any(self, pending: set[Any]) -> set[Any]:
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        done, _ = wait(pending, return_when=FIRST_COMPLETED)
-        return set(done)
-
-    @staticmethod
-    def result(fut: Any) -> Any:
-        return fut.result()
-
-    def put(self, obj: Any) -> Any:
-        return obj
-
-    def close(self, cancel: bool = False) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
-
-
-def check_reachable(address: str, timeout_s: float = 5.0) -> None:
-    """Raise :class:`SweepError` unless a TCP connection to a ``host:port`` (or
-    ``ray://host:port``) cluster address opens within ``timeout_s``.
-
-    ``ray.init`` retries an unreachable address for minutes; this fails in seconds with the
-    address named. ``auto`` and other non-``host:port`` forms are left to ray.
-    """
-    import socket
-
-    target = address.split("://", 1)[-1]
-    host, sep, port = target.rpartition(":")
-    if not sep or not port.isdigit():
-        return
-    try:
-        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):
-            pass
-    except OSError as exc:
-        raise SweepError(f"cannot reach the Ray cluster at {address!r} ({exc.strerror or exc}); start one "
-                         f"with `ray get-auth-token --generate` and `ray start --head`, or check the "
-                         f"address") from None
-
-
-class _RayRunner:
-    """Jobs as Ray tasks on the cluster at ``address``."""
-
-    def __init__(self, address: str, threads: int) -> None:
-        try:
-            import ray
-        except ImportError:
-            raise SweepError(f"--ray-address {address!r} needs ray, which is not installed; "
-                             f"install the extra: pip install -e '.[sweeps]'") from None
-        self.ray = ray
-        if not ray.is_initialized():
-            check_reachable(address)
-            try:
-                ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-            except (ConnectionError, ray.exceptions.RaySystemError, RuntimeError) as exc:
-                raise SweepError(f"cannot connect to the Ray cluster at {address!r}: "
-                                 f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
-        self.remote = {}
-        self.threads = threads
-
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
-        if fn not in self.remote:
-            self.remote[fn] = self.ray.remote(num_cpus=self.threads)(fn)
-        return self.remote[fn].remote(*args)
-
-    def wait_any(self, pending: set[Any]) -> set[Any]:
-        done, _ = self.ray.wait(list(pending), num_returns=1)
-        return set(done)
-
-    def result(self, ref: Any) -> Any:
-        return self.ray.get(ref)
-
-    def put(self, obj: Any) -> Any:
-        return self.ray.put(obj)
-
-    def close(self, cancel: bool = False) -> None:
-        pass
-
-
-def make_runner(config: SweepConfig) -> Any:
-    if config.ray_address:
-        return _RayRunner(config.ray_address, config.threads)
-    return _LocalRunner(config.workers)
 
 
 # ---------------------------------------------------------------------------------- driver
@@ -547,7 +416,8 @@ def run_sweep(config: SweepConfig, out: Path, *, on_cell: Callable[[dict[str, An
     cells = config.cells()
     todo = [c for c in cells if c.ident() not in done]
     skipped = len(cells) - len(todo)
-    pairs: dict[tuple[str, int], list[CellKey]] = {(t, s): [] for t in config.tasks for s in config.seed_values()}
+    # seed-major, so that an interrupted campaign has every task at its first seeds
+    pairs: dict[tuple[str, int], list[CellKey]] = {(t, s): [] for s in config.seed_values() for t in config.tasks}
     for c in todo:
         pairs[(c.task, c.seed)].append(c)
     runner = make_runner(config)

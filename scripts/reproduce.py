@@ -2,11 +2,13 @@
 
     python -m scripts.reproduce figure-4-5 [grid-search flags]   # thesis Figure 4.5 (runs/figure_4_5)
     python -m scripts.reproduce figure-4-5 --full                 # the thesis scale
+    python -m scripts.reproduce table-4-1 [transfer-table flags]  # thesis Table 4.1 (runs/table_4_1)
 
 ``figure-4-5`` is :mod:`scripts.grid_search` at its reported defaults with ``--out
 runs/figure_4_5`` and ``--publish figure_4_5`` (``benchmarks/results/figure_4_5.json`` and
-``.png``); it is resumable, so an interrupted run continues where it stopped. Any grid-search
-flag passes through (``--seeds``, ``--workers``, ``--ray-address``, ...).
+``.png``); ``table-4-1`` is :mod:`scripts.transfer_table` with ``--out runs/table_4_1`` and
+``--publish table_4_1``. Both are resumable, so an interrupted run continues where it stopped,
+and every flag of the underlying command passes through (``--workers``, ``--ray-address``, ...).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import sys
 
 EXPERIMENTS = {
     "figure-4-5": ("scripts.grid_search", ["--out", "runs/figure_4_5", "--publish", "figure_4_5"]),
+    "table-4-1": ("scripts.transfer_table", ["--out", "runs/table_4_1", "--publish", "table_4_1"]),
 }
 
 

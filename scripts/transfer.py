@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.dqn import DQNConfig
 from agents.transfer import METHODS, TransferConfig
 from experiments.pipeline import (
     PartitionConfig,
@@ -80,10 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.steps is not None:
             config = dataclasses.replace(config, steps=args.steps)
         if not args.tiny:  # the original's transfer runs: its rules, epsilon over the whole run
-            schedule = {"exploration_steps": config.steps, "beta_anneal_steps": config.steps,
-                        "replay_capacity": min(100_000, max(10_000, config.steps))}
-            dqn = DQNConfig.thesis(target.is_grid, **schedule)
-            config = dataclasses.replace(config, dqn=dqn)
+            config = TransferConfig.thesis(target.is_grid, config.steps)
         config = dataclasses.replace(config, dqn=with_dqn_options(config.dqn, args))
         bars = {m: progress_bar(config.steps, m, not args.no_progress) for m in methods}
         try:

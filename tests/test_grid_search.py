@@ -67,6 +67,7 @@ def test_resume_finishes_only_missing_cells_and_is_deterministic(tiny_run, tmp_p
     key = lambda r: (r["size_threshold"], r["confidence_threshold"])  # noqa: E731
     same = {key(r): r["mean_reward"] for r in first.rows}
     assert {key(r): r["mean_reward"] for r in partial.rows} == same
+    assert len(read_results(tmp_path / RESULTS_FILE)) == 2  # the append closed the torn line first
 
 
 def test_other_settings_refuse_the_results_file(tiny_run):
@@ -106,7 +107,7 @@ def test_unreachable_ray_cluster_is_a_one_line_error(tmp_path, capsys):
         grid_search.main(["--tiny", "--no-progress", "--out", str(tmp_path), "--ray-address", f"127.0.0.1:{port}"])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error: SweepError") and f"127.0.0.1:{port}" in err
+    assert err.count("\n") == 1 and err.startswith("error: ClusterError") and f"127.0.0.1:{port}" in err
 
 
 @pytest.fixture(scope="module")
