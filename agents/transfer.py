@@ -36,6 +36,12 @@ from sim.seeding import episode_seed, make_rng
 
 METHODS = ("options", "dqn", "dqn_shared_weights")
 """The three methods of Table 4.1."""
+GOAL_OPTION = "goal_option"
+"""Figure 4.2's fourth agent: options + DQN with only the option that reaches the source goal."""
+ALL_METHODS = METHODS + (GOAL_OPTION,)
+"""Every method :func:`run_method` runs."""
+OPTION_METHODS = ("options", GOAL_OPTION)
+"""The methods that need the source partition."""
 
 
 class TransferError(PucksError, ValueError):
@@ -271,13 +277,16 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
                source_weights: Any = None,
                progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """One method of Table 4.1 on the target ``env``; returns its curve and metric."""
-    if method not in METHODS:
-        raise TransferError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if method not in ALL_METHODS:
+        raise TransferError(f"unknown method {method!r}; choose from {', '.join(ALL_METHODS)}")
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
     extra: dict[str, Any] = {}
-    if method == "options":
+    if method in OPTION_METHODS:
+        if method == GOAL_OPTION:
+            options = [o for o in options or [] if o.target_is_terminal]
         if not options or classifier is None:
-            raise TransferError("the options method needs options and the source classifier")
+            raise TransferError(f"the {method} method needs options (one reaching the source goal for "
+                                f"{GOAL_OPTION}) and the source classifier")
         if classifier.num_actions != env.action_space.n:
             raise TransferError(f"source classifier has {classifier.num_actions} actions, the target "
                                 f"task {env.action_space.n}")

@@ -327,7 +327,7 @@ def transfer_experiment(source_data: Transitions, source_env: gymnasium.Env, tar
     The source dataset must match ``source_env`` (task, pucks, grid, resolution) and the target
     task must have the same action space and resolution as the source.
     """
-    from agents.transfer import METHODS, make_options, run_method
+    from agents.transfer import METHODS, OPTION_METHODS, make_options, run_method
 
     methods = tuple(METHODS if methods is None else methods)
     check_metadata(source_data.metadata, env_metadata(source_env), source="source dataset")
@@ -339,7 +339,7 @@ def transfer_experiment(source_data: Transitions, source_env: gymnasium.Env, tar
     options: list[Any] = []
     classifier = None
     quotient: dict[str, Any] | None = None
-    if "options" in methods:
+    if any(m in OPTION_METHODS for m in methods):
         seed_everything(seed)
         classifier = make_classifier(source_env, partition_config.train, partition_config.precision)
         result = online_partition_iteration(source_data, classifier, dataclasses.replace(partition_config.opi, seed=seed))

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from envs.task_table import TaskSpec
+from agents.transfer import OPTION_METHODS
 from experiments.jobs import fingerprint, jsonable, make_runner, read_results
 from experiments.pipeline import PipelineError
 from experiments.results import append_jsonl, atomic_write, write_json
@@ -40,7 +41,8 @@ from experiments.results import append_jsonl, atomic_write, write_json
 TRIALS_FILE = "trials.jsonl"
 """Append-only per-(row, trial, method) results inside ``OUT``."""
 
-METHOD_NAMES = {"options": "options", "dqn": "dqn", "dqn_shared_weights": "shared_weights"}
+METHOD_NAMES = {"options": "options", "dqn": "dqn", "dqn_shared_weights": "shared_weights",
+                "goal_option": "goal_option"}
 """Method id (agents.transfer) -> the column name of ``table_4_1.json``."""
 
 
@@ -111,7 +113,9 @@ class TableConfig:
     base_seed: int = 0
     """First trial seed, also the seed of every source collection."""
     resolution: int = 112
-    """Height-map side R in pixels (thesis 112) on the 0.448 m table."""
+    """Height-map side R in pixels (thesis 112) on the 0.448 m table (ignored in a grid world)."""
+    grid_size: int | None = None
+    """C of a C x C grid world (Figure 4.2: 4); None: the continuous pucks world (Table 4.1)."""
     source_steps: int = 10_000
     """Env steps of the source DQN (thesis: 40k for 2 pucks, 800k for 3)."""
     source_transitions: int = 10_000
@@ -144,7 +148,7 @@ class TableConfig:
     """DQN and classifier forward passes: 'auto', 'fp32' or 'bf16'."""
 
     def __post_init__(self) -> None:
-        from agents.transfer import METHODS
+        from agents.transfer import ALL_METHODS
 
         if not self.rows:
             raise TableError("no rows given")
@@ -152,8 +156,10 @@ class TableConfig:
             if r not in ROWS:
                 raise TableError(f"unknown row {r!r}; expected one of {', '.join(ROWS)}")
         for m in self.methods:
-            if m not in METHODS:
-                raise TableError(f"unknown method {m!r}; expected one of {', '.join(METHODS)}")
+            if m not in ALL_METHODS:
+                raise TableError(f"unknown method {m!r}; expected one of {', '.join(ALL_METHODS)}")
+        if self.grid_size is not None and self.grid_size < 2:
+            raise TableError(f"grid_size must be >= 2 or None, got {self.grid_size!r}")
         for name in ("trials", "resolution", "source_steps", "source_transitions", "train_steps",
                      "max_blocks", "max_iterations", "target_steps", "threads"):
             if getattr(self, name) < 1:
@@ -188,7 +194,13 @@ class TableConfig:
     def row(self, key: str) -> TransferRow:
         return ROWS[key]
 
+    @property
+    def is_grid(self) -> bool:
+        return self.grid_size is not None
+
     def spec(self, task: str, pucks: int) -> TaskSpec:
+        if self.is_grid:
+            return TaskSpec(task, num_pucks=pucks, grid_size=self.grid_size)
         return TaskSpec(task, num_pucks=pucks, resolution=self.resolution)
 
     def trial_seeds(self) -> list[int]:
@@ -197,7 +209,7 @@ class TableConfig:
     def collect_config(self) -> Any:
         from experiments.pipeline import CollectConfig
 
-        return CollectConfig.thesis(False, self.source_steps, num_transitions=self.source_transitions,
+        return CollectConfig.thesis(self.is_grid, self.source_steps, num_transitions=self.source_transitions,
                                     scripted_fraction=self.source_scripted_fraction,
                                     exploration_steps=self.source_exploration_steps, device="cpu",
                                     precision=self.precision)
@@ -210,13 +222,15 @@ class TableConfig:
         return PartitionConfig(
             opi=OPIConfig(size_threshold=self.size_threshold, confidence_threshold=self.confidence_threshold,
                           max_blocks=self.max_blocks, max_iterations=self.max_iterations),
-            train=TrainConfig.thesis_drn(self.train_steps, device="cpu", precision=self.precision),
+            # the grid world's g is the CNN with its own (thesis 4.1) settings
+            train=None if self.is_grid else TrainConfig.thesis_drn(self.train_steps, device="cpu",
+                                                                   precision=self.precision),
             precision=self.precision)
 
     def transfer_config(self) -> Any:
         from agents.transfer import TransferConfig
 
-        config = TransferConfig.thesis(False, self.target_steps)
+        config = TransferConfig.thesis(self.is_grid, self.target_steps)
         return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, device="cpu", precision=self.precision))
 
     def source_fingerprint(self, row: TransferRow) -> str:
@@ -237,7 +251,9 @@ class TableConfig:
         return [TrialKey(r, s, m) for s in self.trial_seeds() for r in self.rows for m in self.methods]
 
     def scale(self) -> dict[str, Any]:
-        return {"resolution": self.resolution, "workspace_m": 0.448, "pixel_m": 0.448 / self.resolution,
+        world = {"grid_size": self.grid_size} if self.is_grid else {
+            "resolution": self.resolution, "workspace_m": 0.448, "pixel_m": 0.448 / self.resolution}
+        return {**world,
                 "trials": self.trials, "source_steps": self.source_steps,
                 "source_transitions": self.source_transitions,
                 "source_scripted_fraction": self.source_scripted_fraction, "drn_steps": self.train_steps,
@@ -323,19 +339,26 @@ def method_job(config: TableConfig, key: TrialKey, partition: Any, weights: Any)
         partition = pickle.loads(Path(partition).read_bytes())
     tc = config.transfer_config()
     options, classifier, quotient = [], None, None
-    if key.method == "options":
+    if key.method in OPTION_METHODS:
         classifier = partition["classifier"]
         options = make_options(partition["quotient"], tc.gamma, config.confidence_threshold)
         quotient = {k: partition["summary"][k] for k in ("num_states", "num_blocks", "iterations", "stop_reason")}
+    base = {**dataclasses.asdict(key), "fingerprint": config.trial_fingerprint(row)}
+    if key.method == "goal_option":
+        options = [o for o in options if o.target_is_terminal]
+    if key.method == "goal_option" and not options:
+        # the trial's partition has no abstract goal state: nothing to run, and not a "never"
+        return {**base, "skipped": "the source partition has no option reaching the goal",
+                "num_options": len(options), "source_quotient": quotient, "wall_s": time.perf_counter() - t0}
     env = config.spec(row.target, row.target_pucks).make()
     seed_everything(key.seed)
     res = run_method(key.method, env, tc, seed=key.seed, options=options, classifier=classifier,
                      source_weights=weights if key.method == "dqn_shared_weights" else None)
     env.close()
     curve = res["curve"]
-    return {**dataclasses.asdict(key), "fingerprint": config.trial_fingerprint(row),
-            "steps_to_threshold": res["steps_to_threshold"], "final_success_rate": res["final_success_rate"],
+    return {**base, "steps_to_threshold": res["steps_to_threshold"], "final_success_rate": res["final_success_rate"],
             "episodes": res["episodes"], "end_steps": curve["end_steps"], "successes": curve["successes"],
+            "returns": curve["returns"],
             "num_options": len(options), "source_quotient": quotient, "wall_s": time.perf_counter() - t0}
 
 
@@ -403,13 +426,13 @@ def run_table(config: TableConfig, out: Path, *, on_result: Callable[[dict[str, 
     def submit_method(key: TrialKey) -> None:
         row = config.row(key.row)
         data_path, weights_path, _ = paths(row)
-        if not data_path.exists():
+        if key.method != "dqn" and not data_path.exists():  # DQN from scratch needs no source
             if row.source_key not in waiting_source:
                 pending[runner.submit(source_job, config, key.row)] = ("source", row.source_key)
             waiting_source.setdefault(row.source_key, []).append(key)
             return
         partition: Any = None
-        if key.method == "options":
+        if key.method in OPTION_METHODS:
             ppath = partition_path(row, key.seed)
             if not ppath.exists():
                 pk = (row.source_key, key.seed)
@@ -512,8 +535,11 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
         row = config.row(k)
         trials: dict[str, list[int | None]] = {}
         curves: dict[str, list[dict[str, Any]]] = {}
+        skipped: dict[str, int] = {}
         for m in config.methods:
-            sel = sorted((r for r in rows if r["row"] == k and r["method"] == m), key=lambda r: r["seed"])
+            mine = [r for r in rows if r["row"] == k and r["method"] == m]
+            skipped[METHOD_NAMES[m]] = sum("skipped" in r for r in mine)
+            sel = sorted((r for r in mine if "skipped" not in r), key=lambda r: r["seed"])
             trials[METHOD_NAMES[m]] = [r["steps_to_threshold"] for r in sel]
             curves[METHOD_NAMES[m]] = [{"end_steps": r["end_steps"], "successes": r["successes"]} for r in sel]
         stats: dict[str, Any] = {}
@@ -529,12 +555,13 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
                 p = welch_p(opts, [float(v) for v in trials[base] if v is not None])
                 p_values[f"options_vs_{base}"] = p
         expected = config.trials * len(config.methods)
-        got = sum(len(v) for v in trials.values())
+        got = sum(len(v) for v in trials.values()) + sum(skipped.values())
         src_seed_quotients = [partitions[(row.source_key, s)] for s in config.trial_seeds()
                               if partitions and (row.source_key, s) in partitions]
         out.append({
             "key": k, "source": f"{row.source_pucks} {row.source}", "target": f"{row.target_pucks} {row.target}",
             "label": row.label, "trials": trials, "stats": stats, "p_values": p_values,
+            "skipped_runs": {c: n for c, n in skipped.items() if n},
             "bold": {name: (p is not None and p < 0.1 and stats["options"]["mean"] is not None
                             and stats[name.split("_vs_")[1]]["mean"] is not None
                             and stats["options"]["mean"] < stats[name.split("_vs_")[1]]["mean"])
@@ -581,7 +608,8 @@ def plot_table(path: Path, config: TableConfig, summary: dict[str, Any]) -> Path
             if not runs:
                 continue
             ys = np.stack([success_curve(c["end_steps"], c["successes"], grid) for c in runs])
-            ax.plot(grid, ys.mean(axis=0), label=f"{col} ({len(runs)})")
+            ax.plot(grid, ys.mean(axis=0), label=f"{col} ({len(runs)})",
+                    color=f"C{list(METHOD_NAMES.values()).index(col)}")
         ax.axhline(0.8, color="grey", linestyle=":", linewidth=1)
         ax.set_title(r["label"] + ("" if r["status"] == "complete" else " (in progress)"), fontsize=9)
         ax.set_xlabel("env steps")
@@ -593,4 +621,35 @@ def plot_table(path: Path, config: TableConfig, summary: dict[str, Any]) -> Path
     sc = config.scale()
     fig.suptitle(f"Table 4.1 transfer: {sc['resolution']} px, {sc['source_transitions']} source transitions, "
                  f"{sc['target_steps']} target steps, mean over trials", fontsize=9)
+    return save_figure(fig, path)
+
+
+def plot_cumulative_reward(path: Path, config: TableConfig, rows: list[dict[str, Any]]) -> Path:
+    """Figure 4.2's layout: one panel per row, cumulative reward against episodes, mean over runs
+    per method (each run cut to the episodes every run of the method has)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from experiments.results import save_figure
+
+    fig, axes = plt.subplots(1, len(config.rows), figsize=(4.5 * len(config.rows), 3.4), squeeze=False)
+    for ax, key in zip(axes[0], config.rows):
+        for m in config.methods:
+            runs = [np.cumsum(r["returns"]) for r in rows
+                    if r["row"] == key and r["method"] == m and r.get("returns")]
+            if not runs:
+                continue
+            n = min(len(c) for c in runs)
+            ys = np.stack([c[:n] for c in runs])
+            ax.plot(np.arange(1, n + 1), ys.mean(axis=0), label=f"{METHOD_NAMES[m]} ({len(runs)})",
+                    color=f"C{list(METHOD_NAMES).index(m)}")
+        ax.set_title(config.row(key).label, fontsize=9)
+        ax.set_xlabel("episodes")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("cumulative reward")
+    where = f"{config.grid_size} x {config.grid_size} grid" if config.is_grid else f"{config.resolution} px"
+    fig.suptitle(f"Figure 4.2: {where}, {config.target_steps} steps per run, mean over runs", fontsize=9)
     return save_figure(fig, path)

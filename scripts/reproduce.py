@@ -3,6 +3,7 @@
     python -m scripts.reproduce figure-4-5 [grid-search flags]   # thesis Figure 4.5 (runs/figure_4_5)
     python -m scripts.reproduce figure-4-5 --full                 # the thesis scale
     python -m scripts.reproduce table-4-1 [transfer-table flags]  # thesis Table 4.1 (runs/table_4_1)
+    python -m scripts.reproduce figure-4-2                        # thesis Figure 4.2, 4 x 4 grid world
 
 ``figure-4-5`` is :mod:`scripts.grid_search` at its reported defaults with ``--out
 runs/figure_4_5`` and ``--publish figure_4_5`` (``benchmarks/results/figure_4_5.json`` and
@@ -18,6 +19,12 @@ import sys
 EXPERIMENTS = {
     "figure-4-5": ("scripts.grid_search", ["--out", "runs/figure_4_5", "--publish", "figure_4_5"]),
     "table-4-1": ("scripts.transfer_table", ["--out", "runs/table_4_1", "--publish", "table_4_1"]),
+    "figure-4-2": ("scripts.transfer_table", [
+        "--out", "runs/figure_4_2", "--publish", "figure_4_2", "--grid-size", "4",
+        "--rows", "stack2-stack3,stack3-two_stacks4", "--trials", "20",
+        "--methods", "options,goal_option,dqn,dqn_shared_weights", "--target-steps", "5000",
+        "--source-steps", "5000", "--source-transitions", "5000", "--scripted-fraction", "0",
+        "--size-threshold", "0", "--confidence-threshold", "0"]),
 }
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.transfer import METHODS, TransferConfig
+from agents.transfer import ALL_METHODS, METHODS, TransferConfig
 from experiments.pipeline import (
     PartitionConfig,
     PipelineError,
@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--source-data", type=Path, required=True, help="source-task transitions .npz")
     p.add_argument("--source-checkpoint", type=Path, default=None,
                    help="source DQN checkpoint (default: dqn.ckpt next to --source-data)")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)}")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(ALL_METHODS)} (default: the first three)")
     p.add_argument("--steps", type=int, default=None, help="target-task env steps per method (default 20000)")
     add_dqn_options(p)
     add_common(p, "runs/transfer")
@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     with cli_errors():
         set_threads(args.threads)
         methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
-        bad = [m for m in methods if m not in METHODS]
+        bad = [m for m in methods if m not in ALL_METHODS]
         if bad or not methods:
-            raise PipelineError(f"unknown method {bad[0] if bad else '(none)'!r}; choose from {', '.join(METHODS)}")
+            raise PipelineError(f"unknown method {bad[0] if bad else '(none)'!r}; choose from {', '.join(ALL_METHODS)}")
         source = task_spec(args.source_task, args.source_num_pucks, args.grid_size, args.resolution)
         target = task_spec(args.target_task, args.target_num_pucks, args.grid_size, args.resolution)
         source_env, target_env = source.make(), target.make()

@@ -89,3 +89,16 @@ def test_welch_p_value_and_the_rows():
 def test_success_curve_reads_the_window_rate_at_each_step():
     curve = success_curve([10, 20, 30, 40], [False, True, True, True], np.array([5, 10, 35, 40]), window=2)
     assert curve.tolist() == [0.0, 0.0, 1.0, 1.0]
+
+
+def test_figure_4_2_runs_in_the_grid_world_with_the_goal_option(tmp_path):
+    stats = transfer_table.main(["--tiny", "--no-progress", "--out", str(tmp_path), "--grid-size", "3",
+                                 "--methods", "options,goal_option,dqn", "--source-steps", "300",
+                                 "--source-transitions", "300", "--scripted-fraction", "0.5"])
+    doc = json.loads((tmp_path / "figure_4_2.json").read_text())
+    assert doc["experiment"].startswith("thesis Figure 4.2") and doc["rows"][0]["scale"]["grid_size"] == 3
+    goal = [r for r in stats.rows if r["method"] == "goal_option"]
+    assert len(goal) == 1
+    if "skipped" not in goal[0]:  # the goal option exists: it ran, with one option only
+        assert goal[0]["num_options"] == 1 and len(goal[0]["returns"]) == goal[0]["episodes"]
+    assert (tmp_path / "figure_4_2.png").stat().st_size > 1000
