@@ -133,7 +133,7 @@ class SweepConfig:
             raise SweepError(f"resolution must be a multiple of 4 (the DRN downsamples by 4), got {self.resolution}")
 
     @classmethod
-    def tiny(cls, **overrides: Any) -> "SweepConfig":
+    def tiny(cls, **overrides: Any) -> SweepConfig:
         """Seconds-long settings for tests: 1 task, 1 seed, a 2 x 1 grid, tiny collection."""
         base = cls(tasks=("stack",), size_thresholds=(0, 5), confidence_thresholds=(0.0,), seeds=1,
                    num_pucks=2, resolution=32, collect_steps=80, num_transitions=80, max_iterations=3,
@@ -141,7 +141,7 @@ class SweepConfig:
         return dataclasses.replace(base, **overrides)
 
     @classmethod
-    def full(cls, **overrides: Any) -> "SweepConfig":
+    def full(cls, **overrides: Any) -> SweepConfig:
         """Thesis scale (112 px, 20 seeds, 800k DQN steps, 20k transitions, 1500 DRN steps, 50
         evaluation episodes, the whole T_a x T_c grid, no scripted episodes): a GPU cluster's job."""
         base = cls(size_thresholds=(10, 50, 100, 200), confidence_thresholds=(0.0, 0.5, 0.9), seeds=20,
@@ -204,7 +204,7 @@ class SweepConfig:
                 "episodes": self.eval_episodes, "max_blocks": self.max_blocks,
                 "max_iterations": self.max_iterations}
 
-    def cells(self) -> list["CellKey"]:
+    def cells(self) -> list[CellKey]:
         """Every cell of the sweep, task-major."""
         return [CellKey(TaskSpec(t).env_id, t, s, int(ta), float(tc), int(area)) for t in self.tasks
                 for s in self.seed_values() for area in self.min_block_areas for ta in self.size_thresholds

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from envs.task_table import TaskSpec
 from agents.transfer import OPTION_METHODS
+from envs.task_table import TaskSpec
 from experiments.jobs import fingerprint, jsonable, make_runner, read_results
 from experiments.pipeline import PipelineError
 from experiments.results import append_jsonl, atomic_write, write_json
@@ -174,7 +174,7 @@ class TableConfig:
             raise TableError(f"resolution must be a multiple of 4 (the DRN downsamples by 4), got {self.resolution}")
 
     @classmethod
-    def tiny(cls, **overrides: Any) -> "TableConfig":
+    def tiny(cls, **overrides: Any) -> TableConfig:
         """Seconds-long settings for tests: one row, one trial, tiny budgets."""
         base = cls(rows=("stack2-stack3",), trials=1, resolution=32, source_steps=120, source_transitions=120,
                    train_steps=6, size_threshold=2, confidence_threshold=0.0, max_iterations=2,
@@ -182,7 +182,7 @@ class TableConfig:
         return dataclasses.replace(base, **overrides)
 
     @classmethod
-    def full(cls, **overrides: Any) -> "TableConfig":
+    def full(cls, **overrides: Any) -> TableConfig:
         """Thesis scale: 10 trials, 112 px, 40k-step sources keeping 20k transitions, no scripted
         episodes, 1500 DRN steps, 20k target steps per method (the original's 3-puck sources ran
         800k steps: add ``source_steps=800_000, source_exploration_steps=40_000``)."""
@@ -246,7 +246,7 @@ class TableConfig:
                             "target": self.spec(row.target, row.target_pucks).to_dict(),
                             "transfer": jsonable(self.transfer_config())})
 
-    def jobs(self) -> list["TrialKey"]:
+    def jobs(self) -> list[TrialKey]:
         """Every (row, trial, method), trial-major within the row order (first trials first)."""
         return [TrialKey(r, s, m) for s in self.trial_seeds() for r in self.rows for m in self.methods]
 

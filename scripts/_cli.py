@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import contextlib
 import sys
 from collections.abc import Iterator
@@ -104,3 +106,39 @@ def task_spec(task: str, num_pucks: int | None, grid_size: int | None, resolutio
     from envs.task_table import TaskSpec
 
     return TaskSpec(task, num_pucks=num_pucks, grid_size=grid_size, resolution=resolution)
+
+
+def add_campaign_options(p: Any, out_default: str, tiny_help: str) -> None:
+    """The flags every campaign driver has: where jobs run, the scale presets, outputs."""
+    from pathlib import Path
+
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default 2; 0: inline)")
+    p.add_argument("--ray-address", default=None, metavar="ADDR", help="run on the Ray cluster at ADDR")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per job (default 1)")
+    scale = p.add_mutually_exclusive_group()
+    scale.add_argument("--tiny", action="store_true", help=tiny_help)
+    scale.add_argument("--full", action="store_true", help="thesis scale")
+    p.add_argument("--out", type=Path, default=Path(out_default), help=f"output folder (default {out_default})")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--publish", default=None, metavar="NAME",
+                   help="also write benchmarks/results/NAME.json and NAME.png (the reported run)")
+    p.add_argument("--publish-dir", type=Path, default=Path("benchmarks/results"), help=argparse.SUPPRESS)
+    add_precision(p, default=None)
+
+
+CAMPAIGN_OVERRIDES = {"workers": "workers", "ray_address": "ray_address", "threads": "threads",
+                      "precision": "precision"}
+"""The campaign flags' config fields (flag dest -> field)."""
+
+
+def campaign_config(cls: Any, args: Any, overrides: dict[str, str]) -> Any:
+    """A campaign config of the command line: ``--tiny`` / ``--full`` / the reported defaults,
+    then every given flag (``overrides``: flag dest -> field) and ``--seed`` as the base seed."""
+    fields = {**overrides, **CAMPAIGN_OVERRIDES}
+    over: dict[str, Any] = {f: getattr(args, d) for d, f in fields.items() if getattr(args, d) is not None}
+    over["base_seed"] = args.seed
+    if args.tiny:
+        return cls.tiny(**over)
+    if args.full:
+        return cls.full(**over)
+    return cls(**over)

@@ -81,7 +81,6 @@ class DemoConfig:
 
 
 def _pixel_collect(steps: int) -> CollectConfig:
-    from agents.dqn import DQNConfig
 
     return CollectConfig.thesis(False, steps, scripted_fraction=0.5, exploration_steps=steps,
                                 replay_capacity=steps, device="cpu")

@@ -56,7 +56,7 @@ from experiments.sweep import (
     run_sweep,
     summarise,
 )
-from scripts._cli import add_precision, cli_errors, progress_bar
+from scripts._cli import add_campaign_options, campaign_config, cli_errors, progress_bar
 
 
 def _floats(s: str) -> tuple[float, ...]:
@@ -82,8 +82,7 @@ OVERRIDES = {  # flag dest -> SweepConfig field
     "seeds": "seeds", "num_pucks": "num_pucks", "resolution": "resolution", "steps": "collect_steps",
     "transitions": "num_transitions", "min_block_areas": "min_block_areas",
     "scripted_fraction": "scripted_fraction", "train_steps": "train_steps", "max_blocks": "max_blocks",
-    "max_iterations": "max_iterations", "episodes": "eval_episodes", "workers": "workers",
-    "ray_address": "ray_address", "threads": "threads", "precision": "precision",
+    "max_iterations": "max_iterations", "episodes": "eval_episodes",
 }
 
 
@@ -109,30 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-blocks", type=int, default=None, help="OPI block limit (default 10)")
     p.add_argument("--max-iterations", type=int, default=None, help="OPI iteration limit (default 20)")
     p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per cell (default 50)")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default 2; 0: inline)")
-    p.add_argument("--ray-address", default=None, metavar="ADDR", help="run on the Ray cluster at ADDR")
-    p.add_argument("--threads", type=int, default=None, help="torch threads per job (default 1)")
-    scale = p.add_mutually_exclusive_group()
-    scale.add_argument("--tiny", action="store_true", help="seconds: 1 task, 1 seed, 2 x 1 grid (tests)")
-    scale.add_argument("--full", action="store_true", help="thesis scale")
-    p.add_argument("--out", type=Path, default=Path("runs/grid_search"), help="output folder (default runs/grid_search)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.add_argument("--publish", default=None, metavar="NAME",
-                   help="also write benchmarks/results/NAME.json and NAME.png (the reported run)")
-    p.add_argument("--publish-dir", type=Path, default=Path("benchmarks/results"), help=argparse.SUPPRESS)
-    add_precision(p, default=None)
+    add_campaign_options(p, "runs/grid_search", "seconds: 1 task, 1 seed, 2 x 1 grid (tests)")
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> SweepConfig:
     """The sweep of the command line: --tiny / --full / reduced defaults, then every given flag."""
-    over: dict[str, Any] = {f: getattr(args, d) for d, f in OVERRIDES.items() if getattr(args, d) is not None}
-    over["base_seed"] = args.seed
-    if args.tiny:
-        return SweepConfig.tiny(**over)
-    if args.full:
-        return SweepConfig.full(**over)
-    return SweepConfig(**over)
+    return campaign_config(SweepConfig, args, OVERRIDES)
 
 
 def write_outputs(out: Path, config: SweepConfig, stats: SweepStats, command: str = "",

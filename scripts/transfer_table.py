@@ -45,14 +45,13 @@ from experiments.transfer_table import (
     run_table,
     summarise,
 )
-from scripts._cli import add_precision, cli_errors, progress_bar
+from scripts._cli import add_campaign_options, campaign_config, cli_errors, progress_bar
 
 OVERRIDES = {  # flag dest -> TableConfig field
     "rows": "rows", "trials": "trials", "resolution": "resolution", "source_steps": "source_steps",
     "source_transitions": "source_transitions", "scripted_fraction": "source_scripted_fraction",
     "train_steps": "train_steps", "size_threshold": "size_threshold",
     "confidence_threshold": "confidence_threshold", "target_steps": "target_steps", "methods": "methods",
-    "workers": "workers", "ray_address": "ray_address", "threads": "threads", "precision": "precision",
     "grid_size": "grid_size",
 }
 
@@ -80,29 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target-steps", type=int, default=None, help="target-task env steps per method (default 10000)")
     p.add_argument("--methods", type=_names, default=None,
                    help="subset of options,dqn,dqn_shared_weights,goal_option (default: the first three)")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default 2; 0: inline)")
-    p.add_argument("--ray-address", default=None, metavar="ADDR", help="run on the Ray cluster at ADDR")
-    p.add_argument("--threads", type=int, default=None, help="torch threads per job (default 1)")
-    scale = p.add_mutually_exclusive_group()
-    scale.add_argument("--tiny", action="store_true", help="seconds: one row, one trial (tests)")
-    scale.add_argument("--full", action="store_true", help="thesis scale")
-    p.add_argument("--out", type=Path, default=Path("runs/table_4_1"), help="output folder (default runs/table_4_1)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.add_argument("--publish", default=None, metavar="NAME",
-                   help="also write benchmarks/results/NAME.json and NAME.png (the reported run)")
-    p.add_argument("--publish-dir", type=Path, default=Path("benchmarks/results"), help=argparse.SUPPRESS)
-    add_precision(p, default=None)
+    add_campaign_options(p, "runs/table_4_1", "seconds: one row, one trial (tests)")
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> TableConfig:
-    over: dict[str, Any] = {f: getattr(args, d) for d, f in OVERRIDES.items() if getattr(args, d) is not None}
-    over["base_seed"] = args.seed
-    if args.tiny:
-        return TableConfig.tiny(**over)
-    if args.full:
-        return TableConfig.full(**over)
-    return TableConfig(**over)
+    return campaign_config(TableConfig, args, OVERRIDES)
 
 
 def write_outputs(out: Path, config: TableConfig, stats: TableStats, command: str = "",

@@ -50,7 +50,7 @@ def test_resume_does_nothing_new_and_a_fresh_pool_run_gives_the_same_values(two_
     (tmp_path / TRIALS_FILE).write_text("\n".join(lines[:4]) + "\n" + lines[4][:20])  # a torn append
     resumed = _run(tmp_path, "--rows", "stack2-stack3,stack2-stairs3", "--workers", "1")
     assert resumed.new_jobs == 2 and resumed.skipped_jobs == 4
-    key = lambda r: (r["row"], r["method"])  # noqa: E731
+    key = lambda r: (r["row"], r["method"])
     assert {key(r): r["successes"] for r in resumed.rows} == {key(r): r["successes"] for r in first.rows}
     assert len(read_results(tmp_path / TRIALS_FILE)) == 6
 
