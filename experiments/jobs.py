@@ -13,6 +13,7 @@ import dataclasses
 import hashlib
 import json
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,28 @@ from experiments.pipeline import PipelineError
 
 class ClusterError(PipelineError):
     """A Ray cluster that cannot be used (ray missing, address unreachable)."""
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """Where a campaign's jobs run: the fields every campaign config shares (base class of
+    :class:`~experiments.sweep.SweepConfig` and :class:`~experiments.transfer_table.TableConfig`)."""
+
+    workers: int = 2
+    """Local worker processes (0: run inline in this process); ignored with ``ray_address``."""
+    ray_address: str | None = None
+    """Ray cluster address (``auto``, ``ray://host:10001``, ...); None: local pool."""
+    threads: int = 1
+    """Torch threads per job."""
+    precision: str = "auto"
+    """DQN and classifier forward passes: 'auto', 'fp32' or 'bf16' (abstraction.compute)."""
+
+    def check_campaign(self, error: type[Exception]) -> None:
+        """Raise ``error`` naming a bad worker or thread count."""
+        if self.workers < 0:
+            raise error(f"workers must be >= 0, got {self.workers!r}")
+        if self.threads < 1:
+            raise error(f"threads must be >= 1, got {self.threads!r}")
 
 
 def fingerprint(obj: Any) -> str:
@@ -151,7 +174,7 @@ class _RayRunner:
         pass
 
 
-def make_runner(config: Any) -> Any:
+def make_runner(config: CampaignConfig) -> Any:
     """The runner of a campaign ``config`` (fields ``ray_address``, ``threads``, ``workers``): Ray
     tasks on that cluster, else a local process pool (inline with ``workers=0``). Runners have
     ``submit(fn, *args)``, ``wait_any(pending)``, ``result(future)``, ``put(obj)`` and ``close()``."""

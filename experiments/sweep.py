@@ -35,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
+from envs.pucks import DEFAULT_WORKSPACE_SIZE
 from envs.task_table import TaskSpec
-from experiments.jobs import fingerprint, jsonable, make_runner, read_results
+from experiments.jobs import CampaignConfig, fingerprint, jsonable, make_runner, read_results
 from experiments.pipeline import PipelineError
 from experiments.results import append_jsonl, write_json
 
@@ -52,7 +53,7 @@ class SweepError(PipelineError):
 
 # ---------------------------------------------------------------------------------- config
 @dataclass(frozen=True)
-class SweepConfig:
+class SweepConfig(CampaignConfig):
     """Everything that defines a grid search (defaults: the reported reduced scale)."""
 
     tasks: tuple[str, ...] = ("stack", "component", "stairs")
@@ -90,14 +91,6 @@ class SweepConfig:
     """Classifier mini-batch size (thesis: 64)."""
     eval_episodes: int = 50
     """Evaluation episodes per cell and per reference policy (thesis: 50)."""
-    workers: int = 2
-    """Local worker processes (0: run inline in this process); ignored with ``ray_address``."""
-    ray_address: str | None = None
-    """Ray cluster address (``auto``, ``ray://host:10001``, ...); None: local pool."""
-    threads: int = 1
-    """Torch threads per job."""
-    precision: str = "auto"
-    """DQN and classifier forward passes: 'auto', 'fp32' or 'bf16' (abstraction.compute)."""
 
     def __post_init__(self) -> None:
         if not self.tasks:
@@ -118,15 +111,14 @@ class SweepConfig:
             if int(area) != area or area < 1:
                 raise SweepError(f"min_block_area must be an integer >= 1, got {area!r}")
         for name in ("seeds", "collect_steps", "num_transitions", "max_blocks", "max_iterations",
-                     "train_batch", "eval_episodes", "threads", "resolution"):
+                     "train_batch", "eval_episodes", "resolution"):
             if getattr(self, name) < 1:
                 raise SweepError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.train_steps < 3:
             raise SweepError(f"train_steps must be >= 3 (the schedule divides it in thirds), got {self.train_steps!r}")
         if self.num_transitions > self.collect_steps:
             raise SweepError(f"num_transitions={self.num_transitions} exceeds collect_steps={self.collect_steps}")
-        if self.workers < 0:
-            raise SweepError(f"workers must be >= 0, got {self.workers!r}")
+        self.check_campaign(SweepError)
         if not 0.0 <= self.scripted_fraction <= 1.0:
             raise SweepError(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction!r}")
         if self.resolution % 4:
@@ -193,10 +185,7 @@ class SweepConfig:
 
     def scale(self) -> dict[str, Any]:
         """The scale a result was produced at (reported beside every number)."""
-        spec = self.task_spec(self.tasks[0])
-        env = spec.make()
-        workspace_m = float(env.unwrapped.workspace.size)
-        env.close()
+        workspace_m = DEFAULT_WORKSPACE_SIZE  # pixel envs keep the table at every resolution
         return {"resolution": self.resolution, "workspace_m": workspace_m,
                 "pixel_m": workspace_m / self.resolution, "collect_steps": self.collect_steps,
                 "transitions": self.num_transitions, "scripted_fraction": self.scripted_fraction,

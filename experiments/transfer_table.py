@@ -33,8 +33,9 @@ from typing import Any
 import numpy as np
 
 from agents.transfer import OPTION_METHODS
+from envs.pucks import DEFAULT_WORKSPACE_SIZE
 from envs.task_table import TaskSpec
-from experiments.jobs import fingerprint, jsonable, make_runner, read_results
+from experiments.jobs import CampaignConfig, fingerprint, jsonable, make_runner, read_results
 from experiments.pipeline import PipelineError
 from experiments.results import append_jsonl, atomic_write, write_json
 
@@ -103,7 +104,7 @@ PRIORITY_ROWS = ("stack2-stack3", "stack3-two_stacks4", "stack2-stairs3", "compo
 
 
 @dataclass(frozen=True)
-class TableConfig:
+class TableConfig(CampaignConfig):
     """Everything that defines a Table 4.1 campaign (defaults: the reported reduced scale)."""
 
     rows: tuple[str, ...] = tuple(r.key for r in TABLE_4_1)
@@ -138,14 +139,6 @@ class TableConfig:
     """Env steps per method on the target task."""
     methods: tuple[str, ...] = ("options", "dqn", "dqn_shared_weights")
     """Methods to run (agents.transfer.METHODS)."""
-    workers: int = 2
-    """Local worker processes (0: inline); ignored with ``ray_address``."""
-    ray_address: str | None = None
-    """Ray cluster address; None: local pool."""
-    threads: int = 1
-    """Torch threads per job."""
-    precision: str = "auto"
-    """DQN and classifier forward passes: 'auto', 'fp32' or 'bf16'."""
 
     def __post_init__(self) -> None:
         from agents.transfer import ALL_METHODS
@@ -161,15 +154,14 @@ class TableConfig:
         if self.grid_size is not None and self.grid_size < 2:
             raise TableError(f"grid_size must be >= 2 or None, got {self.grid_size!r}")
         for name in ("trials", "resolution", "source_steps", "source_transitions", "train_steps",
-                     "max_blocks", "max_iterations", "target_steps", "threads"):
+                     "max_blocks", "max_iterations", "target_steps"):
             if getattr(self, name) < 1:
                 raise TableError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.source_transitions > self.source_steps:
             raise TableError(f"source_transitions={self.source_transitions} exceeds source_steps={self.source_steps}")
         if not 0.0 <= self.source_scripted_fraction <= 1.0:
             raise TableError(f"source_scripted_fraction must be in [0, 1], got {self.source_scripted_fraction!r}")
-        if self.workers < 0:
-            raise TableError(f"workers must be >= 0, got {self.workers!r}")
+        self.check_campaign(TableError)
         if self.resolution % 4:
             raise TableError(f"resolution must be a multiple of 4 (the DRN downsamples by 4), got {self.resolution}")
 
@@ -252,7 +244,8 @@ class TableConfig:
 
     def scale(self) -> dict[str, Any]:
         world = {"grid_size": self.grid_size} if self.is_grid else {
-            "resolution": self.resolution, "workspace_m": 0.448, "pixel_m": 0.448 / self.resolution}
+            "resolution": self.resolution, "workspace_m": DEFAULT_WORKSPACE_SIZE,
+            "pixel_m": DEFAULT_WORKSPACE_SIZE / self.resolution}
         return {**world,
                 "trials": self.trials, "source_steps": self.source_steps,
                 "source_transitions": self.source_transitions,
@@ -428,7 +421,7 @@ def run_table(config: TableConfig, out: Path, *, on_result: Callable[[dict[str, 
         data_path, weights_path, _ = paths(row)
         if key.method != "dqn" and not data_path.exists():  # DQN from scratch needs no source
             if row.source_key not in waiting_source:
-                pending[runner.submit(source_job, config, key.row)] = ("source", row.source_key)
+                pending[runner.submit(source_job, config, key.row)] = ("source", row)
             waiting_source.setdefault(row.source_key, []).append(key)
             return
         partition: Any = None
@@ -437,7 +430,7 @@ def run_table(config: TableConfig, out: Path, *, on_result: Callable[[dict[str, 
             if not ppath.exists():
                 pk = (row.source_key, key.seed)
                 if pk not in waiting_partition:
-                    pending[runner.submit(partition_job, config, key.row, key.seed, ship(data_path))] = ("partition", pk)
+                    pending[runner.submit(partition_job, config, key.row, key.seed, ship(data_path))] = ("partition", (row, key.seed))
                 waiting_partition.setdefault(pk, []).append(key)
                 return
             partition = _partition_arg(config, runner, ppath)
@@ -453,20 +446,19 @@ def run_table(config: TableConfig, out: Path, *, on_result: Callable[[dict[str, 
                 value = runner.result(fut)
                 if kind == "source":
                     data, weights, summary = value
-                    row = next(config.row(k) for k in config.rows if config.row(k).source_key == what)
+                    row = what
                     data_path, weights_path, summary_path = paths(row)
                     atomic_write(weights_path, weights)
                     write_json(summary_path, summary)
                     data.save(data_path)  # last: its presence means the source is complete
-                    sources[what] = summary
-                    for key in waiting_source.pop(what, []):
+                    sources[row.source_key] = summary
+                    for key in waiting_source.pop(row.source_key, []):
                         submit_method(key)
                 elif kind == "partition":
-                    source_key, seed = what
-                    row = next(config.row(k) for k in config.rows if config.row(k).source_key == source_key)
+                    row, seed = what
                     atomic_write(partition_path(row, seed), pickle.dumps(value))
-                    partitions[what] = value["summary"]
-                    for key in waiting_partition.pop(what, []):
+                    partitions[(row.source_key, seed)] = value["summary"]
+                    for key in waiting_partition.pop((row.source_key, seed), []):
                         submit_method(key)
                 else:
                     append_jsonl(results, value)

@@ -126,6 +126,12 @@ def add_campaign_options(p: Any, out_default: str, tiny_help: str) -> None:
     add_precision(p, default=None)
 
 
+def output_stems(default: Any, args: Any) -> list[Any]:
+    """Where a campaign writes its JSON / PNG pair: ``default`` (a path without suffix) and, with
+    ``--publish NAME``, ``--publish-dir/NAME`` too."""
+    return [default] + ([] if args.publish is None else [args.publish_dir / args.publish])
+
+
 CAMPAIGN_OVERRIDES = {"workers": "workers", "ray_address": "ray_address", "threads": "threads",
                       "precision": "precision"}
 """The campaign flags' config fields (flag dest -> field)."""

@@ -56,7 +56,7 @@ from experiments.sweep import (
     run_sweep,
     summarise,
 )
-from scripts._cli import add_campaign_options, campaign_config, cli_errors, progress_bar
+from scripts._cli import add_campaign_options, campaign_config, cli_errors, output_stems, progress_bar
 
 
 def _floats(s: str) -> tuple[float, ...]:
@@ -118,9 +118,9 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
 
 
 def write_outputs(out: Path, config: SweepConfig, stats: SweepStats, command: str = "",
-                  published: Path | None = None) -> dict[str, Any]:
-    """grid_search.json and grid_search.png from all finished cells (and, with ``published``,
-    the same as ``published.json`` / ``published.png``)."""
+                  stems: list[Path] | None = None) -> dict[str, Any]:
+    """grid_search.json and grid_search.png from all finished cells, at each of ``stems``
+    (default ``out/grid_search``)."""
     summary = summarise(config, stats.rows, stats.references, stats.collect_summaries)
     doc = {"experiment": "thesis Figure 4.5: OPI grid search over T_a x T_c", "config": config.to_dict(),
            "command": command,
@@ -130,8 +130,7 @@ def write_outputs(out: Path, config: SweepConfig, stats: SweepStats, command: st
                    "cell_wall_s_sum": sum(float(r["wall_s"]) for r in stats.rows),
                    "results_file": str(out / RESULTS_FILE), "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
                    "machine": {"python": platform.python_version(), "platform": platform.platform()}}}
-    targets = [out / "grid_search"] + ([] if published is None else [published])
-    for target in targets:
+    for target in stems or [out / "grid_search"]:
         write_json(target.with_suffix(".json"), doc)
         plot_grid(target.with_suffix(".png"), config, summary)
     return doc
@@ -152,8 +151,7 @@ def main(argv: list[str] | None = None) -> SweepStats:
                                     f"T_c={row['confidence_threshold']:g}: {row['mean_reward']:.1f}")
             stats = run_sweep(config, args.out, on_cell=on_cell)
         command = "python -m scripts.grid_search " + " ".join(sys.argv[1:] if argv is None else argv)
-        published = None if args.publish is None else args.publish_dir / args.publish
-        doc = write_outputs(args.out, config, stats, command, published)
+        doc = write_outputs(args.out, config, stats, command, output_stems(args.out / "grid_search", args))
         for t, entry in doc["tasks"].items():
             cells = ", ".join(f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g}"
                               f"{'' if c['min_block_area'] == 1 else ' area>=' + str(c['min_block_area'])}: "

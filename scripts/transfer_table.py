@@ -45,7 +45,7 @@ from experiments.transfer_table import (
     run_table,
     summarise,
 )
-from scripts._cli import add_campaign_options, campaign_config, cli_errors, progress_bar
+from scripts._cli import add_campaign_options, campaign_config, cli_errors, output_stems, progress_bar
 
 OVERRIDES = {  # flag dest -> TableConfig field
     "rows": "rows", "trials": "trials", "resolution": "resolution", "source_steps": "source_steps",
@@ -88,7 +88,7 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
 
 
 def write_outputs(out: Path, config: TableConfig, stats: TableStats, command: str = "",
-                  published: Path | None = None) -> dict[str, Any]:
+                  stems: list[Path] | None = None) -> dict[str, Any]:
     summary = summarise(config, stats.rows, stats.sources, stats.partitions)
     experiment = ("thesis Figure 4.2: cumulative reward of options, the goal option, DQN and shared weights"
                   if config.is_grid else "thesis Table 4.1: options transfer vs DQN vs DQN with shared weights")
@@ -97,7 +97,7 @@ def write_outputs(out: Path, config: TableConfig, stats: TableStats, command: st
            "run": {"wall_s": stats.wall_s, "total_runs": stats.total_jobs, "new_runs": stats.new_jobs,
                    "skipped_runs": stats.skipped_jobs, "run_wall_s_sum": sum(float(r["wall_s"]) for r in stats.rows),
                    "results_file": str(out / TRIALS_FILE), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}}
-    for target in [out / output_name(config)] + ([] if published is None else [published]):
+    for target in stems or [out / output_name(config)]:
         write_json(target.with_suffix(".json"), doc)
         if config.is_grid:
             plot_cumulative_reward(target.with_suffix(".png"), config, stats.rows)
@@ -133,8 +133,7 @@ def main(argv: list[str] | None = None) -> TableStats:
                 bar.set_postfix_str(f"{row['row']} t{row['seed']} {row['method']}: {row.get('steps_to_threshold', row.get('skipped'))}")
             stats = run_table(config, args.out, on_result=on_result)
         command = "python -m scripts.transfer_table " + " ".join(sys.argv[1:] if argv is None else argv)
-        published = None if args.publish is None else args.publish_dir / args.publish
-        doc = write_outputs(args.out, config, stats, command, published)
+        doc = write_outputs(args.out, config, stats, command, output_stems(args.out / output_name(config), args))
         for r in doc["rows"]:
             cols = ", ".join(f"{c}: {_fmt(s)}" for c, s in r["stats"].items())
             ps = ", ".join(f"{k} p={v:.3f}" for k, v in r["p_values"].items() if v is not None)
