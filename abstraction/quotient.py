@@ -204,13 +204,18 @@ def finite_q_values(
     return np.where(adm, reward + gamma * v[nxt], np.nan)
 
 
-ACTING_RULES = ("proportional", "most_confident", "region_centre")
+ACTING_RULES = ("proportional", "most_confident", "region_centre", "neighbour_agreement")
 """How the quotient policy picks an action of its chosen block: ``proportional`` samples the
 block's (confident) actions in proportion to confidence (this project's rule); ``most_confident``
 takes the most confident one (the original's default ``select_action``); ``region_centre``
 (beyond the thesis; pixel actions) takes the pixel of the block's largest 4-connected region of
 confident pixels nearest that region's centroid, so a few stray confident-and-wrong pixels are
-never chosen."""
+never chosen; ``neighbour_agreement`` (beyond the thesis; pixel actions) samples, in proportion to
+confidence, among the block's pixels whose 3 x 3 neighbourhood holds the most pixels of the same
+block, so the action lies inside the block where g agrees with itself."""
+
+NEIGHBOURHOOD = 3
+"""Side in pixels of the window ``neighbour_agreement`` counts agreeing pixels in."""
 
 
 class QuotientPolicy:
@@ -276,6 +281,11 @@ class QuotientPolicy:
             for i in np.flatnonzero(chosen.any(axis=1)):
                 if side * side == num_a:
                     sampled[i] = region_centre(chosen[i].reshape(side, side))
+        if self.acting_rule == "neighbour_agreement":
+            side = int(round(np.sqrt(num_a)))
+            for i in np.flatnonzero(chosen.any(axis=1)):
+                if side * side == num_a:
+                    sampled[i] = agreeing_pixel(chosen[i].reshape(side, side), conf[i].reshape(side, side), rng)
         return sampled
 
     def abstract_states(self, proba: np.ndarray, action_mask: np.ndarray | None = None) -> np.ndarray:
@@ -304,3 +314,21 @@ def region_centre(pixels: np.ndarray) -> int:
     d2 = (rows - rows.mean()) ** 2 + (cols - cols.mean()) ** 2
     k = int(d2.argmin())
     return int(rows[k] * pixels.shape[1] + cols[k])
+
+
+def agreeing_pixel(pixels: np.ndarray, confidence: np.ndarray, rng: np.random.Generator,
+                   window: int = NEIGHBOURHOOD) -> int:
+    """The row-major index of a pixel of ``pixels`` (R, R) bool whose ``window`` x ``window``
+    neighbourhood holds the most pixels of ``pixels``, drawn among those in proportion to
+    ``confidence`` (R, R)."""
+    from scipy import ndimage
+
+    if not pixels.any():
+        raise QuotientError("agreeing_pixel needs at least one pixel")
+    counts = ndimage.uniform_filter(pixels.astype(np.float64), size=window, mode="constant") * window * window
+    counts = np.where(pixels, np.rint(counts), -1.0)
+    best = counts == counts.max()
+    weights = np.where(best, np.maximum(confidence, 0.0), 0.0).ravel()
+    if weights.sum() <= 0:
+        weights = best.ravel().astype(np.float64)
+    return int(rng.choice(weights.size, p=weights / weights.sum()))

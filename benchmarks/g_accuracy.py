@@ -55,7 +55,8 @@ import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.exact import MinimizationResult, minimize
 from abstraction.opi import CONFIDENCE_RULES, ORIGINAL_RULES, block_sets
-from abstraction.quotient import QuotientMDP, QuotientPolicy, QuotientValues
+from abstraction.classifiers.registry import classifier_kinds
+from abstraction.quotient import ACTING_RULES, QuotientMDP, QuotientPolicy, QuotientValues
 from abstraction.transitions import StateBatch
 from agents.quotient_agent import evaluation_seeds, obs_batch
 from agents.scripted import scripted_action
@@ -84,6 +85,10 @@ class Variant:
     max_eval_pairs: int | None = 2000
     eval_every: int | None = None
     """None: ``thesis_drn``'s (every min(100, steps/3) steps)."""
+    classifier: str = "drn"
+    """Classifier kind (:mod:`abstraction.classifiers.registry`): drn, drn_coord, drn_ensemble3."""
+    patience: int | None = None
+    """Stop a fit this many steps after its best held-out score (a validation plateau); None: never."""
 
     @property
     def name(self) -> str:
@@ -91,6 +96,10 @@ class Variant:
                  f"eval_pairs={'all' if self.max_eval_pairs is None else self.max_eval_pairs}"]
         if self.eval_every is not None:
             parts.append(f"every={self.eval_every}")
+        if self.classifier != "drn":
+            parts.append(f"g={self.classifier}")
+        if self.patience is not None:
+            parts.append(f"patience={self.patience}")
         return ",".join(parts)
 
 
@@ -576,26 +585,35 @@ def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Data
 
 
 # ---------------------------------------------------------------------- g
-def train_g(data: Dataset, num_blocks: int, resolution: int, steps: int, variant: Variant,
+def train_g(data: Dataset, num_blocks: int, env: Any, steps: int, variant: Variant,
             config: GBenchConfig, seed: int) -> tuple[StateActionClassifier, dict[str, Any]]:
-    from abstraction.classifiers.drn import DRNClassifier
+    """A g of ``variant``'s kind trained ``steps`` steps on ``data``, with what the fit cost
+    (an ensemble's figures: the sum of its members' core-seconds, the rest per member)."""
+    from abstraction.classifiers.registry import make_classifier
     from abstraction.classifiers.training import TrainConfig
 
     extra: dict[str, Any] = {} if variant.eval_every is None else {"eval_every": variant.eval_every}
     train = TrainConfig.thesis_drn(steps, batch_size=config.batch_size, device="cpu",
                                    precision=config.precision, deduplicate=variant.deduplicate,
                                    selection=variant.selection, max_eval_pairs=variant.max_eval_pairs,
-                                   **extra)
-    clf = DRNClassifier(resolution * resolution, train)
+                                   patience=variant.patience, **extra)
+    clf = make_classifier(variant.classifier, env, train)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     clf.fit(data.states, data.actions, data.labels, num_blocks, seed=seed)
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
-    rep = clf.train_report
-    return clf, {"core_seconds": cpu, "wall_seconds": wall, "best_step": rep.best_step,
-                 "steps_run": rep.steps_run, "internal_heldout_balanced_accuracy": rep.best_balanced_accuracy,
-                 "num_train": rep.num_train, "num_internal_heldout": rep.num_heldout,
-                 "num_duplicates_dropped": rep.num_duplicates, "temperature": clf.temperature,
-                 "train_config": train.to_dict()}
+    members = getattr(clf, "members", [clf])
+    reports = [m.train_report for m in members]
+
+    def each(values: list[Any]) -> Any:
+        return values[0] if len(values) == 1 else values
+
+    return clf, {"core_seconds": cpu, "wall_seconds": wall, "members": len(members),
+                 "best_step": each([r.best_step for r in reports]),
+                 "steps_run": each([r.steps_run for r in reports]),
+                 "internal_heldout_balanced_accuracy": each([r.best_balanced_accuracy for r in reports]),
+                 "num_train": reports[0].num_train, "num_internal_heldout": reports[0].num_heldout,
+                 "num_duplicates_dropped": reports[0].num_duplicates,
+                 "temperature": each([m.temperature for m in members]), "train_config": train.to_dict()}
 
 
 # ---------------------------------------------------------------------- the run
@@ -624,11 +642,14 @@ def prepare(task: str, resolution: int,
     return env, reference, data, info
 
 
-def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print) -> dict[str, Any]:
-    """Every (task, resolution, variant, step budget) of ``config``; the JSON-able results."""
+def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
+                  on_result: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Every (task, resolution, variant, step budget) of ``config``; the JSON-able results
+    (``on_result`` gets the summary so far after each g is scored, e.g. to write it)."""
     from abstraction.compute import threads
 
     references, results = [], []
+    summary = {"config": _jsonable(config), "references": references, "results": results}
     with threads(config.threads):
         for task, res in itertools.product(config.tasks, config.resolutions):
             env, reference, data, info = prepare(task, res, config)
@@ -646,9 +667,9 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print)
             references.append(info)
             # One untimed fit first: the first fit of a process pays torch's start-up, which would
             # otherwise be charged to the first budget.
-            train_g(data, reference.num_blocks, res, 3, config.variants[0], config, config.seed)
+            train_g(data, reference.num_blocks, env, 3, config.variants[0], config, config.seed)
             for variant, steps in itertools.product(config.variants, config.steps):
-                clf, train_info = train_g(data, reference.num_blocks, res, steps, variant, config,
+                clf, train_info = train_g(data, reference.num_blocks, env, steps, variant, config,
                                           config.seed)
                 scores = score(clf, env, reference, data, config)
                 h = scores["heldout"][str(config.eval_precisions[0])]
@@ -660,8 +681,10 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print)
                 results.append({"task": task, "resolution": res, "steps": steps,
                                 "variant": dataclasses.asdict(variant), "variant_name": variant.name,
                                 "train": train_info, **scores})
+                if on_result is not None:
+                    on_result(summary)
             env.close()
-    return {"config": _jsonable(config), "references": references, "results": results}
+    return summary
 
 
 def _jsonable(config: GBenchConfig) -> dict[str, Any]:
@@ -757,11 +780,14 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig, Path]:
     p.add_argument("--eval-every", type=int, help="TrainConfig.eval_every (default thesis_drn's)")
     p.add_argument("--original-selection", action="store_true",
                    help="shorthand: selection=original, eval_every=100, max_eval_pairs=none")
+    p.add_argument("--classifiers", type=_strs,
+                   help="classifier kinds to train, each a variant: drn (default), drn_coord, drn_ensemble3")
+    p.add_argument("--patience", type=int, help="TrainConfig.patience: stop this many steps after the best score")
     p.add_argument("--confidence-rules", type=_strs, help=f"of {CONFIDENCE_RULES} (default ours,original)")
     p.add_argument("--thresholds", type=_floats, help="T_c values of the scores (default 0.5,0.9,0.99)")
     p.add_argument("--policy-threshold", type=float, help="T_c of the policy under the 'ours' rule (0.9)")
     p.add_argument("--acting-rules", type=_strs,
-                   help="how the policy picks an action of its block: proportional,most_confident,region_centre")
+                   help=f"how the policy picks an action of its block, of {ACTING_RULES}")
     p.add_argument("--eval-precisions", type=_precisions,
                    help="projection precisions of the scoring: none (g's), fp32, bf16, auto; "
                         "the policy uses the first")
@@ -790,10 +816,19 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig, Path]:
         base = dataclasses.replace(base, max_eval_pairs=_optional_int(a.max_eval_pairs))
     if a.eval_every is not None:
         base = dataclasses.replace(base, eval_every=a.eval_every)
+    if a.patience is not None:
+        base = dataclasses.replace(base, patience=a.patience)
+    for rule in config.acting_rules:
+        if rule not in ACTING_RULES:
+            p.error(f"unknown acting rule {rule!r}; expected one of {ACTING_RULES}")
+    kinds = a.classifiers or (base.classifier,)
+    for kind in kinds:
+        if kind not in classifier_kinds():
+            p.error(f"unknown classifier {kind!r}; expected one of {classifier_kinds()}")
     dedups = a.deduplicate or (base.deduplicate,)
     selections = a.selection or (base.selection,)
-    variants = tuple(dataclasses.replace(base, deduplicate=d, selection=s)
-                     for d in dedups for s in selections)
+    variants = tuple(dataclasses.replace(base, deduplicate=d, selection=s, classifier=k)
+                     for k in kinds for d in dedups for s in selections)
     config = dataclasses.replace(config, variants=variants)
     out = a.out or RESULTS
     return config, out
@@ -804,7 +839,12 @@ def main(argv: list[str] | None = None) -> None:
 
     config, out = parse_args(argv)
     t0 = time.perf_counter()
-    summary = run_benchmark(config)
+
+    def write_partial(partial: dict[str, Any]) -> None:
+        write_json(out, {**partial, "complete": False, "seconds": time.perf_counter() - t0})
+
+    summary = run_benchmark(config, on_result=write_partial)
+    summary["complete"] = True
     summary["seconds"] = time.perf_counter() - t0
     write_json(out, summary)
     plot(summary, out.with_suffix(".png"))

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import envs  # noqa: F401  (registers the gymnasium ids)
-from abstraction.classifiers.base import ClassifierError, NotFittedError
+from abstraction.classifiers.base import ClassifierError, NotFittedError, StateActionClassifier
 from abstraction.classifiers.cnn import CNNClassifier
 from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier
 from abstraction.classifiers.training import (
@@ -264,3 +264,32 @@ def test_warm_start_refits_from_the_previous_weights_in_fewer_steps() -> None:
     assert not torch.allclose(fresh.stem[0].weight, trunk)  # a fresh build would not start there
     with pytest.raises(TrainingError, match="warm_steps"):
         TrainConfig(warm_steps=0)
+
+
+def test_an_ensemble_averages_its_members_probabilities_and_fits_each_from_its_own_seed():
+    from abstraction.classifiers.ensemble import EnsembleClassifier
+    from abstraction.classifiers.registry import classifier_kinds
+
+    seeds: list[int] = []
+
+    class Constant(StateActionClassifier):
+        def __init__(self, value: float) -> None:
+            super().__init__(3)
+            self.value = value
+
+        def _fit(self, states, actions, labels, num_classes, *, seed):
+            seeds.append(seed)
+
+        def _predict_proba(self, states):
+            out = np.zeros((len(states), 3, 2), dtype=np.float32)
+            out[..., 0], out[..., 1] = self.value, 1.0 - self.value
+            return out
+
+    ensemble = EnsembleClassifier([Constant(1.0), Constant(0.5), Constant(0.0)])
+    states = np.zeros((4, 2), dtype=np.float32)
+    ensemble.fit(states, np.zeros(4, dtype=np.int64), np.array([0, 1, 0, 1]), 2, seed=7)
+    assert seeds == [7, 8, 9]
+    np.testing.assert_allclose(ensemble.predict_proba(states), 0.5)
+    assert "drn_ensemble3" in classifier_kinds()
+    with pytest.raises(ClassifierError, match="at least one member"):
+        EnsembleClassifier([])

@@ -64,8 +64,13 @@ def tiny() -> dict:
                           pairs_per_state=4, episodes=2, batch_size=8, thresholds=(0.5, 0.9),
                           confidence_rules=("ours", "original"),
                           variants=(Variant(),
-                                    Variant(deduplicate=False, selection="original", max_eval_pairs=None)))
-    return run_benchmark(config, progress=lambda _: None)
+                                    Variant(deduplicate=False, selection="original", max_eval_pairs=None),
+                                    Variant(classifier="drn_ensemble3")))
+    partials: list[int] = []
+    summary = run_benchmark(config, progress=lambda _: None,
+                            on_result=lambda so_far: partials.append(len(so_far["results"])))
+    assert partials == [1, 2, 3]  # the summary so far after each g, e.g. to write it
+    return summary
 
 
 def test_the_oracle_scores_one(tiny) -> None:
@@ -86,10 +91,11 @@ def test_the_oracle_scores_one(tiny) -> None:
 def test_a_trained_g_has_numbers_in_range(tiny) -> None:
     results = tiny["results"]
     assert [r["variant_name"] for r in results] == ["dedup=on,sel=ours,eval_pairs=2000",
-                                                    "dedup=off,sel=original,eval_pairs=all"]
+                                                    "dedup=off,sel=original,eval_pairs=all",
+                                                    "dedup=on,sel=ours,eval_pairs=2000,g=drn_ensemble3"]
     for r in results:
         assert r["train"]["core_seconds"] > 0 and r["train"]["wall_seconds"] > 0
-        assert r["train"]["steps_run"] == 3
+        assert r["train"]["steps_run"] in (3, [3, 3, 3])
         held = r["heldout"]["None"]
         assert 0.0 <= held["balanced_accuracy"] <= 1.0 and 0.0 <= held["accuracy"] <= 1.0
         assert held["pixels"] == 4 * RES * RES
@@ -100,7 +106,8 @@ def test_a_trained_g_has_numbers_in_range(tiny) -> None:
         for run in r["policy"]:
             assert 0.0 <= run["success_rate"] <= 1.0 and run["steps"] >= run["episodes"]
             assert 0.0 <= run["wrong_block_share"] + run["unknown_outcome_share"] <= 1.0
-    dedup_on, dedup_off = results
+    dedup_on, dedup_off, ensemble = results
+    assert ensemble["train"]["members"] == 3 and len(ensemble["train"]["temperature"]) == 3
     assert dedup_off["train"]["num_duplicates_dropped"] == 0
     ref = tiny["references"][0]
     assert ref["repeated_pairs"] > 0  # every added repeat is dropped, besides natural ones
@@ -129,3 +136,16 @@ def test_cli_flags_select_the_switches() -> None:
         [(True, "original", None), (False, "original", None)]
     assert config.confidence_rules == ("ours", "original_exclude")
     assert config.eval_precisions == (None, "fp32")
+
+
+def test_cli_classifier_and_patience_flags_make_variants_and_bad_names_are_refused(capsys) -> None:
+    config, _ = parse_args(["--quick", "--classifiers", "drn,drn_coord", "--patience", "200",
+                            "--acting-rules", "proportional,neighbour_agreement"])
+    assert [(v.classifier, v.patience) for v in config.variants] == [("drn", 200), ("drn_coord", 200)]
+    assert config.acting_rules == ("proportional", "neighbour_agreement")
+    with pytest.raises(SystemExit):
+        parse_args(["--quick", "--classifiers", "resnet"])
+    assert "'resnet'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        parse_args(["--quick", "--acting-rules", "vote"])
+    assert "'vote'" in capsys.readouterr().err

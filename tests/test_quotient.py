@@ -113,7 +113,8 @@ def test_the_quotient_agent_acts_by_the_partition_s_confidence_rule():
 
 def test_acting_rules_pick_an_action_of_the_chosen_block():
     """proportional samples the block's pixels, most_confident takes the top one, region_centre the
-    centre of the block's largest region: never a stray pixel."""
+    centre of the block's largest region and neighbour_agreement the pixel with the most agreeing
+    neighbours: never a stray pixel."""
     side = 8
     membership = np.array([[True, True], [False, False]])
     quotient = QuotientMDP(membership, np.array([False, True]), block_next=np.array([0, 1]),
@@ -126,10 +127,30 @@ def test_acting_rules_pick_an_action_of_the_chosen_block():
     proba[0, blob] = [0.05, 0.95]
     proba[0, stray] = [0.0, 1.0]
     rng = np.random.default_rng(0)
-    for rule, expect in (("most_confident", {stray}), ("region_centre", {5 * side + 5})):
+    for rule, expect in (("most_confident", {stray}), ("region_centre", {5 * side + 5}),
+                         ("neighbour_agreement", {5 * side + 5})):
         policy = QuotientPolicy(quotient, values, acting_rule=rule)
         assert {int(policy.act(proba, rng)[0]) for _ in range(20)} == expect
     proportional = QuotientPolicy(quotient, values)
     assert {int(proportional.act(proba, rng)[0]) for _ in range(400)} == set(blob) | {stray}
     with pytest.raises(QuotientError, match="'vote'"):
         QuotientPolicy(quotient, values, acting_rule="vote")
+
+
+def test_neighbour_agreement_samples_among_the_best_supported_pixels_by_confidence():
+    """Two 3 x 3 blobs of the chosen block: both centres have 9 agreeing pixels in their 3 x 3
+    window, so the rule draws between them in proportion to confidence, and never an edge pixel."""
+    from abstraction.quotient import agreeing_pixel
+
+    side = 12
+    pixels = np.zeros((side, side), dtype=bool)
+    pixels[1:4, 1:4] = True
+    pixels[7:10, 7:10] = True
+    confidence = np.where(pixels, 0.5, 0.0)
+    confidence[2, 2], confidence[8, 8] = 0.9, 0.3
+    rng = np.random.default_rng(0)
+    draws = [agreeing_pixel(pixels, confidence, rng) for _ in range(400)]
+    assert set(draws) == {2 * side + 2, 8 * side + 8}
+    assert 0.65 < draws.count(2 * side + 2) / len(draws) < 0.85  # 0.9 / (0.9 + 0.3) = 0.75
+    with pytest.raises(QuotientError, match="at least one pixel"):
+        agreeing_pixel(np.zeros((side, side), dtype=bool), confidence, rng)

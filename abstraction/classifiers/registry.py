@@ -219,6 +219,17 @@ def plain_factory(cls: Callable[..., StateActionClassifier], **kwargs: Any) -> C
     return factory
 
 
+def ensemble_factory(member: ClassifierFactory, size: int) -> ClassifierFactory:
+    """Factory of an :class:`~abstraction.classifiers.ensemble.EnsembleClassifier` of ``size``
+    members, each built by ``member``."""
+    def factory(env: Any, train: "TrainConfig | None", precision: str | None) -> StateActionClassifier:
+        from abstraction.classifiers.ensemble import EnsembleClassifier
+
+        return EnsembleClassifier.of(lambda: member(env, train, precision), size)
+
+    return factory
+
+
 def _auto(env: Any, train: "TrainConfig | None", precision: str | None) -> StateActionClassifier:
     return make_classifier("cnn" if has_grid_actions(env) else "drn", env, train, precision)
 
@@ -230,6 +241,9 @@ register_classifier("drn", torch_factory("abstraction.classifiers.drn:DRNClassif
                     applies=has_pixel_actions, description="pixel-action puck worlds")
 register_classifier("drn_coord", torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True),
                     applies=has_pixel_actions, description="the DRN with row / column input channels (beyond the thesis)")
+register_classifier("drn_ensemble3", ensemble_factory(torch_factory("abstraction.classifiers.drn:DRNClassifier"), 3),
+                    applies=has_pixel_actions,
+                    description="three DRNs from three seeds, probabilities averaged (beyond the thesis)")
 register_classifier("tree", plain_factory(TreeClassifier),
                     description="decision tree, any discrete-action env")
 register_classifier("nearest", plain_factory(NearestNeighborClassifier),
