@@ -53,36 +53,27 @@ TransferError = AgentError
 
 # ---------------------------------------------------------------------------------- options
 OPTION_KINDS = ("state", "block")
-"""``state``: one option per abstract state, reaching it (the thesis's text); ``block``: one option
-per state-action block, executing it once (the original code)."""
-
-
-class BlockPolicy:
-    """Execute state-action block ``block``: the action g scores highest for it (ties to the
-    first, as the original's argmax)."""
-
-    def __init__(self, block: int) -> None:
-        self.block = int(block)
-
-    def act(self, proba: np.ndarray, rng: np.random.Generator, action_mask: np.ndarray | None = None) -> np.ndarray:
-        scores = proba[..., self.block] if action_mask is None else np.where(action_mask, proba[..., self.block], -1.0)
-        return scores.argmax(axis=1).astype(np.int64)
+"""``state``: one option per abstract state, reaching it within ``option_step_cap`` steps (the
+thesis's text); ``block``: one option per state-action block b, planning toward b's next abstract
+state and ending once an action g assigns to b is executed, with no cap but the episode's end
+(the original code: ``OptionsAgent.set_goal`` rewards every block that leads to b's next state,
+``TransferAgent.act`` ends the option when the executed action's block is b)."""
 
 
 @dataclass
 class Option:
     """Go to abstract state ``target`` of the source quotient MDP (``kind`` "state"), or execute
-    state-action block ``target`` once (``kind`` "block").
+    state-action block ``target`` (``kind`` "block"), planning toward the state it leads to.
 
     Attributes:
         target: the abstract state the option reaches, or the block it executes.
-        policy: quotient policy planning for "reach ``target``" (a :class:`BlockPolicy` for a block).
+        policy: quotient policy planning for "reach ``target``" (for a block: its next state).
         base: policy of the unmodified source quotient (maps states to abstract states).
         kind: one of :data:`OPTION_KINDS`.
     """
 
     target: int
-    policy: QuotientPolicy | BlockPolicy
+    policy: QuotientPolicy
     base: QuotientPolicy
     kind: str = "state"
 
@@ -93,14 +84,19 @@ class Option:
         state = q.block_next[self.target] if self.kind == "block" else self.target
         return bool(q.terminal[state])
 
+    def step_cap(self, cap: int) -> int | None:
+        """The most steps the option runs: ``cap`` for a state option, none (the episode's end)
+        for a block option, as in the original."""
+        return cap if self.kind == "state" else None
+
     def reached(self, action_block: int, next_proba: np.ndarray | None) -> bool:
         """Whether the step that took a block-``action_block`` action reached ``target`` (a
-        block option ends after its one step).
+        block option: whether that block is ``target``).
 
         ``next_proba`` (A, K): g's scores of the next state (None when the episode ended).
         """
         if self.kind == "block":
-            return True
+            return action_block == self.target
         if self.base.quotient.block_next[action_block] == self.target and self.target_is_terminal:
             return True
         if next_proba is None or self.target_is_terminal:
@@ -119,19 +115,22 @@ def make_options(quotient: QuotientMDP, gamma: float = 0.9, confidence_threshold
         raise TransferError(f"option kind must be one of {OPTION_KINDS}, got {kind!r}")
     base = QuotientPolicy(quotient, quotient.value_iteration(gamma), confidence_threshold,
                           confidence_rule=confidence_rule, acting_rule=acting_rule)
+    reaching: dict[int, QuotientPolicy] = {}
+
+    def reach(m: int) -> QuotientPolicy:
+        """The quotient policy planning for "reach abstract state m" (m made absorbing)."""
+        if m not in reaching:
+            leads_here = quotient.block_next == m
+            goal = dataclasses.replace(quotient, terminal=quotient.terminal | (np.arange(quotient.num_states) == m))
+            values = goal.value_iteration(gamma, block_reward=leads_here.astype(np.float64))
+            reaching[m] = QuotientPolicy(goal, values, confidence_threshold, confidence_rule=confidence_rule,
+                                         acting_rule=acting_rule)
+        return reaching[m]
+
     if kind == "block":
-        return [Option(k, BlockPolicy(k), base, "block") for k in range(quotient.num_blocks)
+        return [Option(k, reach(int(quotient.block_next[k])), base, "block") for k in range(quotient.num_blocks)
                 if quotient.block_next[k] >= 0]
-    options = []
-    for m in range(quotient.num_states):
-        leads_here = quotient.block_next == m
-        if not leads_here.any():
-            continue
-        reach = dataclasses.replace(quotient, terminal=quotient.terminal | (np.arange(quotient.num_states) == m))
-        values = reach.value_iteration(gamma, block_reward=leads_here.astype(np.float64))
-        options.append(Option(m, QuotientPolicy(reach, values, confidence_threshold, confidence_rule=confidence_rule,
-                                                acting_rule=acting_rule), base))
-    return options
+    return [Option(m, reach(m), base) for m in range(quotient.num_states) if (quotient.block_next == m).any()]
 
 
 @dataclass
@@ -162,7 +161,8 @@ OptionStepLog = Callable[[dict[str, Any]], None]
 def run_option(env: Any, obs: dict[str, Any], option: Option, classifier: StateActionClassifier,
                agent: DQNAgent | None, rng: np.random.Generator, step_cap: int,
                store_places: bool = False, on_step: OptionStepLog | None = None) -> OptionRun:
-    """Execute ``option`` from ``obs`` until it reaches its state, the episode ends or ``step_cap``.
+    """Execute ``option`` from ``obs`` until it reaches its state (a block option: executes its
+    block), the episode ends or, for a state option, ``step_cap`` steps.
 
     Every step goes into ``agent`` (when given) through ``observe``: counted as an env step
     (learning on the DQN's schedule) and, for picks and with ``store_places`` for places, stored
@@ -197,7 +197,7 @@ def run_option(env: Any, obs: dict[str, Any], option: Option, classifier: StateA
             placing = bool(o["holding"])
             agent.observe(o, action, reward, next_o, terminated, truncated, store=store_places or not placing)
 
-    rollout = run_steps(env, obs, policy, on_step=observe, stop=stop, max_steps=step_cap)
+    rollout = run_steps(env, obs, policy, on_step=observe, stop=stop, max_steps=option.step_cap(step_cap))
     return OptionRun(rollout.steps, reached, rollout.rewards, rollout.actions, rollout.obs,
                      rollout.done, rollout.success)
 
@@ -247,7 +247,7 @@ class TransferConfig:
     option_epsilon: float = 0.1
     """Exploration rate of the option choice."""
     option_step_cap: int = 10
-    """Steps after which an option that has not reached its state is stopped."""
+    """Steps after which a state option that has not reached its state is stopped."""
     gamma: float = 0.9
     """Discount of the option values' returns and of the options' planning."""
     window: int = 50
@@ -261,7 +261,8 @@ class TransferConfig:
     the DQN's action range, so it learns from option picks only) or 'learn' (as ordinary actions)."""
     option_kind: str = "state"
     """'state': one option per abstract state, ending there or after option_step_cap steps (the
-    thesis's text); 'block': one per state-action block, executed once (the original code)."""
+    thesis's text); 'block': one per state-action block, planning toward its next state and ending
+    once the block is executed, uncapped (the original code)."""
 
     def __post_init__(self) -> None:
         if self.option_kind not in OPTION_KINDS:

@@ -88,21 +88,24 @@ def test_option_ends_when_its_abstract_state_is_reached(env) -> None:
         assert run2.rewards == [10.0]
 
 
-def test_block_options_execute_their_block_once(env) -> None:
-    """The original code's options: one per state-action block, ending after that block's step."""
+def test_block_options_plan_toward_their_block_and_end_when_it_is_executed(env) -> None:
+    """The original code's options: one per state-action block b, acting toward b's next state and
+    ending once an action of block b is executed, with no step cap."""
     clf = OracleClassifier(GRID)
     options = make_options(stacking_quotient(), kind="block")
     assert [o.target for o in options] == [PICK, PLACE_ON_PUCK, NOTHING, PLACE_ON_TABLE]
     assert [o.target_is_terminal for o in options] == [False, True, False, False]
+    assert options[PICK].step_cap(1) is None  # uncapped: only the episode's end bounds it
     obs, _ = env.reset(seed=0)
     run = run_option(env, obs, options[PICK], clf, None, make_rng(0), step_cap=10)
-    assert run.steps == 1 and run.obs["holding"] == 1
+    assert run.steps == 1 and run.reached and run.obs["holding"] == 1
     run2 = run_option(env, run.obs, options[PLACE_ON_PUCK], clf, None, make_rng(0), step_cap=10)
     assert run2.steps == 1 and run2.success and run2.rewards == [10.0]
-    # a block the state has no action of still ends after one (no-op) step
+    # from an empty hand, "place on a puck" first picks (toward the holding state) and then places:
+    # two steps, even under a step cap of one, which binds state options only
     obs, _ = env.reset(seed=0)
-    run3 = run_option(env, obs, options[PLACE_ON_PUCK], clf, None, make_rng(0), step_cap=10)
-    assert run3.steps == 1 and not run3.success and run3.actions == [0]  # no score for it: ties to the first
+    run3 = run_option(env, obs, options[PLACE_ON_PUCK], clf, None, make_rng(0), step_cap=1)
+    assert run3.steps == 2 and run3.reached and run3.success
     with pytest.raises(TransferError, match="'per-pixel'"):
         make_options(stacking_quotient(), kind="per-pixel")
 
