@@ -60,8 +60,9 @@ class PuckCampaignConfig(CampaignConfig):
     """OPI's iteration limit, generous enough that convergence or max_blocks stops a run."""
     acting_rule: str = "proportional"
     """How the quotient policy (and an option) picks an action of its chosen block: proportional
-    (to confidence: ours), most_confident (the original's default) or region_centre (beyond the
-    thesis: the centre of the block's largest connected region of confident pixels)."""
+    (to confidence: ours), most_confident (the original's default), region_centre (beyond the
+    thesis: the centre of the block's largest connected region of confident pixels) or
+    neighbour_agreement (beyond the thesis: among the block's pixels whose 3 x 3 neighbours agree most)."""
     confidence_rule: str = "ours"
     """OPI's T_c rule: ours (predictions below T_c leave a state's block set: the thesis's text),
     original (the original code: T_c gates only the counting toward T_a) or original_exclude."""

@@ -130,7 +130,8 @@ class TableConfig(PuckCampaignConfig):
     """Stop each run at its first 80% window (the metric); False runs the whole budget."""
     option_kind: str = "state"
     """Options: state (one per abstract state, reaching it within 10 steps: the thesis's text) or
-    block (one per state-action block, executed once: the original code)."""
+    block (one per state-action block, planning toward its next state and ending once it is
+    executed, uncapped: the original code)."""
 
     def check(self) -> None:
         super().check()
