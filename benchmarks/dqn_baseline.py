@@ -18,6 +18,10 @@ the step budget. Variants (each the base with one thing changed, and ``original`
 * ``beta_400k_replay_20k``: the original's beta and its solve script's 20,000-transition replay
   (ours holds 10,000, so a 20k-step run has dropped its first goals by the end).
 
+The base precision is ``auto``: bf16 on a CPU with bf16 matrix units, else fp32; each record keeps
+the precision that ran, so a variant run on a CPU without them differs from ``ours`` in precision
+too and compares with ``fp32`` instead.
+
 Records are appended per run to ``OUT/runs.jsonl`` as they finish (an interrupted campaign
 continues where it stopped; jobs run seed-major so every variant gets its first seed early), then
 summarised into ``benchmarks/results/dqn_baseline.json`` and ``dqn_baseline.png``.
@@ -104,7 +108,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "first_80_mean": float(np.mean(reached)) if reached else None,
             "first_80_std": float(np.std(reached)) if reached else None,
             "goals": [r["goals"] for r in sel], "episodes": [r["episodes"] for r in sel],
-            "wall_s": [round(r["wall_s"], 1) for r in sel], "precision": sel[0]["precision"],
+            "wall_s": [round(r["wall_s"], 1) for r in sel], "precision": [r["precision"] for r in sel],
         }
     return out
 
