@@ -57,6 +57,9 @@ class SweepConfig(PuckCampaignConfig):
     """Height-map side R [px] (thesis 112; the 0.448 m table keeps its size: 8 mm a pixel at 56)."""
     eval_episodes: int = 50
     """Evaluation episodes per cell and per reference policy (thesis: 50)."""
+    selection_seed: int | None = None
+    """A seed run beside the reported ones whose cells alone choose the reported cell per task and
+    projection (so the cell is not chosen on the seeds it is reported on); None: no such choice."""
 
     def check(self) -> None:
         super().check()
@@ -74,6 +77,13 @@ class SweepConfig(PuckCampaignConfig):
                 raise CampaignError(f"min_block_area must be an integer >= 1, got {area!r}")
         if self.eval_episodes < 1:
             raise CampaignError(f"eval_episodes must be >= 1, got {self.eval_episodes!r}")
+        if self.selection_seed is not None and self.selection_seed in self.seed_values():
+            raise CampaignError(f"selection_seed {self.selection_seed} is also a reported seed "
+                                f"({self.seed_values()[0]}..{self.seed_values()[-1]}); choose one outside them")
+
+    def all_seeds(self) -> list[int]:
+        """The selection seed (if any; it runs first, since it chooses), then the reported seeds."""
+        return ([] if self.selection_seed is None else [self.selection_seed]) + self.seed_values()
 
     @classmethod
     def tiny(cls, **overrides: Any) -> SweepConfig:
@@ -123,7 +133,7 @@ class SweepConfig(PuckCampaignConfig):
     def cells(self) -> list[CellKey]:
         """Every cell of the sweep, task-major."""
         return [CellKey(TaskSpec(t).env_id, t, s, int(ta), float(tc), int(area)) for t in self.tasks
-                for s in self.seed_values() for area in self.min_block_areas for ta in self.size_thresholds
+                for s in self.all_seeds() for area in self.min_block_areas for ta in self.size_thresholds
                 for tc in self.confidence_thresholds]
 
 
@@ -238,13 +248,13 @@ def dataset_stem(out: Path, config: SweepConfig, task: str, seed: int) -> Path:
 
 def jobs(config: SweepConfig, out: Path) -> list[Job]:
     """The sweep's stage graph, seed-major (an interrupted campaign has every task at its first
-    seeds): per (task, seed) the dataset, g's reward fit, the references, then the cells."""
+    seeds; the selection seed first): per (task, seed) the dataset, g's reward fit, the references, then the cells."""
     out = Path(out)
     by_pair: dict[tuple[str, int], list[CellKey]] = {}
     for cell in config.cells():
         by_pair.setdefault((cell.task, cell.seed), []).append(cell)
     graph: list[Job] = []
-    for seed in config.seed_values():
+    for seed in config.all_seeds():
         for task in config.tasks:
             pair = _pair(TaskSpec(task).env_id, seed)
             stem = dataset_stem(out, config, task, seed)

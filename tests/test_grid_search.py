@@ -179,3 +179,27 @@ def test_robust_projection_is_a_column_of_its_own(tiny_run, tmp_path):
     cells = doc["tasks"]["stack"]["cells"]
     assert [c["min_block_area"] for c in cells] == [1, 1, 4, 4]
     assert set(doc["tasks"]["stack"]["best_cell"]) == {"1", "4"}
+
+
+def test_a_selection_seed_chooses_the_cell_and_is_kept_out_of_the_reported_means():
+    """The cell is chosen on the selection seed alone; means, stds and references are over the others."""
+    from experiments.report.figure_4_5 import summarise
+
+    config = SweepConfig.tiny(seeds=2, selection_seed=100)
+    assert config.all_seeds() == [100, 0, 1] and {c.seed for c in config.cells()} == {100, 0, 1}
+    # T_a = 0 wins on the reported seeds, T_a = 5 on the selection seed: the selection seed decides
+    reward = {(100, 0): 2.0, (100, 5): 9.0, (0, 0): 8.0, (0, 5): 4.0, (1, 0): 6.0, (1, 5): 2.0}
+    rows = [{"kind": "cell", "env_id": "pucks/Stack-v0", "seed": s, "size_threshold": ta, "confidence_threshold": 0.0,
+             "min_block_area": 1, "mean_reward": r, "success_rate": r / 10, "num_sa_blocks": 3,
+             "stop_reason": "converged", "num_state_blocks": 3, "wall_s": 1.0} for (s, ta), r in reward.items()]
+    refs = [{"env_id": "pucks/Stack-v0", "seed": s, "random": {"mean_reward": float(s)},
+             "scripted": {"mean_reward": 10.0}} for s in (100, 0, 1)]
+    task = summarise(config, rows, refs)["tasks"]["stack"]
+    by_ta = {c["size_threshold"]: c for c in task["cells"]}
+    assert by_ta[0]["seeds"] == [0, 1] and by_ta[0]["mean_reward"] == 7.0 and by_ta[0]["selection_reward"] == 2.0
+    assert task["best_cell"]["1"]["size_threshold"] == 0  # by the reported seeds themselves
+    chosen = task["chosen_cell"]["1"]
+    assert chosen["size_threshold"] == 5 and chosen["mean_reward"] == 3.0 and chosen["selection_reward"] == 9.0
+    assert task["references"]["random"]["seeds"] == [0, 1] and task["references"]["random"]["mean_reward"] == 0.5
+    with pytest.raises(CampaignError, match="selection_seed 1 is also a reported seed"):
+        SweepConfig.tiny(seeds=2, selection_seed=1)

@@ -15,13 +15,15 @@ from experiments.report import Report, run_info
 
 def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[dict[str, Any]] = (),
               collect_summaries: dict[tuple[str, int], dict[str, Any]] | None = None) -> dict[str, Any]:
-    """Per task and (T_a, T_c): mean / std over seeds of the reward per episode, with raw values;
-    per task the reference policies' per-seed rewards, the collecting DQN's per-seed results,
-    and the best cell."""
+    """Per task and (T_a, T_c): mean / std over the reported seeds of the reward per episode, with
+    raw values and the selection seed's reward; per task the reference policies' per-seed rewards,
+    the collecting DQN's per-seed results, the best cell by reported mean (chosen on the reported
+    seeds) and the cell the selection seed chooses (``chosen_cell``, None without one)."""
     tasks = {}
     for t in config.tasks:
         env_id = TaskSpec(t).env_id
-        refs = sorted((r for r in references if r["env_id"] == env_id), key=lambda r: r["seed"])
+        refs = sorted((r for r in references if r["env_id"] == env_id and r["seed"] != config.selection_seed),
+                      key=lambda r: r["seed"])
         reference = {p: {"seeds": [int(r["seed"]) for r in refs],
                          "rewards": [float(r[p]["mean_reward"]) for r in refs],
                          "mean_reward": float(np.mean([r[p]["mean_reward"] for r in refs])) if refs else None}
@@ -31,12 +33,15 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                       "goal_transitions": [int(c["goal_transitions"]) for _, c in collected],
                       "dqn_success_rate_last50": [float(c["dqn_success_rate_last50"]) for _, c in collected],
                       "wall_s": [float(c.get("wall_s", 0.0)) for _, c in collected]}
+        selection = config.selection_seed
         grid = []
         for area, ta, tc in ((a, ta, tc) for a in config.min_block_areas for ta in config.size_thresholds
                              for tc in config.confidence_thresholds):
-                sel = sorted((r for r in rows if r["env_id"] == env_id and int(r["size_threshold"]) == int(ta)
-                              and float(r["confidence_threshold"]) == float(tc)
-                              and int(r.get("min_block_area", 1)) == int(area)), key=lambda r: r["seed"])
+                matching = sorted((r for r in rows if r["env_id"] == env_id and int(r["size_threshold"]) == int(ta)
+                                   and float(r["confidence_threshold"]) == float(tc)
+                                   and int(r.get("min_block_area", 1)) == int(area)), key=lambda r: r["seed"])
+                sel = [r for r in matching if int(r["seed"]) != selection]
+                chooser = [float(r["mean_reward"]) for r in matching if int(r["seed"]) == selection]
                 rewards = [float(r["mean_reward"]) for r in sel]
                 grid.append({
                     "size_threshold": int(ta), "confidence_threshold": float(tc), "min_block_area": int(area),
@@ -50,15 +55,23 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "stop_reasons": [r["stop_reason"] for r in sel],
                     "num_state_blocks": [int(r["num_state_blocks"]) for r in sel],
                     "g_balanced_accuracy": [r.get("g_balanced_accuracy") for r in sel],
-                    "cell_wall_s": [float(r["wall_s"]) for r in sel]})
-        best_cells = {}
+                    "cell_wall_s": [float(r["wall_s"]) for r in sel],
+                    "selection_reward": chooser[0] if chooser else None,
+                    "selection_wall_s": next((float(r["wall_s"]) for r in matching if int(r["seed"]) == selection),
+                                             None)})
+        best_cells, chosen_cells = {}, {}
+        keep = ("size_threshold", "confidence_threshold", "min_block_area", "mean_reward", "std_reward", "n",
+                "rewards", "selection_reward")
         for area in config.min_block_areas:
             filled = [c for c in grid if c["n"] and c["min_block_area"] == int(area)]
             best = max(filled, key=lambda c: c["mean_reward"]) if filled else None
-            best_cells[str(int(area))] = None if best is None else {k: best[k] for k in (
-                "size_threshold", "confidence_threshold", "min_block_area", "mean_reward", "std_reward", "n")}
+            best_cells[str(int(area))] = None if best is None else {k: best[k] for k in keep}
+            # the cell the selection seed chooses (ties: the first in grid order), reported on the others
+            chosen = [c for c in grid if c["min_block_area"] == int(area) and c["selection_reward"] is not None]
+            pick = max(chosen, key=lambda c: c["selection_reward"]) if chosen else None
+            chosen_cells[str(int(area))] = None if pick is None else {k: pick[k] for k in keep}
         tasks[t] = {"env_id": env_id, "spec": config.task_spec(t).to_dict(), "cells": grid,
-                    "best_cell": best_cells,
+                    "best_cell": best_cells, "selection_seed": selection, "chosen_cell": chosen_cells,
                     "stopped_by_iteration_cap": sum(r == "max_iterations" for c in grid for r in c["stop_reasons"]),
                     "references": reference, "collection": collection}
     return {"metric": "mean reward per episode of the quotient-MDP policy (goal = 10, max 10)",
@@ -118,7 +131,12 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
         refs = entry["references"]
         floor_ceiling = "" if refs["random"]["mean_reward"] is None else (
             f" (random {refs['random']['mean_reward']:.2f}, scripted {refs['scripted']['mean_reward']:.2f})")
-        lines.append(f"{task}: {cells}{floor_ceiling}")
+        chosen = "".join(
+            f"; chosen on seed {entry['selection_seed']}{'' if area == '1' else ' (area>=' + area + ')'}: "
+            f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g} -> {c['mean_reward']:.2f}"
+            f"+-{c['std_reward']:.2f} on the others" for area, c in entry.get("chosen_cell", {}).items()
+            if c is not None and c["mean_reward"] is not None)
+        lines.append(f"{task}: {cells}{floor_ceiling}{chosen}")
     return lines
 
 
