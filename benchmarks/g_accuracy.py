@@ -33,7 +33,9 @@ Per task (stack, component, stairs; 3 pucks) and resolution:
    switch). An oracle g (the true labels, one-hot) is scored on the same data: accuracy 1 by
    construction; its policy is the reference partition's ceiling.
 
-Run (full; hours on one core): ``.venv/bin/python -m benchmarks.g_accuracy``; a smoke run:
+Run (full; hours on one core): ``.venv/bin/python -m benchmarks.g_accuracy``; runs split by task
+or budget (``--tasks stack --out A.json`` ...) are joined with ``--merge A.json B.json --out C.json``,
+which also prints a Markdown table of every g; a smoke run:
 ``.venv/bin/python -m benchmarks.g_accuracy --quick --out /tmp/g.json``. Writes JSON (default
 ``benchmarks/results/g_accuracy.json``) and a PNG beside it (balanced accuracy against
 core-seconds).
@@ -693,6 +695,33 @@ def _jsonable(config: GBenchConfig) -> dict[str, Any]:
     return out
 
 
+def merge(summaries: list[dict[str, Any]]) -> dict[str, Any]:
+    """One summary of several runs (e.g. one per task and budget): every run's references and
+    results, each tagged with its run's index in ``runs`` (config, seconds, whether complete)."""
+    runs, references, results = [], [], []
+    for i, summary in enumerate(summaries):
+        runs.append({"config": summary["config"], "seconds": summary.get("seconds"),
+                     "complete": summary.get("complete", True)})
+        references += [{**ref, "run": i} for ref in summary["references"]]
+        results += [{**res, "run": i} for res in summary["results"]]
+    return {"runs": runs, "references": references, "results": results}
+
+
+def markdown_rows(summary: dict[str, Any], threshold: float = 0.9) -> list[str]:
+    """A Markdown table of every scored g: cost, held-out scores and each policy run's success."""
+    lines = ["| task | px | g | steps | core-s | balanced acc. | confident-and-wrong @ T_c "
+             f"{threshold:g} | states with one | policy success (T_c rule / acting rule) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in sorted(summary["results"], key=lambda r: (r["task"], r["resolution"], r["variant_name"], r["steps"])):
+        held = next(iter(r["heldout"].values()))
+        row = next((t for t in held["by_threshold"] if abs(t["T_c"] - threshold) < 1e-9), held["by_threshold"][-1])
+        policy = ", ".join(f"{p['confidence_rule']}/{p['acting_rule']} {p['success_rate']:.2f}" for p in r["policy"])
+        lines.append(f"| {r['task']} | {r['resolution']} | {r['variant_name']} | {r['steps']} | "
+                     f"{r['train']['core_seconds']:.0f} | {held['balanced_accuracy']:.3f} | "
+                     f"{row['confident_wrong_rate']:.4f} | {row['states_with_confident_wrong']:.2f} | {policy} |")
+    return lines
+
+
 def plot(summary: dict[str, Any], path: Path) -> None:
     """Held-out balanced accuracy against core-seconds, one panel per resolution."""
     import matplotlib
@@ -705,14 +734,13 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     if not resolutions:
         return
     fig, axes = plt.subplots(1, len(resolutions), figsize=(5.5 * len(resolutions), 4), squeeze=False)
-    prec = summary["config"]["eval_precisions"][0]
     for ax, res in zip(axes[0], resolutions):
         mine = sorted((r for r in results if r["resolution"] == res),
                       key=lambda r: (r["task"], r["variant_name"], r["steps"]))
         for (task, variant), group in itertools.groupby(mine, key=lambda r: (r["task"], r["variant_name"])):
             rows = list(group)
             x = [r["train"]["core_seconds"] for r in rows]
-            y = [r["heldout"][prec]["balanced_accuracy"] for r in rows]
+            y = [next(iter(r["heldout"].values()))["balanced_accuracy"] for r in rows]  # the first precision
             ax.plot(x, y, marker="o", label=f"{task} ({variant})")
             for r, xi, yi in zip(rows, x, y):
                 ax.annotate(str(r["steps"]), (xi, yi), fontsize=7, textcoords="offset points", xytext=(3, 3))
@@ -756,7 +784,8 @@ def _precisions(text: str) -> tuple[str | None, ...]:
     return tuple(None if x.lower() in ("none", "g") else x for x in _strs(text))
 
 
-def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig, Path]:
+def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path, list[Path] | None]:
+    """(config, out, None), or with ``--merge`` (None, out, the files to merge)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", type=_strs, help="comma list (default stack,component,stairs)")
     p.add_argument("--steps", type=_ints, help="DRN step budgets (default 100,250,500,1000,1500)")
@@ -794,7 +823,11 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig, Path]:
     p.add_argument("--min-block-area", type=int)
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle g")
     p.add_argument("--threads", type=int, help="torch threads (default 1)")
+    p.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
+                   help="train nothing: merge these results files into --out (and its PNG), print a Markdown table")
     a = p.parse_args(argv)
+    if a.merge:
+        return None, a.out or RESULTS, list(a.merge)
     config = GBenchConfig.quick() if a.quick else GBenchConfig()
     simple = {"tasks": a.tasks, "steps": a.steps, "resolutions": a.resolutions, "episodes": a.episodes,
               "seed": a.seed,
@@ -831,13 +864,22 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig, Path]:
                      for k in kinds for d in dedups for s in selections)
     config = dataclasses.replace(config, variants=variants)
     out = a.out or RESULTS
-    return config, out
+    return config, out, None
 
 
 def main(argv: list[str] | None = None) -> None:
+    import json
+
     from experiments.results import write_json
 
-    config, out = parse_args(argv)
+    config, out, to_merge = parse_args(argv)
+    if to_merge is not None:
+        summary = merge([json.loads(Path(f).read_text()) for f in to_merge])
+        write_json(out, summary)
+        plot(summary, out.with_suffix(".png"))
+        print("\n".join(markdown_rows(summary)))
+        print(f"wrote {out} and {out.with_suffix('.png')} from {len(to_merge)} files")
+        return
     t0 = time.perf_counter()
 
     def write_partial(partial: dict[str, Any]) -> None:

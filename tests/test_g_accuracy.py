@@ -125,7 +125,7 @@ def test_policy_of_an_oracle_matches_the_quotient_values_on_stairs() -> None:
 
 
 def test_cli_flags_select_the_switches() -> None:
-    config, out = parse_args(["--quick", "--tasks", "stack,stairs", "--steps", "3,6", "--resolutions", "32",
+    config, out, _ = parse_args(["--quick", "--tasks", "stack,stairs", "--steps", "3,6", "--resolutions", "32",
                               "--episodes", "1", "--seed", "4", "--deduplicate", "on,off",
                               "--selection", "original", "--max-eval-pairs", "none",
                               "--confidence-rules", "ours,original_exclude", "--eval-precisions", "none,fp32",
@@ -139,7 +139,7 @@ def test_cli_flags_select_the_switches() -> None:
 
 
 def test_cli_classifier_and_patience_flags_make_variants_and_bad_names_are_refused(capsys) -> None:
-    config, _ = parse_args(["--quick", "--classifiers", "drn,drn_coord", "--patience", "200",
+    config, _, _ = parse_args(["--quick", "--classifiers", "drn,drn_coord", "--patience", "200",
                             "--acting-rules", "proportional,neighbour_agreement"])
     assert [(v.classifier, v.patience) for v in config.variants] == [("drn", 200), ("drn_coord", 200)]
     assert config.acting_rules == ("proportional", "neighbour_agreement")
@@ -149,3 +149,23 @@ def test_cli_classifier_and_patience_flags_make_variants_and_bad_names_are_refus
     with pytest.raises(SystemExit):
         parse_args(["--quick", "--acting-rules", "vote"])
     assert "'vote'" in capsys.readouterr().err
+
+
+def test_merge_joins_runs_and_tabulates_every_g(tiny, tmp_path, capsys) -> None:
+    """--merge trains nothing: it joins results files (one per task, say) and prints one table."""
+    import json
+
+    from benchmarks.g_accuracy import main, merge, markdown_rows
+
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(tiny))
+    b.write_text(json.dumps({**tiny, "results": tiny["results"][:1], "complete": False}))
+    merged = merge([json.loads(a.read_text()), json.loads(b.read_text())])
+    assert [r["run"] for r in merged["results"]] == [0, 0, 0, 1]
+    assert [run["complete"] for run in merged["runs"]] == [True, False]
+    rows = markdown_rows(merged)
+    assert len(rows) == 2 + 4 and rows[2].startswith("| stack | 32 | ")
+    main(["--merge", str(a), str(b), "--out", str(tmp_path / "g.json")])
+    assert json.loads((tmp_path / "g.json").read_text())["results"][3]["run"] == 1
+    assert (tmp_path / "g.png").stat().st_size > 1000
+    assert "| stack | 32 |" in capsys.readouterr().out
