@@ -91,6 +91,11 @@ class Variant:
     """Classifier kind (:mod:`abstraction.classifiers.registry`): drn, drn_coord, drn_ensemble3."""
     patience: int | None = None
     """Stop a fit this many steps after its best held-out score (a validation plateau); None: never."""
+    warm_from: int | None = None
+    """Warm start (OPI's later iterations with ``warm_steps``): g is first fitted this many steps on
+    the reward partition (OPI's first iteration: reward-10 blocks against the rest), then refitted
+    from those weights on the reference labels for each step budget; the refit's cost is the
+    iteration's. None: every fit from scratch."""
 
     @property
     def name(self) -> str:
@@ -102,6 +107,8 @@ class Variant:
             parts.append(f"g={self.classifier}")
         if self.patience is not None:
             parts.append(f"patience={self.patience}")
+        if self.warm_from is not None:
+            parts.append(f"warm_from={self.warm_from}")
         return ",".join(parts)
 
 
@@ -587,19 +594,30 @@ def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Data
 
 
 # ---------------------------------------------------------------------- g
-def train_g(data: Dataset, num_blocks: int, env: Any, steps: int, variant: Variant,
+def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: Variant,
             config: GBenchConfig, seed: int) -> tuple[StateActionClassifier, dict[str, Any]]:
     """A g of ``variant``'s kind trained ``steps`` steps on ``data``, with what the fit cost
-    (an ensemble's figures: the sum of its members' core-seconds, the rest per member)."""
+    (an ensemble's figures: the sum of its members' core-seconds, the rest per member; a warm
+    variant's: the refit's, the previous fit's apart)."""
     from abstraction.classifiers.registry import make_classifier
     from abstraction.classifiers.training import TrainConfig
 
+    num_blocks = reference.num_blocks
     extra: dict[str, Any] = {} if variant.eval_every is None else {"eval_every": variant.eval_every}
-    train = TrainConfig.thesis_drn(steps, batch_size=config.batch_size, device="cpu",
+    if variant.warm_from is not None:
+        extra["warm_steps"] = steps
+    train = TrainConfig.thesis_drn(steps if variant.warm_from is None else variant.warm_from,
+                                   batch_size=config.batch_size, device="cpu",
                                    precision=config.precision, deduplicate=variant.deduplicate,
                                    selection=variant.selection, max_eval_pairs=variant.max_eval_pairs,
                                    patience=variant.patience, **extra)
     clf = make_classifier(variant.classifier, env, train)
+    previous_cpu = None
+    if variant.warm_from is not None:
+        rewarding = (reference.quotient.block_reward > 0).astype(np.int64)
+        cpu0 = time.process_time()
+        clf.fit(data.states, data.actions, rewarding[data.labels], 2, seed=seed)
+        previous_cpu = time.process_time() - cpu0
     cpu0, wall0 = time.process_time(), time.perf_counter()
     clf.fit(data.states, data.actions, data.labels, num_blocks, seed=seed)
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
@@ -610,6 +628,8 @@ def train_g(data: Dataset, num_blocks: int, env: Any, steps: int, variant: Varia
         return values[0] if len(values) == 1 else values
 
     return clf, {"core_seconds": cpu, "wall_seconds": wall, "members": len(members),
+                 "previous_fit_core_seconds": previous_cpu,
+                 "warm_tensors": each([getattr(m, "warm_tensors", None) for m in members]),
                  "best_step": each([r.best_step for r in reports]),
                  "steps_run": each([r.steps_run for r in reports]),
                  "internal_heldout_balanced_accuracy": each([r.best_balanced_accuracy for r in reports]),
@@ -669,10 +689,10 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
             references.append(info)
             # One untimed fit first: the first fit of a process pays torch's start-up, which would
             # otherwise be charged to the first budget.
-            train_g(data, reference.num_blocks, env, 3, config.variants[0], config, config.seed)
+            train_g(data, reference, env, 3, dataclasses.replace(config.variants[0], warm_from=None), config,
+                    config.seed)
             for variant, steps in itertools.product(config.variants, config.steps):
-                clf, train_info = train_g(data, reference.num_blocks, env, steps, variant, config,
-                                          config.seed)
+                clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed)
                 scores = score(clf, env, reference, data, config)
                 h = scores["heldout"][str(config.eval_precisions[0])]
                 last = h["by_threshold"][-1]
@@ -812,6 +832,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--classifiers", type=_strs,
                    help="classifier kinds to train, each a variant: drn (default), drn_coord, drn_ensemble3")
     p.add_argument("--patience", type=int, help="TrainConfig.patience: stop this many steps after the best score")
+    p.add_argument("--warm-from", type=int,
+                   help="warm start: fit this many steps on the reward partition first, then each --steps "
+                        "budget is a warm refit on the reference labels")
     p.add_argument("--confidence-rules", type=_strs, help=f"of {CONFIDENCE_RULES} (default ours,original)")
     p.add_argument("--thresholds", type=_floats, help="T_c values of the scores (default 0.5,0.9,0.99)")
     p.add_argument("--policy-threshold", type=float, help="T_c of the policy under the 'ours' rule (0.9)")
@@ -851,6 +874,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
         base = dataclasses.replace(base, eval_every=a.eval_every)
     if a.patience is not None:
         base = dataclasses.replace(base, patience=a.patience)
+    if a.warm_from is not None:
+        base = dataclasses.replace(base, warm_from=a.warm_from)
     for rule in config.acting_rules:
         if rule not in ACTING_RULES:
             p.error(f"unknown acting rule {rule!r}; expected one of {ACTING_RULES}")

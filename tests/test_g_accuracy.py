@@ -65,11 +65,12 @@ def tiny() -> dict:
                           confidence_rules=("ours", "original"),
                           variants=(Variant(),
                                     Variant(deduplicate=False, selection="original", max_eval_pairs=None),
-                                    Variant(classifier="drn_ensemble3")))
+                                    Variant(classifier="drn_ensemble3"),
+                                    Variant(warm_from=3)))
     partials: list[int] = []
     summary = run_benchmark(config, progress=lambda _: None,
                             on_result=lambda so_far: partials.append(len(so_far["results"])))
-    assert partials == [1, 2, 3]  # the summary so far after each g, e.g. to write it
+    assert partials == [1, 2, 3, 4]  # the summary so far after each g, e.g. to write it
     return summary
 
 
@@ -92,7 +93,8 @@ def test_a_trained_g_has_numbers_in_range(tiny) -> None:
     results = tiny["results"]
     assert [r["variant_name"] for r in results] == ["dedup=on,sel=ours,eval_pairs=2000",
                                                     "dedup=off,sel=original,eval_pairs=all",
-                                                    "dedup=on,sel=ours,eval_pairs=2000,g=drn_ensemble3"]
+                                                    "dedup=on,sel=ours,eval_pairs=2000,g=drn_ensemble3",
+                                                    "dedup=on,sel=ours,eval_pairs=2000,warm_from=3"]
     for r in results:
         assert r["train"]["core_seconds"] > 0 and r["train"]["wall_seconds"] > 0
         assert r["train"]["steps_run"] in (3, [3, 3, 3])
@@ -106,8 +108,11 @@ def test_a_trained_g_has_numbers_in_range(tiny) -> None:
         for run in r["policy"]:
             assert 0.0 <= run["success_rate"] <= 1.0 and run["steps"] >= run["episodes"]
             assert 0.0 <= run["wrong_block_share"] + run["unknown_outcome_share"] <= 1.0
-    dedup_on, dedup_off, ensemble = results
+    dedup_on, dedup_off, ensemble, warm = results
     assert ensemble["train"]["members"] == 3 and len(ensemble["train"]["temperature"]) == 3
+    assert dedup_on["train"]["previous_fit_core_seconds"] is None
+    assert warm["train"]["previous_fit_core_seconds"] > 0  # the reward-partition fit, charged apart
+    assert warm["train"]["train_config"]["warm_steps"] == 3 and warm["train"]["warm_tensors"] > 0
     assert dedup_off["train"]["num_duplicates_dropped"] == 0
     ref = tiny["references"][0]
     assert ref["repeated_pairs"] > 0  # every added repeat is dropped, besides natural ones
@@ -161,11 +166,11 @@ def test_merge_joins_runs_and_tabulates_every_g(tiny, tmp_path, capsys) -> None:
     a.write_text(json.dumps(tiny))
     b.write_text(json.dumps({**tiny, "results": tiny["results"][:1], "complete": False}))
     merged = merge([json.loads(a.read_text()), json.loads(b.read_text())])
-    assert [r["run"] for r in merged["results"]] == [0, 0, 0, 1]
+    assert [r["run"] for r in merged["results"]] == [0, 0, 0, 0, 1]
     assert [run["complete"] for run in merged["runs"]] == [True, False]
     rows = markdown_rows(merged)
-    assert len(rows) == 2 + 4 and rows[2].startswith("| stack | 32 | ")
+    assert len(rows) == 2 + 5 and rows[2].startswith("| stack | 32 | ")
     main(["--merge", str(a), str(b), "--out", str(tmp_path / "g.json")])
-    assert json.loads((tmp_path / "g.json").read_text())["results"][3]["run"] == 1
+    assert json.loads((tmp_path / "g.json").read_text())["results"][4]["run"] == 1
     assert (tmp_path / "g.png").stat().st_size > 1000
     assert "| stack | 32 |" in capsys.readouterr().out
