@@ -13,49 +13,16 @@ import pytest
 import torch
 
 import envs  # noqa: F401  (registers the gymnasium ids)
-from abstraction.classifiers.base import StateActionClassifier
-from abstraction.classifiers.training import unpack_states
-from abstraction.quotient import QuotientMDP
 from agents.dqn import DQNAgent, DQNConfig
 from agents.episodes import EpisodeLog
 from agents.transfer import (OptionValues, TransferConfig, TransferError, make_options, run_option,
                              steps_to_threshold, train_with_options)
+from benchmarks.options_vs_dqn import EMPTY, GOAL, HOLDING, NOTHING, PICK, PLACE_ON_PUCK, PLACE_ON_TABLE
+from benchmarks.options_vs_dqn import GridOracle as OracleClassifier
+from benchmarks.options_vs_dqn import stacking_quotient
 from sim.seeding import make_rng
 
 GRID = 3
-PICK, PLACE_ON_PUCK, NOTHING, PLACE_ON_TABLE = range(4)
-EMPTY, HOLDING, GOAL = range(3)
-
-
-class OracleClassifier(StateActionClassifier):
-    """Exact blocks of 2-puck stacking in a C x C grid from the height map."""
-
-    def __init__(self, grid: int) -> None:
-        super().__init__(grid * grid)
-        self.grid = grid
-        self.num_classes = 4
-
-    def _fit(self, states, actions, labels, num_classes, *, seed):  # pragma: no cover - unused
-        pass
-
-    def _predict_proba(self, states):
-        h, hold = unpack_states(states)
-        n, r = h.shape[0], h.shape[1]
-        cell = r // self.grid
-        occupied = h.reshape(n, self.grid, cell, self.grid, cell).max(axis=(2, 4)).reshape(n, -1) > 0.005
-        block = np.where(hold[:, None] == 1,
-                         np.where(occupied, PLACE_ON_PUCK, PLACE_ON_TABLE),
-                         np.where(occupied, PICK, NOTHING))
-        return np.eye(4, dtype=np.float32)[block]
-
-
-def stacking_quotient() -> QuotientMDP:
-    membership = np.zeros((3, 4), dtype=bool)
-    membership[EMPTY, [PICK, NOTHING]] = True
-    membership[HOLDING, [PLACE_ON_PUCK, PLACE_ON_TABLE]] = True
-    return QuotientMDP(membership, np.array([False, False, True]),
-                       block_next=np.array([HOLDING, GOAL, EMPTY, EMPTY]),
-                       block_reward=np.array([0.0, 10.0, 0.0, 0.0]))
 
 
 @pytest.fixture
