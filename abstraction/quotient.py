@@ -276,16 +276,12 @@ class QuotientPolicy:
         sampled = np.minimum((cum <= u[:, None]).sum(axis=1), num_a - 1).astype(np.int64)
         if self.acting_rule == "most_confident":
             return np.where(chosen.any(axis=1), np.where(chosen, conf, -1.0).argmax(axis=1), sampled).astype(np.int64)
-        if self.acting_rule == "region_centre":
-            side = int(round(np.sqrt(num_a)))
+        side = int(round(np.sqrt(num_a)))
+        if self.acting_rule in ("region_centre", "neighbour_agreement") and side * side == num_a:
             for i in np.flatnonzero(chosen.any(axis=1)):
-                if side * side == num_a:
-                    sampled[i] = region_centre(chosen[i].reshape(side, side))
-        if self.acting_rule == "neighbour_agreement":
-            side = int(round(np.sqrt(num_a)))
-            for i in np.flatnonzero(chosen.any(axis=1)):
-                if side * side == num_a:
-                    sampled[i] = agreeing_pixel(chosen[i].reshape(side, side), conf[i].reshape(side, side), rng)
+                block_pixels = chosen[i].reshape(side, side)
+                sampled[i] = (region_centre(block_pixels) if self.acting_rule == "region_centre" else
+                              agreeing_pixel(block_pixels, conf[i].reshape(side, side), rng))
         return sampled
 
     def abstract_states(self, proba: np.ndarray, action_mask: np.ndarray | None = None) -> np.ndarray:

@@ -22,7 +22,8 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
     tasks = {}
     for t in config.tasks:
         env_id = TaskSpec(t).env_id
-        refs = sorted((r for r in references if r["env_id"] == env_id and r["seed"] != config.selection_seed),
+        selection = config.selection_seed
+        refs = sorted((r for r in references if r["env_id"] == env_id and r["seed"] != selection),
                       key=lambda r: r["seed"])
         reference = {p: {"seeds": [int(r["seed"]) for r in refs],
                          "rewards": [float(r[p]["mean_reward"]) for r in refs],
@@ -33,7 +34,6 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                       "goal_transitions": [int(c["goal_transitions"]) for _, c in collected],
                       "dqn_success_rate_last50": [float(c["dqn_success_rate_last50"]) for _, c in collected],
                       "wall_s": [float(c.get("wall_s", 0.0)) for _, c in collected]}
-        selection = config.selection_seed
         grid = []
         for area, ta, tc in ((a, ta, tc) for a in config.min_block_areas for ta in config.size_thresholds
                              for tc in config.confidence_thresholds):
@@ -41,7 +41,7 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                                    and float(r["confidence_threshold"]) == float(tc)
                                    and int(r.get("min_block_area", 1)) == int(area)), key=lambda r: r["seed"])
                 sel = [r for r in matching if int(r["seed"]) != selection]
-                chooser = [float(r["mean_reward"]) for r in matching if int(r["seed"]) == selection]
+                chooser = next((r for r in matching if int(r["seed"]) == selection), None)
                 rewards = [float(r["mean_reward"]) for r in sel]
                 grid.append({
                     "size_threshold": int(ta), "confidence_threshold": float(tc), "min_block_area": int(area),
@@ -56,9 +56,8 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "num_state_blocks": [int(r["num_state_blocks"]) for r in sel],
                     "g_balanced_accuracy": [r.get("g_balanced_accuracy") for r in sel],
                     "cell_wall_s": [float(r["wall_s"]) for r in sel],
-                    "selection_reward": chooser[0] if chooser else None,
-                    "selection_wall_s": next((float(r["wall_s"]) for r in matching if int(r["seed"]) == selection),
-                                             None)})
+                    "selection_reward": None if chooser is None else float(chooser["mean_reward"]),
+                    "selection_wall_s": None if chooser is None else float(chooser["wall_s"])})
         best_cells, chosen_cells = {}, {}
         keep = ("size_threshold", "confidence_threshold", "min_block_area", "mean_reward", "std_reward", "n",
                 "rewards", "selection_reward")
