@@ -15,7 +15,7 @@ demo: setup
 	$(PY) -m scripts.demo
 
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist worksteal
 
 clean:
 	rm -rf $(VENV) runs/demo

@@ -1,29 +1,40 @@
 """Options against a DQN from scratch at a small scale (issue 18: "a test on a small scale shows
-options beating DQN"), in the grid pucks world with an exact source abstraction.
+options beating DQN"), with an exact source abstraction, in the grid world or the pixel world.
 
 The options come from the exact quotient of 2-puck stacking (abstract states: hand empty, holding,
-goal) acting through an oracle g that labels every cell by the world's rules (pick a puck, place on
-a puck, place on the table, nothing), so what is measured is the options agent itself, not OPI or
-g. Target: stacking ``--pucks`` pucks in a ``--grid`` x ``--grid`` grid. Both agents use
-``TransferConfig.thesis(grid=True)`` (the original grid DQN rule) with epsilon over half the run;
-every run goes the whole budget. Prints one line per (seed, method): goal episodes, the last 50
-episodes' goal rate and the first 80% window.
+goal) acting through an oracle g that labels every action by the world's rules (pick a puck, place
+on a puck, place on the table, nothing), so what is measured is the options agent itself, not OPI
+or g. Target: stacking ``--pucks`` pucks, in a ``--grid`` x ``--grid`` grid or, with
+``--resolution R``, on the pixel world's 0.448 m table seen at R x R pixels. Both agents use
+``TransferConfig.thesis`` (the original DQN rules) with epsilon over ``--exploration-steps``
+(default half the run); every run goes the whole budget. Prints one line per (seed, method): goal
+episodes, the last 50 episodes' goal rate and the first 80% window; ``--out`` writes them (and the
+episode curves) as JSON, ``--rerun`` records the options agent's first episodes.
 
 Run: ``.venv/bin/python -m benchmarks.options_vs_dqn --grid 4 --pucks 3 --steps 1500 --seeds 1``
-(about 5 minutes a run on one core of a CPU without bf16 units).
+(about 5 minutes a run on one core of a CPU without bf16 units), or in the pixel world
+``--resolution 56 --steps 10000 --methods options,block_options,dqn``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import gymnasium as gym
+
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.classifiers.training import unpack_states
 from abstraction.quotient import QuotientMDP
+from sim import rules
+from sim.atomic import atomic_write_bytes
+from sim.heights import to_millimetres
+from sim.state import NOT_HELD
 
 PICK, PLACE_ON_PUCK, NOTHING, PLACE_ON_TABLE = range(4)
 """The state-action blocks of 2-puck stacking."""
@@ -52,6 +63,71 @@ class GridOracle(StateActionClassifier):
         return np.eye(4, dtype=np.float32)[block]
 
 
+class RuleOracle(StateActionClassifier):
+    """g's exact 2-puck stacking blocks of every action under the world rules (:mod:`sim.rules`),
+    for the observations :class:`Labelled` shows it: a pick that takes a puck, a place on a puck, a
+    place on the table, anything else (a no-op). On a scene with more pucks a place on a stack of
+    any height is "place on a puck", as the source's g would see it."""
+
+    def __init__(self, num_actions: int, remember: int = 8) -> None:
+        super().__init__(num_actions)
+        self.num_classes = 4
+        self.remember = remember
+        self.maps: dict[bytes, np.ndarray] = {}
+
+    @staticmethod
+    def _key(heightmap: np.ndarray, holding: int) -> bytes:
+        return np.ascontiguousarray(to_millimetres(heightmap, np.uint16)).tobytes() + bytes([int(holding)])
+
+    def label(self, env: Any, obs: dict[str, Any]) -> None:
+        """Label every action of ``env``'s current state, the one ``obs`` shows."""
+        u = env.unwrapped
+        state, ws = u.state, u.workspace
+        xy = [u.action_to_world(a) for a in range(self.num_actions)]
+        if state.held == NOT_HELD:
+            labels = [PICK if rules.can_pick(state, x, y) >= 0 else NOTHING for x, y in xy]
+        else:
+            targets = [rules.placement_target(state, ws, x, y) for x, y in xy]
+            labels = [NOTHING if t is None else PLACE_ON_TABLE if t == rules.ON_TABLE else PLACE_ON_PUCK
+                      for t in targets]
+        key = self._key(obs["heightmap"], obs["holding"])
+        self.maps.pop(key, None)
+        self.maps[key] = np.asarray(labels, dtype=np.int64)
+        while len(self.maps) > self.remember:  # only the current and next observations are asked for
+            self.maps.pop(next(iter(self.maps)))
+
+    def _fit(self, states: Any, actions: np.ndarray, labels: np.ndarray, num_classes: int, *, seed: int) -> None:
+        raise NotImplementedError("the oracle is exact; it is never trained")
+
+    def _predict_proba(self, states: Any) -> np.ndarray:
+        h, hold = unpack_states(states)
+        out = np.empty((len(h), self.num_actions, 4), np.float32)
+        for i in range(len(h)):
+            labels = self.maps.get(self._key(h[i], int(hold[i])))
+            if labels is None:
+                raise KeyError("RuleOracle was asked about an observation its Labelled env never showed")
+            out[i] = np.eye(4, dtype=np.float32)[labels]
+        return out
+
+
+class Labelled(gym.Wrapper):
+    """An env that has ``oracle`` label every observation it returns."""
+
+    def __init__(self, env: Any, oracle: RuleOracle) -> None:
+        super().__init__(env)
+        self.oracle = oracle
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        self.oracle.label(self.env, obs)
+        return obs, info
+
+    def step(self, action: int):
+        obs, *rest = self.env.step(action)
+        self.oracle.label(self.env, obs)
+        return (obs, *rest)
+
+
 def stacking_quotient() -> QuotientMDP:
     """The exact quotient MDP of 2-puck stacking."""
     membership = np.zeros((3, 4), dtype=bool)
@@ -61,52 +137,109 @@ def stacking_quotient() -> QuotientMDP:
                        block_reward=np.array([0.0, 10.0, 0.0, 0.0]))
 
 
-def run(method: str, grid: int, pucks: int, steps: int, seed: int) -> dict[str, Any]:
-    """One run of ``method`` ("options" or "dqn"); its goal counts and metric."""
-    import gymnasium as gym
+METHODS = ("options", "block_options", "dqn")
+"""``options``: one option per abstract state, capped at 10 steps (the thesis's text);
+``block_options``: one per state-action block, uncapped (the original code); ``dqn``: from scratch."""
+
+
+def make_env(grid: int | None, resolution: int, pucks: int) -> Any:
+    """The target env: stacking ``pucks`` in a ``grid`` x ``grid`` grid, or (``grid`` None) on the
+    pixel world's table at ``resolution`` px."""
+    import envs  # noqa: F401  (registers the gymnasium ids)
+
+    if grid is not None:
+        return gym.make("pucks/GridStack-v0", grid_size=grid, num_pucks=pucks)
+    return gym.make("pucks/Stack-v0", num_pucks=pucks, resolution=resolution)
+
+
+def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, resolution: int = 56,
+        exploration_steps: int | None = None, on_step: Any = None) -> dict[str, Any]:
+    """One run of ``method`` (:data:`METHODS`); its goal counts, metric and curve."""
     import torch
 
-    import envs  # noqa: F401  (registers the gymnasium ids)
     from agents.dqn import DQNAgent
     from agents.transfer import TransferConfig, make_options, steps_to_threshold, train_plain, train_with_options
+    from sim.seeding import seed_everything
 
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
     torch.set_num_threads(1)
-    env = gym.make("pucks/GridStack-v0", grid_size=grid, num_pucks=pucks)
-    config = TransferConfig.thesis(True, steps, exploration_steps=max(1, steps // 2), beta_anneal_steps=steps,
-                                   stop_at_threshold=False)
+    seed_everything(seed)
+    env = make_env(grid, resolution, pucks)
+    explore = max(1, steps // 2) if exploration_steps is None else min(exploration_steps, steps)
+    kind = "block" if method == "block_options" else "state"
+    config = TransferConfig.thesis(grid is not None, steps, exploration_steps=explore, beta_anneal_steps=steps,
+                                   stop_at_threshold=False, option_kind=kind)
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
     t0 = time.perf_counter()
-    if method == "options":
-        curve, _ = train_with_options(env, agent, make_options(stacking_quotient()), GridOracle(grid), config,
-                                      seed=seed)
-    else:
+    extra: dict[str, Any] = {}
+    if method == "dqn":
         curve = train_plain(env, agent, config, seed=seed)
+    else:
+        if grid is not None:
+            oracle: StateActionClassifier = GridOracle(grid)
+        else:
+            oracle = RuleOracle(int(env.action_space.n))
+            env = Labelled(env, oracle)
+        curve, values = train_with_options(env, agent, make_options(stacking_quotient(), kind=kind), oracle, config,
+                                           seed=seed, on_step=on_step)
+        extra = {"option_values": values.values.tolist(), "option_reached": values.outcomes["reached"],
+                 "option_steps": values.outcomes["steps"]}
     env.close()
     s = np.asarray(curve.successes, dtype=bool)
     return {"method": method, "seed": seed, "goals": int(s.sum()), "episodes": int(len(s)),
             "last50": float(s[-50:].mean()) if len(s) else 0.0,
             "first_80": steps_to_threshold(curve, config.window, config.threshold),
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, "curve": curve.to_dict(), **extra}
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--grid", type=int, default=4, help="C of the C x C grid (default 4)")
+    p.add_argument("--resolution", type=int, default=None,
+                   help="run in the pixel world at R x R pixels instead of the grid (e.g. 56 or 112)")
     p.add_argument("--pucks", type=int, default=3, help="pucks to stack in the target (default 3)")
     p.add_argument("--steps", type=int, default=1500, help="env steps per run (default 1500)")
+    p.add_argument("--exploration-steps", type=int, default=None,
+                   help="steps over which epsilon falls to 0.1 (default: half the run)")
+    p.add_argument("--methods", default="options,dqn", help=f"comma list of {', '.join(METHODS)} (default options,dqn)")
     p.add_argument("--seeds", type=int, default=1, help="runs per method (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--out", type=Path, default=None, help="write the runs as JSON here (after each run)")
+    p.add_argument("--rerun", type=Path, default=None, help="record the options runs' first episodes to this .rrd")
+    p.add_argument("--rerun-episodes", type=int, default=3, help="episodes of each options run to record (default 3)")
     a = p.parse_args(argv)
-    if a.grid < 2 or a.pucks < 2 or a.steps < 1 or a.seeds < 1:
-        p.error(f"need grid >= 2, pucks >= 2, steps >= 1, seeds >= 1; got grid={a.grid}, pucks={a.pucks}, "
-                f"steps={a.steps}, seeds={a.seeds}")
-    out = []
-    for seed in range(a.seed, a.seed + a.seeds):
-        for method in ("options", "dqn"):
-            r = run(method, a.grid, a.pucks, a.steps, seed)
-            out.append(r)
-            print(f"{method:8s} seed {seed}: {r['goals']} goals in {r['episodes']} episodes, last 50 "
-                  f"{r['last50']:.0%}, first 80% at {r['first_80']}, {r['wall_s']:.0f} s", flush=True)
+    methods = tuple(m.strip() for m in a.methods.split(",") if m.strip())
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        p.error(f"unknown method {bad[0] if bad else '(none)'!r}; expected some of {', '.join(METHODS)}")
+    grid = None if a.resolution is not None else a.grid
+    if (grid is not None and grid < 2) or (a.resolution is not None and a.resolution < 8) or a.pucks < 2 \
+            or a.steps < 1 or a.seeds < 1:
+        p.error(f"need grid >= 2 or resolution >= 8, pucks >= 2, steps >= 1, seeds >= 1; got grid={a.grid}, "
+                f"resolution={a.resolution}, pucks={a.pucks}, steps={a.steps}, seeds={a.seeds}")
+    recorder = None
+    if a.rerun is not None:
+        from experiments.rerun_log import OptionEpisodeRecorder
+
+        recorder = OptionEpisodeRecorder(a.rerun, set(range(a.rerun_episodes)), num_blocks=4)
+    out: list[dict[str, Any]] = []
+    try:
+        for seed in range(a.seed, a.seed + a.seeds):
+            for method in methods:
+                r = run(method, grid, a.pucks, a.steps, seed, resolution=a.resolution or 56,
+                        exploration_steps=a.exploration_steps,
+                        on_step=recorder if method != "dqn" and seed == a.seed else None)
+                out.append(r)
+                print(f"{method:14s} seed {seed}: {r['goals']} goals in {r['episodes']} episodes, last 50 "
+                      f"{r['last50']:.0%}, first 80% at {r['first_80']}, {r['wall_s']:.0f} s", flush=True)
+                if a.out is not None:
+                    world = {"grid": grid} if grid is not None else {"resolution": a.resolution}
+                    summary = {"command": vars(a) | {"out": str(a.out), "rerun": str(a.rerun)}, **world, "runs": out}
+                    atomic_write_bytes(a.out, json.dumps(summary, indent=1).encode())
+    finally:
+        if recorder is not None:
+            recorder.close()
     return out
 
 

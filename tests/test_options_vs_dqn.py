@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import re
+
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from benchmarks.options_vs_dqn import GridOracle, main, run, stacking_quotient
 
@@ -14,7 +20,7 @@ def test_the_script_runs_both_agents_and_counts_their_goals(capsys) -> None:
         assert 0 <= r["goals"] <= r["episodes"] and 0.0 <= r["last50"] <= 1.0
     # the oracle's goal option makes the 2-stack itself: options reach the goal in most episodes
     assert rows[0]["goals"] >= rows[0]["episodes"] // 2
-    assert "options  seed 0" in capsys.readouterr().out
+    assert re.search(r"^options +seed 0: ", capsys.readouterr().out, re.M)
 
 
 def test_bad_sizes_are_refused(capsys) -> None:
@@ -27,3 +33,70 @@ def test_the_oracle_quotient_is_the_two_stack_one() -> None:
     q = stacking_quotient()
     assert q.num_states == 3 and q.num_blocks == 4 and GridOracle(3).num_actions == 9
     assert callable(run)
+
+
+def _pixel_env(pucks: int = 3):
+    from benchmarks.options_vs_dqn import make_env
+
+    return make_env(None, 32, pucks)
+
+
+@settings(max_examples=3)
+@given(st.integers(0, 10_000))
+def test_the_rule_oracle_labels_every_pixel_as_the_env_executes_it(seed: int) -> None:
+    """Each label is checked against what the env does with that action from that state."""
+    from benchmarks.options_vs_dqn import PICK, PLACE_ON_PUCK, PLACE_ON_TABLE, Labelled, RuleOracle
+
+    env = _pixel_env()
+    oracle = RuleOracle(int(env.action_space.n))
+    labelled = Labelled(env, oracle)
+    obs, _ = labelled.reset(seed=seed)
+    u = env.unwrapped
+    for holding in (False, True):
+        start = u.state.copy()
+        labels = oracle.predict_proba({"heightmap": obs["heightmap"][None],
+                                       "holding": np.array([obs["holding"]])})[0].argmax(axis=1)
+        for action in range(int(env.action_space.n)):
+            env.reset(options={"state": start})
+            held = u.state.held
+            _, _, _, _, info = env.step(action)
+            ok = info["action_succeeded"]
+            if not holding:
+                assert (labels[action] == PICK) == ok, action
+            elif labels[action] == PLACE_ON_PUCK:
+                assert ok and u.state.levels[held] > 0, action
+            elif labels[action] == PLACE_ON_TABLE:
+                assert ok and u.state.levels[held] == 0, action
+            else:
+                assert not ok, action
+        assert (labels == PICK).any() if not holding else (labels == PLACE_ON_PUCK).any()
+        if not holding:  # now hold a puck
+            env.reset(options={"state": start})
+            obs, *_ = labelled.step(int(np.flatnonzero(labels == PICK)[0]))
+            assert obs["holding"] == 1
+    env.close()
+
+
+def test_the_rule_oracle_refuses_observations_it_was_not_shown() -> None:
+    from benchmarks.options_vs_dqn import RuleOracle
+
+    env = _pixel_env()
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(KeyError, match="never showed"):
+        RuleOracle(int(env.action_space.n)).predict_proba({"heightmap": obs["heightmap"][None],
+                                                           "holding": np.array([0])})
+    env.close()
+
+
+def test_the_pixel_world_runs_both_option_kinds_and_writes_json(tmp_path, capsys) -> None:
+    out = tmp_path / "runs.json"
+    rows = main(["--resolution", "32", "--pucks", "2", "--steps", "60", "--methods", "options,block_options",
+                 "--out", str(out)])
+    assert [r["method"] for r in rows] == ["options", "block_options"]
+    for r in rows:  # the 2-stack option reaches the goal by itself
+        assert r["goals"] >= r["episodes"] // 2 and len(r["option_values"]) in (4, 5)
+    saved = json.loads(out.read_text())
+    assert saved["resolution"] == 32 and [r["goals"] for r in saved["runs"]] == [r["goals"] for r in rows]
+    with pytest.raises(SystemExit):
+        main(["--resolution", "32", "--methods", "options,nope"])
+    assert "nope" in capsys.readouterr().err
