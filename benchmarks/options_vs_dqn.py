@@ -67,34 +67,43 @@ class RuleOracle(StateActionClassifier):
     """g's exact 2-puck stacking blocks of every action under the world rules (:mod:`sim.rules`),
     for the observations :class:`Labelled` shows it: a pick that takes a puck, a place on a puck, a
     place on the table, anything else (a no-op). On a scene with more pucks a place on a stack of
-    any height is "place on a puck", as the source's g would see it."""
+    any height is "place on a puck", as the source's g would see it. The labels of a state are
+    worked out when g is first asked about it (the DQN's own steps never ask)."""
 
     def __init__(self, num_actions: int, remember: int = 8) -> None:
         super().__init__(num_actions)
         self.num_classes = 4
         self.remember = remember
-        self.maps: dict[bytes, np.ndarray] = {}
+        self.seen: dict[bytes, tuple[Any, np.ndarray | None]] = {}
+        self._workspace: Any = None
+        self._xy: list[tuple[float, float]] | None = None
 
     @staticmethod
     def _key(heightmap: np.ndarray, holding: int) -> bytes:
         return np.ascontiguousarray(to_millimetres(heightmap, np.uint16)).tobytes() + bytes([int(holding)])
 
-    def label(self, env: Any, obs: dict[str, Any]) -> None:
-        """Label every action of ``env``'s current state, the one ``obs`` shows."""
+    def show(self, env: Any, obs: dict[str, Any]) -> None:
+        """Remember ``env``'s current state as the one ``obs`` shows."""
         u = env.unwrapped
-        state, ws = u.state, u.workspace
-        xy = [u.action_to_world(a) for a in range(self.num_actions)]
+        if self._xy is None:
+            self._workspace = u.workspace
+            self._xy = [u.action_to_world(a) for a in range(self.num_actions)]
+        key = self._key(obs["heightmap"], obs["holding"])
+        self.seen.pop(key, None)
+        self.seen[key] = (u.state.copy(), None)
+        while len(self.seen) > self.remember:  # only the current and next observations are asked for
+            self.seen.pop(next(iter(self.seen)))
+
+    def labels(self, state: Any) -> np.ndarray:
+        """(A,) block of every action in world state ``state``."""
+        xy, ws = self._xy, self._workspace
         if state.held == NOT_HELD:
             labels = [PICK if rules.can_pick(state, x, y) >= 0 else NOTHING for x, y in xy]
         else:
             targets = [rules.placement_target(state, ws, x, y) for x, y in xy]
             labels = [NOTHING if t is None else PLACE_ON_TABLE if t == rules.ON_TABLE else PLACE_ON_PUCK
                       for t in targets]
-        key = self._key(obs["heightmap"], obs["holding"])
-        self.maps.pop(key, None)
-        self.maps[key] = np.asarray(labels, dtype=np.int64)
-        while len(self.maps) > self.remember:  # only the current and next observations are asked for
-            self.maps.pop(next(iter(self.maps)))
+        return np.asarray(labels, dtype=np.int64)
 
     def _fit(self, states: Any, actions: np.ndarray, labels: np.ndarray, num_classes: int, *, seed: int) -> None:
         raise NotImplementedError("the oracle is exact; it is never trained")
@@ -103,9 +112,13 @@ class RuleOracle(StateActionClassifier):
         h, hold = unpack_states(states)
         out = np.empty((len(h), self.num_actions, 4), np.float32)
         for i in range(len(h)):
-            labels = self.maps.get(self._key(h[i], int(hold[i])))
-            if labels is None:
+            key = self._key(h[i], int(hold[i]))
+            if key not in self.seen:
                 raise KeyError("RuleOracle was asked about an observation its Labelled env never showed")
+            state, labels = self.seen[key]
+            if labels is None:
+                labels = self.labels(state)
+                self.seen[key] = (state, labels)
             out[i] = np.eye(4, dtype=np.float32)[labels]
         return out
 
@@ -119,12 +132,12 @@ class Labelled(gym.Wrapper):
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
-        self.oracle.label(self.env, obs)
+        self.oracle.show(self.env, obs)
         return obs, info
 
     def step(self, action: int):
         obs, *rest = self.env.step(action)
-        self.oracle.label(self.env, obs)
+        self.oracle.show(self.env, obs)
         return (obs, *rest)
 
 
@@ -153,7 +166,8 @@ def make_env(grid: int | None, resolution: int, pucks: int) -> Any:
 
 
 def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, resolution: int = 56,
-        exploration_steps: int | None = None, on_step: Any = None) -> dict[str, Any]:
+        exploration_steps: int | None = None, beta_anneal_steps: int | None = None,
+        on_step: Any = None) -> dict[str, Any]:
     """One run of ``method`` (:data:`METHODS`); its goal counts, metric and curve."""
     import torch
 
@@ -168,7 +182,8 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
     env = make_env(grid, resolution, pucks)
     explore = max(1, steps // 2) if exploration_steps is None else min(exploration_steps, steps)
     kind = "block" if method == "block_options" else "state"
-    config = TransferConfig.thesis(grid is not None, steps, exploration_steps=explore, beta_anneal_steps=steps,
+    config = TransferConfig.thesis(grid is not None, steps, exploration_steps=explore,
+                                   beta_anneal_steps=steps if beta_anneal_steps is None else beta_anneal_steps,
                                    stop_at_threshold=False, option_kind=kind)
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
     t0 = time.perf_counter()
@@ -202,6 +217,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--steps", type=int, default=1500, help="env steps per run (default 1500)")
     p.add_argument("--exploration-steps", type=int, default=None,
                    help="steps over which epsilon falls to 0.1 (default: half the run)")
+    p.add_argument("--beta-anneal-steps", type=int, default=None,
+                   help="steps over which replay beta rises to 1 (default: the run; Table 4.1's protocol: 400000)")
     p.add_argument("--methods", default="options,dqn", help=f"comma list of {', '.join(METHODS)} (default options,dqn)")
     p.add_argument("--seeds", type=int, default=1, help="runs per method (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
@@ -215,9 +232,10 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         p.error(f"unknown method {bad[0] if bad else '(none)'!r}; expected some of {', '.join(METHODS)}")
     grid = None if a.resolution is not None else a.grid
     if (grid is not None and grid < 2) or (a.resolution is not None and a.resolution < 8) or a.pucks < 2 \
-            or a.steps < 1 or a.seeds < 1:
-        p.error(f"need grid >= 2 or resolution >= 8, pucks >= 2, steps >= 1, seeds >= 1; got grid={a.grid}, "
-                f"resolution={a.resolution}, pucks={a.pucks}, steps={a.steps}, seeds={a.seeds}")
+            or a.steps < 1 or a.seeds < 1 or (a.beta_anneal_steps is not None and a.beta_anneal_steps < 1):
+        p.error(f"need grid >= 2 or resolution >= 8, pucks >= 2, steps >= 1, seeds >= 1, beta_anneal_steps >= 1; got grid={a.grid}, "
+                f"resolution={a.resolution}, pucks={a.pucks}, steps={a.steps}, seeds={a.seeds}, "
+                f"beta_anneal_steps={a.beta_anneal_steps}")
     recorder = None
     if a.rerun is not None:
         from experiments.rerun_log import OptionEpisodeRecorder
@@ -228,7 +246,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         for seed in range(a.seed, a.seed + a.seeds):
             for method in methods:
                 r = run(method, grid, a.pucks, a.steps, seed, resolution=a.resolution or 56,
-                        exploration_steps=a.exploration_steps,
+                        exploration_steps=a.exploration_steps, beta_anneal_steps=a.beta_anneal_steps,
                         on_step=recorder if method != "dqn" and seed == a.seed else None)
                 out.append(r)
                 print(f"{method:14s} seed {seed}: {r['goals']} goals in {r['episodes']} episodes, last 50 "
