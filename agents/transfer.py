@@ -401,6 +401,26 @@ def steps_to_threshold(curve: EpisodeLog, window: int = 50, threshold: float = 0
     return None if hit.size == 0 else int(curve.end_steps[hit[0] + window - 1])
 
 
+def option_usage(choices: list[int], reached: list[bool], steps: list[int], successes: list[bool],
+                 num_options: int) -> list[dict[str, Any]]:
+    """What each choice of an options run did, from its per-episode record: per option (the last
+    entry: "no option") the episodes it was chosen in, the share of those in which it reached its
+    target, its mean steps, and the goal episodes among them. The record that shows where the
+    run's goals came from (and where they did not)."""
+    if not len(choices) == len(reached) == len(steps) == len(successes):
+        raise TransferError(f"the per-episode lists differ in length: {len(choices)} choices, {len(reached)} "
+                            f"reached, {len(steps)} steps, {len(successes)} successes")
+    c, r = np.asarray(choices, dtype=np.int64), np.asarray(reached, dtype=bool)
+    n, s = np.asarray(steps, dtype=np.float64), np.asarray(successes, dtype=bool)
+    out = []
+    for k in range(num_options + 1):
+        m = c == k
+        out.append({"choice": "no option" if k == num_options else k, "episodes": int(m.sum()),
+                    "reached": float(r[m].mean()) if m.any() else None,
+                    "mean_steps": float(n[m].mean()) if m.any() else None, "goals": int(s[m].sum())})
+    return out
+
+
 def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
                options: list[Option] | None = None, classifier: StateActionClassifier | None = None,
                source_weights: Any = None,
@@ -425,7 +445,9 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
                                            progress=progress, on_step=on_step)
         extra = {"option_targets": [o.target for o in options],
                  "option_values": values.values.tolist(),
-                 "option_reached": values.outcomes["reached"], "option_steps": values.outcomes["steps"]}
+                 "option_reached": values.outcomes["reached"], "option_steps": values.outcomes["steps"],
+                 "option_usage": option_usage(curve.choices, values.outcomes["reached"], values.outcomes["steps"],
+                                              curve.successes, len(options))}
     else:
         if method == "dqn_shared_weights":
             if source_weights is None:

@@ -172,7 +172,8 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
     import torch
 
     from agents.dqn import DQNAgent
-    from agents.transfer import TransferConfig, make_options, steps_to_threshold, train_plain, train_with_options
+    from agents.transfer import (TransferConfig, make_options, option_usage, steps_to_threshold, train_plain,
+                                 train_with_options)
     from sim.seeding import seed_everything
 
     if method not in METHODS:
@@ -196,10 +197,12 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
         else:
             oracle = RuleOracle(int(env.action_space.n))
             env = Labelled(env, oracle)
-        curve, values = train_with_options(env, agent, make_options(stacking_quotient(), kind=kind), oracle, config,
-                                           seed=seed, on_step=on_step)
+        options = make_options(stacking_quotient(), kind=kind)
+        curve, values = train_with_options(env, agent, options, oracle, config, seed=seed, on_step=on_step)
         extra = {"option_values": values.values.tolist(), "option_reached": values.outcomes["reached"],
-                 "option_steps": values.outcomes["steps"]}
+                 "option_steps": values.outcomes["steps"],
+                 "option_usage": option_usage(curve.choices, values.outcomes["reached"], values.outcomes["steps"],
+                                              curve.successes, len(options))}
     env.close()
     s = np.asarray(curve.successes, dtype=bool)
     return {"method": method, "seed": seed, "goals": int(s.sum()), "episodes": int(len(s)),
@@ -251,6 +254,10 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                 out.append(r)
                 print(f"{method:14s} seed {seed}: {r['goals']} goals in {r['episodes']} episodes, last 50 "
                       f"{r['last50']:.0%}, first 80% at {r['first_80']}, {r['wall_s']:.0f} s", flush=True)
+                for u in r.get("option_usage", []):
+                    if u["episodes"]:
+                        print(f"    {str(u['choice']):9s}: chosen in {u['episodes']} episodes, reached its target in "
+                              f"{u['reached']:.0%}, {u['mean_steps']:.1f} steps, {u['goals']} goal episodes", flush=True)
                 if a.out is not None:
                     world = {"grid": grid} if grid is not None else {"resolution": a.resolution}
                     summary = {"command": vars(a) | {"out": str(a.out), "rerun": str(a.rerun)}, **world, "runs": out}

@@ -361,6 +361,7 @@ def method_job(config: TableConfig, trial: TrialKey, *inputs: Any) -> dict[str, 
             "returns": curve["returns"], "choices": curve["choices"] if options else None,
             "option_targets": res.get("option_targets"), "option_values": res.get("option_values"),
             "option_reached": res.get("option_reached"), "option_steps": res.get("option_steps"),
+            "option_usage": res.get("option_usage"),
             "num_options": len(options), "source_quotient": quotient, "wall_s": time.perf_counter() - t0}
 
 

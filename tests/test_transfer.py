@@ -15,7 +15,7 @@ import torch
 import envs  # noqa: F401  (registers the gymnasium ids)
 from agents.dqn import DQNAgent, DQNConfig
 from agents.episodes import EpisodeLog
-from agents.transfer import (OptionValues, TransferConfig, TransferError, make_options, run_option,
+from agents.transfer import (OptionValues, TransferConfig, TransferError, make_options, option_usage, run_option,
                              steps_to_threshold, train_with_options)
 from benchmarks.options_vs_dqn import EMPTY, GOAL, HOLDING, NOTHING, PICK, PLACE_ON_PUCK, PLACE_ON_TABLE
 from benchmarks.options_vs_dqn import GridOracle as OracleClassifier
@@ -168,6 +168,26 @@ def test_train_with_options_learns_option_values(env) -> None:
     option_places = sum(1 for c, r in zip(curve.choices, values.outcomes["reached"]) if c == goal and r)
     assert len(agent.last_transitions(10_000)["actions"]) == agent.env_steps - option_places
     assert len(values.outcomes["steps"]) == len(curve.choices)
+    usage = option_usage(curve.choices, values.outcomes["reached"], values.outcomes["steps"], curve.successes,
+                         len(options))
+    assert [u["choice"] for u in usage] == [*range(len(options)), "no option"]
+    assert sum(u["episodes"] for u in usage) == len(curve.choices)
+    assert sum(u["goals"] for u in usage) == sum(curve.successes)
+    assert usage[goal]["reached"] == 1.0 and usage[goal]["mean_steps"] == 2.0
+    assert usage[goal]["goals"] == usage[goal]["episodes"]
+
+
+def test_option_usage_counts_each_choice_and_refuses_ragged_records() -> None:
+    usage = option_usage([0, 1, 1, 2], [True, False, True, False], [2, 10, 3, 0], [True, False, True, False], 2)
+    assert usage == [
+        {"choice": 0, "episodes": 1, "reached": 1.0, "mean_steps": 2.0, "goals": 1},
+        {"choice": 1, "episodes": 2, "reached": 0.5, "mean_steps": 6.5, "goals": 1},
+        {"choice": "no option", "episodes": 1, "reached": 0.0, "mean_steps": 0.0, "goals": 0},
+    ]
+    assert option_usage([], [], [], [], 1)[0] == {"choice": 0, "episodes": 0, "reached": None, "mean_steps": None,
+                                                  "goals": 0}
+    with pytest.raises(TransferError, match="3 choices, 2 reached"):
+        option_usage([0, 0, 1], [True, True], [1, 1, 1], [True, True, True], 1)
 
 
 def test_steps_to_threshold() -> None:
