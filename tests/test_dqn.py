@@ -155,6 +155,17 @@ def test_copy_weights_keeps_counters(tmp_path: Path) -> None:
     a, b, t = _snapshot(src), _snapshot(dst), dst.target.state_dict()
     assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], t[k]) for k in a)
     assert dst.env_steps == 5 and len(dst.replay) == 0
+    # only the network's layout must agree: a target with a larger replay and another optimiser
+    # takes the weights (Table 4.1's shared-weights runs: a 10k source replay, a 30k target one),
+    # from the agent, its weights_state() and a checkpoint file alike
+    path = tmp_path / "src.pt"
+    src.save_checkpoint(path)
+    for other in (src, src.weights_state(), path):
+        big = DQNAgent(ActionSpec(56, 4, 2), DQNConfig.tiny(replay_capacity=3000, optimizer="sgd"), seed=3)
+        big.copy_weights_from(other)
+        assert all(torch.equal(a[k], _snapshot(big)[k]) for k in a)
+    with pytest.raises(CheckpointMismatchError, match="grid_hidden is 64 there but 32 here"):
+        DQNAgent(ActionSpec(56, 4, 2), DQNConfig.tiny(grid_hidden=32), seed=0).copy_weights_from(src)
     with pytest.raises(ValueError, match="learning_rate"):
         train_dqn(_grid_env(), DQNConfig.tiny(learning_rate=0.5), seed=0, steps=1, agent=dst)
 

@@ -230,19 +230,20 @@ class DQNAgent:
         """Load online (and target) weights from another agent, a :meth:`weights_state`, or a
         checkpoint or weights file.
 
-        Optimiser, replay and counters are left as they are (the 'shared weights' baseline).
+        Optimiser, replay and counters are left as they are (the 'shared weights' baseline), so
+        only the network's layout must agree (a source trained with a smaller replay is fine).
         Raises :class:`CheckpointMismatchError` when the layouts differ.
         """
         if isinstance(other, DQNAgent):
             checkpoint.check_compatible(self, checkpoint.spec_dict(other.spec),
-                                        checkpoint.structural(other.config), "agent")
+                                        checkpoint.structural(other.config), "agent", checkpoint.NETWORK_FIELDS)
             state = other.online.state_dict()
         elif isinstance(other, dict):  # a weights_state() already in memory
-            checkpoint.check_compatible(self, other["spec"], other["structure"], "weights")
+            checkpoint.check_compatible(self, other["spec"], other["structure"], "weights", checkpoint.NETWORK_FIELDS)
             state = other["online"]
         else:
             ckpt = checkpoint.read(other)
-            checkpoint.check_compatible(self, ckpt["spec"], ckpt["structure"], str(other))
+            checkpoint.check_compatible(self, ckpt["spec"], ckpt["structure"], str(other), checkpoint.NETWORK_FIELDS)
             state = ckpt["online"]
         self.online.load_state_dict(state)
         self.sync_target()

@@ -31,6 +31,9 @@ CHECKPOINT_VERSION = 1
 STRUCTURAL_FIELDS = ("grid_hidden", "replay_capacity", "frames_per_transition", "priority_alpha",
                      "optimizer")
 """Config fields that shape the saved tensors; a checkpoint must agree on them."""
+NETWORK_FIELDS = ("grid_hidden",)
+"""The structural fields that shape the network's weights: all that copying weights needs to agree on
+(the replay and optimiser fields do not matter when only the weights move)."""
 
 
 def spec_dict(spec: ActionSpec) -> dict[str, Any]:
@@ -102,9 +105,11 @@ def read(path: str | os.PathLike[str]) -> dict[str, Any]:
     return ckpt
 
 
-def check_compatible(agent: Any, spec: dict[str, Any], structure: dict[str, Any], source: str) -> None:
+def check_compatible(agent: Any, spec: dict[str, Any], structure: dict[str, Any], source: str,
+                     fields: tuple[str, ...] = STRUCTURAL_FIELDS) -> None:
     """Raise :class:`CheckpointMismatchError`, naming the field, when ``spec`` / ``structure`` (of
-    a checkpoint, weights or another agent, named by ``source``) differ from ``agent``'s."""
+    a checkpoint, weights or another agent, named by ``source``) differ from ``agent``'s in the
+    action layout or in one of ``fields`` (:data:`NETWORK_FIELDS` when only weights are copied)."""
     mine = spec_dict(agent.spec)
     for key in ("kind", "resolution", "num_actions", "grid_size"):
         if spec.get(key) != mine[key]:
@@ -115,7 +120,7 @@ def check_compatible(agent: Any, spec: dict[str, Any], structure: dict[str, Any]
                 f"{mine['num_actions']} actions)"
             )
     here = structural(agent.config)
-    for key in STRUCTURAL_FIELDS:
+    for key in fields:
         if structure.get(key) != here[key]:
             raise CheckpointMismatchError(
                 f"checkpoint {source} is incompatible: config.{key} is {structure.get(key)!r} "
