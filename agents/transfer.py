@@ -370,14 +370,16 @@ def _logged(observe: Callable[..., None], log: Callable[[dict[str, Any]], None],
 
 
 def train_plain(env: Any, agent: DQNAgent, config: TransferConfig, *, seed: int,
-                progress: Callable[[int], None] | None = None) -> EpisodeLog:
+                progress: Callable[[int], None] | None = None, checkpoint_path: Any = None) -> EpisodeLog:
     """DQN alone on the target task (the baselines; ``agent`` may carry copied weights):
     :func:`~agents.dqn.train_dqn` until ``agent`` has taken ``config.steps`` env steps or, with
     ``stop_at_threshold``, its last window reaches the threshold.
 
     Episodes continue the agent's episode count (a fresh agent's episode ``e`` resets with
-    ``episode_seed(seed, e)``); ``progress(n)`` gets each episode's steps. Returns this call's
-    episodes.
+    ``episode_seed(seed, e)``); ``progress(n)`` gets each episode's steps. With
+    ``checkpoint_path`` the run writes a checkpoint there on the DQN's schedule and, when one is
+    there already, continues from it (ending exactly as an uninterrupted run). Returns this
+    call's episodes (with a resumed run's earlier ones).
     """
     first = len(agent.history)
 
@@ -386,7 +388,8 @@ def train_plain(env: Any, agent: DQNAgent, config: TransferConfig, *, seed: int,
             progress(stats.length)
         return config.reached(EpisodeLog(agent.history.records[first:]))
 
-    result = train_dqn(env, agent.config, seed=seed, steps=config.steps, agent=agent, callback=after_episode)
+    result = train_dqn(env, agent.config, seed=seed, steps=config.steps, agent=agent, callback=after_episode,
+                       checkpoint_path=checkpoint_path)
     return EpisodeLog(result.history.records[first:])
 
 
@@ -425,9 +428,11 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
                options: list[Option] | None = None, classifier: StateActionClassifier | None = None,
                source_weights: Any = None,
                progress: Callable[[int], None] | None = None,
-               on_step: OptionStepLog | None = None) -> dict[str, Any]:
+               on_step: OptionStepLog | None = None, checkpoint_path: Any = None) -> dict[str, Any]:
     """One method of Table 4.1 on the target ``env``; returns its curve and metric (``on_step``:
-    the option methods' step log, see :func:`train_with_options`)."""
+    the option methods' step log, see :func:`train_with_options`; ``checkpoint_path``: the DQN
+    baselines checkpoint there and resume from it, see :func:`train_plain`; the option methods
+    do not checkpoint)."""
     if method not in ALL_METHODS:
         raise TransferError(f"unknown method {method!r}; choose from {', '.join(ALL_METHODS)}")
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
@@ -453,7 +458,7 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
             if source_weights is None:
                 raise TransferError("dqn_shared_weights needs the source DQN (agent or checkpoint)")
             agent.copy_weights_from(source_weights)
-        curve = train_plain(env, agent, config, seed=seed, progress=progress)
+        curve = train_plain(env, agent, config, seed=seed, progress=progress, checkpoint_path=checkpoint_path)
     return {"method": method, "steps_to_threshold": steps_to_threshold(curve, config.window, config.threshold),
             "final_success_rate": curve.recent_success_rate(config.window),
             "episodes": curve.episodes, "curve": curve.to_dict(), **extra}

@@ -37,6 +37,9 @@ original's transfer protocol (redundant source puck, epsilon over 10k and beta o
 option places kept out of the DQN's replay, runs stopped at their first 80% window)."""
 LEDGER_FILE = "trials.jsonl"
 """The append-only ledger inside ``OUT``."""
+CHECKPOINT_DIR = "checkpoints"
+"""Inside ``OUT``: the running DQN-baseline trials' checkpoints (replay included; not committed),
+so that a trial stopped with its session resumes where it was."""
 
 METHOD_NAMES = {"options": "options", "dqn": "dqn", "dqn_shared_weights": "shared_weights",
                 "goal_option": "goal_option"}
@@ -322,9 +325,13 @@ def partition_job(config: TableConfig, row_key: str, seed: int, data: Any) -> di
                           "summary": {**quotient_summary(result, agent), "wall_s": time.perf_counter() - t0}}}
 
 
-def method_job(config: TableConfig, trial: TrialKey, *inputs: Any) -> dict[str, Any]:
+def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *inputs: Any) -> dict[str, Any]:
     """One method of one trial on the row's target task; ``inputs``: the source partition
-    (option methods) or the source weights (shared weights), else none. Returns its record."""
+    (option methods) or the source weights (shared weights), else none. Returns its record.
+
+    The DQN baselines checkpoint to ``checkpoint`` (None: not at all) as they train and resume
+    from it, so a trial stopped with its session goes on from there; the file is removed once
+    the record is made. A resumed run's record equals an uninterrupted one's."""
     from abstraction.compute import set_threads
     from agents.transfer import make_options, run_method
     from sim.seeding import seed_everything
@@ -352,9 +359,13 @@ def method_job(config: TableConfig, trial: TrialKey, *inputs: Any) -> dict[str, 
                     "num_options": 0, "source_quotient": quotient, "wall_s": time.perf_counter() - t0}
     env = config.spec(row.target, row.target_pucks).make()
     seed_everything(trial.seed)
+    if checkpoint is not None:
+        Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
     res = run_method(trial.method, env, tc, seed=trial.seed, options=options, classifier=classifier,
-                     source_weights=weights)
+                     source_weights=weights, checkpoint_path=checkpoint)
     env.close()
+    if checkpoint is not None:
+        Path(checkpoint).unlink(missing_ok=True)
     curve = res["curve"]
     return {**base, "steps_to_threshold": res["steps_to_threshold"], "final_success_rate": res["final_success_rate"],
             "episodes": res["episodes"], "end_steps": curve["end_steps"], "successes": curve["successes"],
@@ -392,7 +403,9 @@ def jobs(config: TableConfig, out: Path) -> list[Job]:
             needs = (partition,)
         elif trial.method == "dqn_shared_weights":
             needs = (f"{source}:weights",)
-        graph.append(Job(trial.key, method_job, (config, trial), needs=needs,
+        checkpoint = None if trial.method in OPTION_METHODS else \
+            Path(out) / CHECKPOINT_DIR / f"{trial.key.replace('/', '_')}_{config.trial_fingerprint(trial)}.pt"
+        graph.append(Job(trial.key, method_job, (config, trial, checkpoint), needs=needs,
                          fingerprint=config.trial_fingerprint(trial)))
     return graph
 

@@ -166,3 +166,31 @@ def test_g_switches_reach_the_partitions_and_their_fingerprints():
     assert config.partition_fingerprint(TABLE_4_1[0]) != TableConfig().partition_fingerprint(TABLE_4_1[0])
     with pytest.raises(CampaignError, match="'best'"):
         TableConfig(selection="best")
+
+
+@pytest.mark.parametrize("method", ["dqn", "dqn_shared_weights"])
+def test_a_stopped_dqn_trial_resumes_from_its_checkpoint_to_the_same_record(tmp_path, method) -> None:
+    """A DQN-baseline trial cut short (its session ended) leaves a checkpoint; the next run of the
+    job continues from it, ends with the uninterrupted run's record and removes the file."""
+    from agents.dqn import DQNAgent
+    from agents.transfer import run_method
+    from experiments.table_4_1 import TrialKey, method_job
+    from sim.seeding import seed_everything
+
+    config = TableConfig.tiny(target_steps=80, target_exploration_steps=30)
+    trial = TrialKey("stack2-stack3", 0, method)
+    env = config.spec("stack", 3).make()
+    weights = DQNAgent.for_env(env, config.transfer_config().dqn, seed=7).weights_state() \
+        if method == "dqn_shared_weights" else None
+    inputs = () if weights is None else (weights,)
+    whole = method_job(config, trial, None, *inputs)
+    ckpt = tmp_path / "checkpoints" / "trial.pt"
+    seed_everything(trial.seed)  # the first session: 40 of the 80 steps, then it stops
+    first = run_method(method, env, dataclasses.replace(config, target_steps=40).transfer_config(), seed=trial.seed,
+                       source_weights=weights, checkpoint_path=ckpt)
+    env.close()
+    assert ckpt.is_file() and first["curve"]["end_steps"][-1] < whole["end_steps"][-1]
+    resumed = method_job(config, trial, ckpt, *inputs)
+    assert not ckpt.exists()
+    for key in ("end_steps", "successes", "returns", "steps_to_threshold", "final_success_rate", "episodes"):
+        assert resumed[key] == whole[key], key
