@@ -171,9 +171,7 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
     """One run of ``method`` (:data:`METHODS`); its goal counts, metric and curve."""
     import torch
 
-    from agents.dqn import DQNAgent
-    from agents.transfer import (TransferConfig, make_options, option_usage, steps_to_threshold, train_plain,
-                                 train_with_options)
+    from agents.transfer import TransferConfig, make_options, run_method
     from sim.seeding import seed_everything
 
     if method not in METHODS:
@@ -186,29 +184,24 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
     config = TransferConfig.thesis(grid is not None, steps, exploration_steps=explore,
                                    beta_anneal_steps=steps if beta_anneal_steps is None else beta_anneal_steps,
                                    stop_at_threshold=False, option_kind=kind)
-    agent = DQNAgent.for_env(env, config.dqn, seed=seed)
     t0 = time.perf_counter()
-    extra: dict[str, Any] = {}
-    if method == "dqn":
-        curve = train_plain(env, agent, config, seed=seed)
-    else:
+    options: list[Any] = []
+    oracle: StateActionClassifier | None = None
+    if method != "dqn":
         if grid is not None:
-            oracle: StateActionClassifier = GridOracle(grid)
+            oracle = GridOracle(grid)
         else:
             oracle = RuleOracle(int(env.action_space.n))
             env = Labelled(env, oracle)
         options = make_options(stacking_quotient(), kind=kind)
-        curve, values = train_with_options(env, agent, options, oracle, config, seed=seed, on_step=on_step)
-        extra = {"option_values": values.values.tolist(), "option_reached": values.outcomes["reached"],
-                 "option_steps": values.outcomes["steps"],
-                 "option_usage": option_usage(curve.choices, values.outcomes["reached"], values.outcomes["steps"],
-                                              curve.successes, len(options))}
+    res = run_method("dqn" if method == "dqn" else "options", env, config, seed=seed, options=options,
+                     classifier=oracle, on_step=on_step if options else None)
     env.close()
-    s = np.asarray(curve.successes, dtype=bool)
+    s = np.asarray(res["curve"]["successes"], dtype=bool)
+    extra = {k: res[k] for k in ("option_values", "option_reached", "option_steps", "option_usage") if k in res}
     return {"method": method, "seed": seed, "goals": int(s.sum()), "episodes": int(len(s)),
-            "last50": float(s[-50:].mean()) if len(s) else 0.0,
-            "first_80": steps_to_threshold(curve, config.window, config.threshold),
-            "wall_s": time.perf_counter() - t0, "curve": curve.to_dict(), **extra}
+            "last50": float(s[-50:].mean()) if len(s) else 0.0, "first_80": res["steps_to_threshold"],
+            "wall_s": time.perf_counter() - t0, "curve": res["curve"], **extra}
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
