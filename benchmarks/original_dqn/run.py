@@ -12,6 +12,7 @@ goals or at ``--max-steps`` env steps and writes the per-episode record as JSON.
 """
 import argparse
 import json
+import os
 import random
 import sys
 import time
@@ -40,6 +41,7 @@ from abstract import constants  # noqa: E402
 from abstract.agents.dqn_fc import DQNFC  # noqa: E402
 from abstract.agents.solver import Solver  # noqa: E402
 from abstract.envs.continuous_puck_stack import ContinuousPuckStack  # noqa: E402
+from benchmarks.dqn_learning import first_window_at  # noqa: E402  (the project's 80%-window rule)
 
 
 class Stop(Exception):
@@ -95,17 +97,15 @@ def main() -> None:
         solver.run()
     except Stop:
         pass
-    first_80 = None
-    for i in range(49, len(successes)):
-        if np.mean(successes[i - 49:i + 1]) >= 0.8:
-            first_80 = end_steps[i]
-            break
-    with open(a.out, "w") as f:
+    first_80 = first_window_at(successes, end_steps)
+    partial = f"{a.out}.partial"
+    with open(partial, "w") as f:
         json.dump({"seed": a.seed, "num_blocks": a.num_blocks, "num_pucks": a.num_pucks,
                    "schedule_steps": a.schedule_steps, "exploration_fraction": a.exploration_fraction,
                    "buffer_size": a.buffer_size, "env_steps": step_count[0], "first_80": first_80,
                    "goals": int(sum(successes)), "episodes": len(successes), "successes": successes,
                    "end_steps": end_steps, "wall_s": time.time() - t0}, f)
+    os.replace(partial, a.out)
     print("first_80", first_80, "goals", sum(successes), "episodes", len(successes))
 
 

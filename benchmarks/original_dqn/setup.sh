@@ -12,4 +12,4 @@ python3 -m venv "$work/venv"
 "$work/venv/bin/pip" install -q "tensorflow-cpu==2.15.1" "numpy==1.23.5" "matplotlib==3.7.5" \
     "scipy==1.11.4" "scikit-learn==1.3.2" gymnasium
 git --git-dir "$mirror" archive HEAD abstract | tar -x -C "$work"
-echo "ready: PYTHONPATH=$work $work/venv/bin/python -W ignore benchmarks/original_dqn/run.py --out OUT.json"
+echo "ready: PYTHONPATH=$work:. $work/venv/bin/python -W ignore benchmarks/original_dqn/run.py --out OUT.json"
