@@ -15,7 +15,7 @@ demo: setup
 	$(PY) -m scripts.demo
 
 test: setup
-	$(PY) -m pytest -q -n auto --dist worksteal
+	$(PY) -m pytest -q -n auto --dist worksteal --durations=15
 
 clean:
 	rm -rf $(VENV) runs/demo

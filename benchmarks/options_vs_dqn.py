@@ -7,9 +7,10 @@ on a puck, place on the table, nothing), so what is measured is the options agen
 or g. Target: stacking ``--pucks`` pucks, in a ``--grid`` x ``--grid`` grid or, with
 ``--resolution R``, on the pixel world's 0.448 m table seen at R x R pixels. Both agents use
 ``TransferConfig.thesis`` (the original DQN rules) with epsilon over ``--exploration-steps``
-(default half the run); every run goes the whole budget. Prints one line per (seed, method): goal
-episodes, the last 50 episodes' goal rate and the first 80% window; ``--out`` writes them (and the
-episode curves) as JSON, ``--rerun`` records the options agent's first episodes.
+(default half the run); every run goes the whole budget unless ``--stop-at-threshold`` ends it at
+its first 80% window. Prints one line per (seed, method): goal episodes, the last 50 episodes' goal
+rate and the first 80% window; ``--out`` writes them (and the episode curves) as JSON, ``--rerun``
+records the options agent's first episodes.
 
 Run: ``.venv/bin/python -m benchmarks.options_vs_dqn --grid 4 --pucks 3 --steps 1500 --seeds 1``
 (about 5 minutes a run on one core of a CPU without bf16 units), or in the pixel world
@@ -167,7 +168,7 @@ def make_env(grid: int | None, resolution: int, pucks: int) -> Any:
 
 def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, resolution: int = 56,
         exploration_steps: int | None = None, beta_anneal_steps: int | None = None,
-        on_step: Any = None) -> dict[str, Any]:
+        stop_at_threshold: bool = False, on_step: Any = None) -> dict[str, Any]:
     """One run of ``method`` (:data:`METHODS`); its goal counts, metric and curve."""
     import torch
 
@@ -183,7 +184,7 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
     kind = "block" if method == "block_options" else "state"
     config = TransferConfig.thesis(grid is not None, steps, exploration_steps=explore,
                                    beta_anneal_steps=steps if beta_anneal_steps is None else beta_anneal_steps,
-                                   stop_at_threshold=False, option_kind=kind)
+                                   stop_at_threshold=stop_at_threshold, option_kind=kind)
     t0 = time.perf_counter()
     options: list[Any] = []
     oracle: StateActionClassifier | None = None
@@ -218,6 +219,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--methods", default="options,dqn", help=f"comma list of {', '.join(METHODS)} (default options,dqn)")
     p.add_argument("--seeds", type=int, default=1, help="runs per method (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--stop-at-threshold", action="store_true",
+                   help="end a run at its first 80%% window (Table 4.1's metric) instead of going the whole budget")
     p.add_argument("--out", type=Path, default=None, help="write the runs as JSON here (after each run)")
     p.add_argument("--rerun", type=Path, default=None, help="record the options runs' first episodes to this .rrd")
     p.add_argument("--rerun-episodes", type=int, default=3, help="episodes of each options run to record (default 3)")
@@ -243,6 +246,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             for method in methods:
                 r = run(method, grid, a.pucks, a.steps, seed, resolution=a.resolution or 56,
                         exploration_steps=a.exploration_steps, beta_anneal_steps=a.beta_anneal_steps,
+                        stop_at_threshold=a.stop_at_threshold,
                         on_step=recorder if method != "dqn" and seed == a.seed else None)
                 out.append(r)
                 print(f"{method:14s} seed {seed}: {r['goals']} goals in {r['episodes']} episodes, last 50 "

@@ -27,6 +27,23 @@ def _grid_env() -> gym.Env:
     return gym.make("pucks/GridStack-v0", num_pucks=2, grid_size=2)
 
 
+class _StopAt80:
+    """A training callback that stops the run at its first 50-episode window of >= 80% goals."""
+
+    def __init__(self) -> None:
+        self.successes: list[bool] = []
+
+    def __call__(self, stats: EpisodeStats) -> bool:
+        self.successes.append(stats.success)
+        return self.reached()
+
+    def reached(self) -> bool:
+        return len(self.successes) >= 50 and float(np.mean(self.successes[-50:])) >= 0.8
+
+    def last50(self) -> str:
+        return f"{np.mean(self.successes[-50:]):.0%} of the last 50 episodes"
+
+
 def test_pixel_network_shapes_and_hand_selection() -> None:
     spec = ActionSpec(112, 112 * 112, None)
     net = FCQNetwork(spec, height_scale=50.0)
@@ -260,13 +277,15 @@ def test_thesis_presets_follow_the_original() -> None:
 def test_thesis_grid_preset_learns_the_grid_two_puck_stack() -> None:
     """The original's grid rule (Adam 1e-4, summed loss, per-tensor clip, tie-break, terminal
     time-outs), no optimiser substituted: a 3 x 3 grid, 2 pucks, reaches >= 80% of the last 50
-    (epsilon-greedy) training episodes within 1500 env steps (epsilon over 750), seed 0. The
-    4 x 4 grid's curves over 3 seeds are in benchmarks/results/dqn_learning.json."""
+    (epsilon-greedy) training episodes within 1500 env steps (epsilon over 750), seed 0; the run
+    stops once they do. The 4 x 4 grid's curves over 3 seeds are in
+    benchmarks/results/dqn_learning.json."""
     env = gym.make("pucks/GridStack-v0", num_pucks=2, grid_size=3)
     config = DQNConfig.thesis_grid(exploration_steps=750, beta_anneal_steps=1500, replay_capacity=1500,
                                    device="cpu")
-    result = train_dqn(env, config, seed=0, steps=1500)
-    assert result.success_rate(50) >= 0.8, result.history.successes[-50:]
+    stop = _StopAt80()
+    result = train_dqn(env, config, seed=0, steps=1500, callback=stop)
+    assert result.stopped_early and stop.reached(), f"{stop.last50()} after {result.env_steps} steps"
 
 
 def test_thesis_pixel_preset_learns_the_continuous_two_puck_stack() -> None:
@@ -277,14 +296,9 @@ def test_thesis_pixel_preset_learns_the_continuous_two_puck_stack() -> None:
     curves are in benchmarks/results/dqn_learning.json."""
     env = gym.make("pucks/Stack-v0", num_pucks=2, resolution=112)
     config = DQNConfig.thesis_pixel(exploration_steps=4000, beta_anneal_steps=8000, device="cpu")
-    successes: list[bool] = []
-
-    def reached(stats) -> bool:
-        successes.append(stats.success)
-        return len(successes) >= 50 and float(np.mean(successes[-50:])) >= 0.8
-
-    result = train_dqn(env, config, seed=0, steps=5000, callback=reached)
-    assert result.stopped_early, f"{np.mean(successes[-50:]):.0%} of the last 50 episodes after {result.env_steps} steps"
+    stop = _StopAt80()
+    result = train_dqn(env, config, seed=0, steps=5000, callback=stop)
+    assert result.stopped_early and stop.reached(), f"{stop.last50()} after {result.env_steps} steps"
 
 
 def test_lockstep_evaluation_plays_the_same_episodes_as_one_env_at_a_time() -> None:
