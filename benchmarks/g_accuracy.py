@@ -58,6 +58,7 @@ from abstraction.classifiers.base import StateActionClassifier
 from abstraction.exact import MinimizationResult, minimize
 from abstraction.opi import CONFIDENCE_RULES, ORIGINAL_RULES, block_sets
 from abstraction.classifiers.registry import classifier_kinds
+from abstraction.classifiers.training import AUGMENTATIONS
 from abstraction.quotient import ACTING_RULES, QuotientMDP, QuotientPolicy, QuotientValues
 from abstraction.transitions import StateBatch
 from agents.quotient_agent import evaluation_seeds, obs_batch
@@ -96,6 +97,8 @@ class Variant:
     the reward partition (OPI's first iteration: reward-10 blocks against the rest), then refitted
     from those weights on the reference labels for each step budget; the refit's cost is the
     iteration's. None: every fit from scratch."""
+    augment: str = "none"
+    """``TrainConfig.augment``: ``"d4"`` trains on the table's eight symmetric images of each pair."""
 
     @property
     def name(self) -> str:
@@ -109,6 +112,8 @@ class Variant:
             parts.append(f"patience={self.patience}")
         if self.warm_from is not None:
             parts.append(f"warm_from={self.warm_from}")
+        if self.augment != "none":
+            parts.append(f"aug={self.augment}")
         return ",".join(parts)
 
 
@@ -610,7 +615,7 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
                                    batch_size=config.batch_size, device="cpu",
                                    precision=config.precision, deduplicate=variant.deduplicate,
                                    selection=variant.selection, max_eval_pairs=variant.max_eval_pairs,
-                                   patience=variant.patience, **extra)
+                                   patience=variant.patience, augment=variant.augment, **extra)
     clf = make_classifier(variant.classifier, env, train)
     previous_cpu = None
     if variant.warm_from is not None:
@@ -835,6 +840,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--warm-from", type=int,
                    help="warm start: fit this many steps on the reward partition first, then each --steps "
                         "budget is a warm refit on the reference labels")
+    p.add_argument("--augment", type=_strs, help="TrainConfig.augment values to train with: none,d4")
     p.add_argument("--confidence-rules", type=_strs, help=f"of {CONFIDENCE_RULES} (default ours,original)")
     p.add_argument("--thresholds", type=_floats, help="T_c values of the scores (default 0.5,0.9,0.99)")
     p.add_argument("--policy-threshold", type=float, help="T_c of the policy under the 'ours' rule (0.9)")
@@ -885,8 +891,12 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
             p.error(f"unknown classifier {kind!r}; expected one of {classifier_kinds()}")
     dedups = a.deduplicate or (base.deduplicate,)
     selections = a.selection or (base.selection,)
-    variants = tuple(dataclasses.replace(base, deduplicate=d, selection=s, classifier=k)
-                     for k in kinds for d in dedups for s in selections)
+    augments = a.augment or (base.augment,)
+    for augment in augments:
+        if augment not in AUGMENTATIONS:
+            p.error(f"unknown augmentation {augment!r}; expected one of {AUGMENTATIONS}")
+    variants = tuple(dataclasses.replace(base, deduplicate=d, selection=s, classifier=k, augment=g)
+                     for k in kinds for d in dedups for s in selections for g in augments)
     config = dataclasses.replace(config, variants=variants)
     out = a.out or RESULTS
     return config, out, None

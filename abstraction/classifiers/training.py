@@ -35,6 +35,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from abstraction.classifiers.augment import restore_pixel_logits, transform_images
 from abstraction.classifiers.base import ClassifierError, StateActionClassifier
 from abstraction.classifiers.calibration import fit_temperature
 from abstraction.compute import (
@@ -56,6 +57,8 @@ TrainingError = ClassifierError
 """Bad training configuration or data: an :class:`~abstraction.errors.AbstractionError`."""
 
 SELECTIONS = ("ours", "original")
+AUGMENTATIONS = ("none", "d4")
+"""Values of ``TrainConfig.augment``."""
 """Values of :attr:`TrainConfig.selection`."""
 
 
@@ -116,6 +119,12 @@ class TrainConfig:
     original counts steps from 0 and validates after the step), not after the last step unless it
     falls there, ties to the earlier step; a run too short for any evaluation keeps its last
     weights."""
+    augment: str = "none"
+    """Beyond the thesis: ``"d4"`` shows each mini-batch's states under one of the table's eight
+    symmetries (:mod:`sim.symmetry`; drawn per step) and reads the pixel logits back in the
+    recorded frame, so one pair teaches its eight images; model selection and calibration see
+    the pairs as recorded. ``"none"``: the pairs as collected (the thesis). Pixel-action
+    classifiers only (the logits must be an R x R map)."""
     warm_steps: int | None = None
     """Beyond the thesis: a refit of a classifier that was fitted before (OPI's next iteration)
     starts from its weights (every tensor whose shape still fits: the head is new when the number
@@ -147,6 +156,8 @@ class TrainConfig:
             )
         if self.selection not in SELECTIONS:
             raise TrainingError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
+        if self.augment not in AUGMENTATIONS:
+            raise TrainingError(f"augment must be one of {AUGMENTATIONS}, got {self.augment!r}")
         if self.warm_steps is not None and self.warm_steps < 1:
             raise TrainingError(f"warm_steps must be >= 1 or None, got {self.warm_steps}")
         if list(self.lr_milestones) != sorted(self.lr_milestones):
@@ -324,11 +335,18 @@ def pair_logits(
     holding: torch.Tensor,
     state_index: torch.Tensor,
     actions: torch.Tensor,
+    symmetry: int = 0,
 ) -> torch.Tensor:
     """Logits ``(B, K)`` of pairs ``(images[state_index[i]], actions[i])``; one forward per
-    distinct state in the batch."""
+    distinct state in the batch. ``symmetry`` (a D4 element, :mod:`sim.symmetry`): the model
+    sees the images under it and its pixel logits are read back in the original frame."""
     uniq, inv = torch.unique(state_index, return_inverse=True)
-    all_logits = model(images[uniq], holding[uniq])  # (U, A, K)
+    x = images[uniq]
+    if symmetry:
+        x = channels_last(transform_images(x, symmetry).contiguous())
+    all_logits = model(x, holding[uniq])  # (U, A, K)
+    if symmetry:
+        all_logits = restore_pixel_logits(all_logits, symmetry, int(images.shape[-1]))
     return all_logits[inv, actions]
 
 
@@ -436,8 +454,9 @@ def train_pairs(
             cursor = 0
         batch = torch.as_tensor(pool[order[cursor : cursor + config.batch_size]], device=device)
         cursor += config.batch_size
+        symmetry = int(rng.integers(8)) if config.augment == "d4" else 0
         with autocast(precision, device):
-            logits = pair_logits(model, images, holding, st_all[batch], act_all[batch])
+            logits = pair_logits(model, images, holding, st_all[batch], act_all[batch], symmetry)
         loss = F.cross_entropy(logits.float(), lab_all[batch])
         opt.zero_grad(set_to_none=True)
         loss.backward()
