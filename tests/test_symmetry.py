@@ -118,3 +118,33 @@ def test_d4_augmented_training_learns_an_equivariant_rule() -> None:
     assert report.best_balanced_accuracy >= 0.8, report.history
     with pytest.raises(TrainingError, match="augment must be one of .*got 'd8'"):
         TrainConfig(augment="d8")
+
+
+def test_the_d4_voting_classifier_is_exactly_equivariant() -> None:
+    """``drn_d4`` (D4-augmented training, prediction by the vote of the eight symmetric images):
+    the probabilities of a transformed state are the transformed probabilities, for any weights;
+    the plain DRN's are not."""
+    from abstraction.classifiers.drn import DRNClassifier
+    from abstraction.classifiers.training import TrainConfig
+
+    rng = np.random.default_rng(1)
+    r, n = 16, 6
+    heights = (rng.random((n, r, r)) > 0.7).astype(np.float32) * 0.02  # metres
+    states = {"heightmap": heights, "holding": np.array([0, 1, 0, 1, 0, 1])}
+    actions = rng.integers(0, r * r, size=n)
+    labels = np.array([0, 1, 2, 0, 1, 2])
+    config = TrainConfig(steps=3, batch_size=4, eval_every=3, device="cpu", precision="fp32", calibrate=False)
+    voting = DRNClassifier(r * r, config, channels=8, symmetric=True)
+    plain = DRNClassifier(r * r, config, channels=8)
+    assert voting.config.augment == "d4" and plain.config.augment == "none"
+    for clf, equivariant in ((voting, True), (plain, False)):
+        clf.fit(states, actions, labels, 3, seed=0)
+        p = clf.predict_proba(states).reshape(n, r, r, 3)
+        errors = []
+        for k in symmetry.D4[1:]:
+            moved = {"heightmap": np.ascontiguousarray(symmetry.transform_image(heights, k)),
+                     "holding": states["holding"]}
+            q = clf.predict_proba(moved).reshape(n, r, r, 3)
+            expected = np.moveaxis(symmetry.transform_image(np.moveaxis(p, -1, 1), k), 1, -1)
+            errors.append(float(np.abs(q - expected).max()))
+        assert (max(errors) < 1e-5) == equivariant, errors

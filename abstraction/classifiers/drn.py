@@ -28,6 +28,7 @@ Levels 7 and 8 are DRN-C's "degridding" layers against dilation artefacts.
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import torch
 from torch import nn
@@ -151,13 +152,20 @@ class DRNClassifier(TorchClassifier):
         coord_channels: add two input channels holding each pixel's row and column in [-1, 1]
             (beyond the thesis: component and stairs depend on where pucks are relative to each
             other; registered as the classifier kind ``drn_coord``).
+        symmetric: use the table's symmetries twice (beyond the thesis; the kind ``drn_d4``):
+            train on D4-augmented pairs (``TrainConfig.augment="d4"``, whatever ``config`` says)
+            and predict by the vote of the eight symmetric images (``symmetry_votes``).
     """
 
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
-                 channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False) -> None:
+                 channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
+                 symmetric: bool = False) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
+        if symmetric:
+            config = replace(config if config is not None else self.default_config(), augment="d4")
         super().__init__(num_actions, config)
+        self.symmetry_votes = symmetric
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"channels must be in [1, {MAX_CHANNELS}], got {channels}")
         self.channels = channels

@@ -50,6 +50,7 @@ from abstraction.optim import check_optimizer, make_optimizer
 from abstraction.transitions import StateBatch, num_states
 from sim.heights import to_metres
 from sim.seeding import make_rng
+from sim.symmetry import D4
 from sim.workspace import PUCK_HEIGHT
 
 
@@ -521,6 +522,10 @@ class TorchClassifier(StateActionClassifier):
         self.resolution: int | None = None
         self.temperature: float = 1.0
         self.train_report: TrainReport | None = None
+        self.symmetry_votes: bool = False
+        """Beyond the thesis: predictions average the (calibrated) probabilities of the table's
+        eight symmetric images (:mod:`sim.symmetry`), read back in the state's frame; 8x the
+        forward passes. Pixel-action networks only."""
 
     # -------------------------------------------------------------- for subclasses
     @classmethod
@@ -618,12 +623,21 @@ class TorchClassifier(StateActionClassifier):
         model = self.inference_model()
         out = np.empty((len(h), self.num_actions, self.num_classes), dtype=np.float32)
         bs = self.config.eval_batch_states
+        views = D4 if self.symmetry_votes else (0,)
         for start in range(0, len(h), bs):
             x = self._images(h[start : start + bs])
-            with autocast(self.precision, self.device):
-                z = model(x, torch.as_tensor(hold[start : start + bs], device=self.device))
-            z = z.float()
-            if temperature is not None:
-                z = torch.softmax(z / temperature, dim=-1)
-            out[start : start + bs] = z.cpu().numpy()
+            hand = torch.as_tensor(hold[start : start + bs], device=self.device)
+            total = None
+            for k in views:
+                xk = channels_last(transform_images(x, k).contiguous()) if k else x
+                with autocast(self.precision, self.device):
+                    z = model(xk, hand)
+                z = z.float()
+                if k:
+                    z = restore_pixel_logits(z, k, int(x.shape[-1]))
+                if temperature is not None:
+                    z = torch.softmax(z / temperature, dim=-1)
+                total = z if total is None else total + z
+            assert total is not None
+            out[start : start + bs] = (total / len(views)).cpu().numpy()
         return out
