@@ -26,7 +26,8 @@ D4: tuple[int, ...] = tuple(range(8))
 """The eight elements: 0-3 rotations by 0, 90, 180, 270 degrees; 4-7 the same after a reflection."""
 
 
-def _check(k: int) -> tuple[bool, int]:
+def decompose(k: int) -> tuple[bool, int]:
+    """``(reflect the columns first, counter-clockwise quarter turns)`` of element ``k``."""
     if k not in D4:
         raise UsageError(f"a D4 element is an integer in 0..7, got {k!r}")
     return k >= 4, k % 4
@@ -34,13 +35,13 @@ def _check(k: int) -> tuple[bool, int]:
 
 def inverse(k: int) -> int:
     """The element that undoes ``k``."""
-    reflect, turns = _check(k)
+    reflect, turns = decompose(k)
     return k if reflect else (4 - turns) % 4  # a reflection (with its turns) is its own inverse
 
 
 def transform_image(image: np.ndarray, k: int) -> np.ndarray:
     """``image`` (..., R, R) under element ``k`` (a view where numpy allows)."""
-    reflect, turns = _check(k)
+    reflect, turns = decompose(k)
     if image.shape[-1] != image.shape[-2]:
         raise UsageError(f"D4 acts on square images, got shape {image.shape}")
     out = np.flip(image, -1) if reflect else image
@@ -51,7 +52,7 @@ def transform_pixel(row: np.ndarray | float, col: np.ndarray | float, k: int,
                     resolution: int) -> tuple[np.ndarray, np.ndarray]:
     """Where pixel (``row``, ``col``) of an R x R image lands under ``k``; fractional pixels
     (the coordinates of :meth:`Workspace.world_to_pixel`) allowed."""
-    reflect, turns = _check(k)
+    reflect, turns = decompose(k)
     r = np.asarray(row, dtype=np.float64)
     c = np.asarray(col, dtype=np.float64)
     last = resolution - 1

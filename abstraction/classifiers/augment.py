@@ -10,15 +10,16 @@ thesis (its g sees each pair as collected); ``TrainConfig.augment`` switches it 
 from __future__ import annotations
 
 import torch
+from torch import nn
 
+from abstraction.compute import channels_last
 from sim import symmetry
 
 
 def transform_images(images: torch.Tensor, k: int) -> torch.Tensor:
     """``images`` (..., R, R) under D4 element ``k``, the convention of
     :func:`sim.symmetry.transform_image` (reflect the columns, then ``k % 4`` quarter turns)."""
-    reflect, turns = k >= 4, k % 4
-    symmetry.inverse(k)  # validates k
+    reflect, turns = symmetry.decompose(k)
     out = torch.flip(images, dims=(-1,)) if reflect else images
     return torch.rot90(out, turns, dims=(-2, -1)) if turns else out
 
@@ -32,3 +33,12 @@ def restore_pixel_logits(logits: torch.Tensor, k: int, resolution: int) -> torch
     maps = logits.reshape(b, resolution, resolution, c).permute(0, 3, 1, 2)  # (B, K, R, R)
     back = transform_images(maps, symmetry.inverse(k))
     return back.permute(0, 2, 3, 1).reshape(b, n, c)
+
+
+def forward_in_frame(model: nn.Module, images: torch.Tensor, holding: torch.Tensor, k: int) -> torch.Tensor:
+    """``model``'s per-pixel logits ``(B, R*R, K)`` of ``images`` (B, 1, R, R) seen under D4
+    element ``k``, read back in the images' own frame; ``k = 0`` is a plain forward pass."""
+    if not k:
+        return model(images, holding)
+    logits = model(channels_last(transform_images(images, k).contiguous()), holding)
+    return restore_pixel_logits(logits, k, int(images.shape[-1]))

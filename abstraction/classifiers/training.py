@@ -35,7 +35,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from abstraction.classifiers.augment import restore_pixel_logits, transform_images
+from abstraction.classifiers.augment import forward_in_frame
 from abstraction.classifiers.base import ClassifierError, StateActionClassifier
 from abstraction.classifiers.calibration import fit_temperature
 from abstraction.compute import (
@@ -58,9 +58,9 @@ TrainingError = ClassifierError
 """Bad training configuration or data: an :class:`~abstraction.errors.AbstractionError`."""
 
 SELECTIONS = ("ours", "original")
-AUGMENTATIONS = ("none", "d4")
-"""Values of ``TrainConfig.augment``."""
 """Values of :attr:`TrainConfig.selection`."""
+AUGMENTATIONS = ("none", "d4")
+"""Values of :attr:`TrainConfig.augment`."""
 
 
 @dataclass(frozen=True)
@@ -342,12 +342,7 @@ def pair_logits(
     distinct state in the batch. ``symmetry`` (a D4 element, :mod:`sim.symmetry`): the model
     sees the images under it and its pixel logits are read back in the original frame."""
     uniq, inv = torch.unique(state_index, return_inverse=True)
-    x = images[uniq]
-    if symmetry:
-        x = channels_last(transform_images(x, symmetry).contiguous())
-    all_logits = model(x, holding[uniq])  # (U, A, K)
-    if symmetry:
-        all_logits = restore_pixel_logits(all_logits, symmetry, int(images.shape[-1]))
+    all_logits = forward_in_frame(model, images[uniq], holding[uniq], symmetry)  # (U, A, K)
     return all_logits[inv, actions]
 
 
@@ -629,15 +624,14 @@ class TorchClassifier(StateActionClassifier):
             hand = torch.as_tensor(hold[start : start + bs], device=self.device)
             total = None
             for k in views:
-                xk = channels_last(transform_images(x, k).contiguous()) if k else x
                 with autocast(self.precision, self.device):
-                    z = model(xk, hand)
+                    z = forward_in_frame(model, x, hand, k)
                 z = z.float()
-                if k:
-                    z = restore_pixel_logits(z, k, int(x.shape[-1]))
                 if temperature is not None:
                     z = torch.softmax(z / temperature, dim=-1)
                 total = z if total is None else total + z
             assert total is not None
-            out[start : start + bs] = (total / len(views)).cpu().numpy()
+            if len(views) > 1:  # the single-view path (the default) skips a pass over the output
+                total = total / len(views)
+            out[start : start + bs] = total.cpu().numpy()
         return out
