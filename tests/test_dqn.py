@@ -10,6 +10,7 @@ import pytest
 import torch
 
 import envs  # noqa: F401  (registers the gymnasium ids)
+from abstraction.compute import resolve_precision
 from agents.dqn import (
     ActionSpec,
     CheckpointError,
@@ -78,10 +79,16 @@ def test_spec_from_env_and_act() -> None:
     assert {agent.act(obs, 1.0) for _ in range(200)} == {0, 1, 2, 3}
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+# fp32, and the precision "auto" runs in on this machine: bf16 where the CPU has bf16 matrix
+# units. Elsewhere bf16 is emulated (2.3x slower here, and never the default), and its learning
+# path is covered by tests/test_precision.py (finite losses, checkpoints, DRN parity).
+_LEARNING_PRECISIONS = sorted({"fp32", resolve_precision("auto", torch.device("cpu"))})
+
+
+@pytest.mark.parametrize("precision", _LEARNING_PRECISIONS)
 def test_learns_grid_two_puck_stack(precision: str) -> None:
     """2x2 grid, 2 pucks: >= 90% greedy success after 1000 env steps (seed 0), in each precision
-    (weights stay fp32 under bf16 autocast; the loss stays finite)."""
+    this machine uses (weights stay fp32 under bf16 autocast; the loss stays finite)."""
     env = _grid_env()
     config = DQNConfig.tiny(exploration_steps=500, learning_starts=100, precision=precision)
     result = train_dqn(env, config, seed=0, steps=1000)

@@ -1,6 +1,7 @@
 """Precision parity: bf16 autocast learns what fp32 learns; weights and checkpoints stay fp32.
 
-The grid-world DQN learning test runs in both precisions in tests/test_dqn.py.
+The grid-world DQN learning test in tests/test_dqn.py runs in fp32 and, where the CPU has bf16
+matrix units (so that "auto" picks it), in bf16.
 
 Never timings: the speed of each precision is measured by benchmarks/learning_speed.py.
 """
