@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import ClassifierError, NotFittedError, StateActionClassifier
 from abstraction.classifiers.cnn import CNNClassifier
-from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier
+from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier, fold_batch_norms
+from abstraction.classifiers.registry import make_classifier
 from abstraction.classifiers.training import (
     TrainConfig,
     TrainingError,
@@ -241,6 +242,31 @@ def test_drn_coord_channels_see_where_a_pixel_is() -> None:
     clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
     pred = clf.predict_proba(take(states, [0]))[0].argmax(-1)
     assert (pred == labels[: r * r]).mean() >= 0.95
+
+
+def test_drn_global_context_labels_every_pixel_by_a_far_away_puck() -> None:
+    """Beyond the thesis (kind ``drn_context``): every pixel's label is which corner holds the one
+    puck, so a pixel must see the whole table; the folded inference copy is the same function."""
+    r = 16
+    maps = np.zeros((4, r, r), np.float32)
+    maps[0, :3, :3] = maps[2, :3, :3] = 0.02  # a puck in the top-left corner
+    maps[1, -3:, -3:] = maps[3, -3:, -3:] = 0.02  # ... in the bottom-right one
+    states = {"heightmap": maps, "holding": np.zeros(4, np.int64)}
+    acts = np.tile(np.arange(r * r), 4)
+    s_idx = np.repeat(np.arange(4), r * r)
+    labels = (s_idx % 2).astype(np.int64)
+    config = TrainConfig(steps=60, batch_size=64, optimizer="adam", learning_rate=3e-3, eval_every=30,
+                         eval_batch_states=4, precision="fp32", deduplicate=False, balance=False)
+    clf = make_classifier("drn_context", gymnasium.make("pucks/Stack-v0", resolution=r), config)
+    assert clf.coord_channels and clf.global_context
+    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
+    pred = clf.predict_proba(take(states, [0, 1])).argmax(-1)
+    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
+    images = torch.from_numpy(maps[:2, None])
+    holding = torch.zeros(2, dtype=torch.long)
+    with torch.no_grad():
+        expected = clf.model.eval()(images, holding)
+        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
 
 
 def test_warm_start_refits_from_the_previous_weights_in_fewer_steps() -> None:

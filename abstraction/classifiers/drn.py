@@ -23,6 +23,14 @@ A block is two 3x3 convs; 1 + 2 * 12 + 1 = 26 weight layers, as in DRN-C-26. Eve
 followed by batch norm and ReLU (inside a residual block ReLU comes after the sum). The head gives ``K`` logits per pixel for each of the two hand states; the state's hand
 state selects one group before upsampling, so one forward pass scores all ``R*R`` pixel actions.
 Levels 7 and 8 are DRN-C's "degridding" layers against dilation artefacts.
+
+Beyond the thesis, ``global_context`` inserts between level 8 and the head two 1x1 conv layers
+over each pixel's features concatenated with their mean over the whole map. With the row /
+column channels this makes a scene's moments available at every pixel: with three pucks at
+``p_a, p_b, p_c`` and the sums ``S1 = sum p``, ``S2 = sum |p|^2``, the distance between the two
+pucks a pick at ``p_a`` leaves is ``|p_b - p_c|^2 = 2 (S2 - |p_a|^2) - |S1 - p_a|^2``, a
+quadratic function of local and global features, which component's reference partition needs
+(whether the pucks left can be joined by one placement) and a local conv stack finds hard.
 """
 
 from __future__ import annotations
@@ -79,9 +87,10 @@ class DRN(nn.Module):
     """``(images (B,1,R,R), holding (B,)) -> logits (B, R*R, K)`` (row-major pixels); ``R % 4 == 0``."""
 
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
-                 coord_channels: bool = False) -> None:
+                 coord_channels: bool = False, global_context: bool = False) -> None:
         super().__init__()
         self.coord_channels = coord_channels
+        self.global_context = global_context
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
         if num_classes < 1:
@@ -98,6 +107,8 @@ class DRN(nn.Module):
         self.level6 = nn.Sequential(BasicBlock(c, c, dilation=4), BasicBlock(c, c, dilation=4))
         self.level7 = BasicBlock(c, c, dilation=2, residual=False)
         self.level8 = BasicBlock(c, c, residual=False)
+        self.context = (nn.Sequential(_conv_bn_relu(2 * c, c, k=1), _conv_bn_relu(c, c, k=1))
+                        if global_context else nn.Identity())
         self.head = nn.Conv2d(c, 2 * num_classes, 1)
 
     def score_maps(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
@@ -114,6 +125,8 @@ class DRN(nn.Module):
         for level in (self.level1, self.level2, self.level3, self.level4,
                       self.level5, self.level6, self.level7, self.level8):
             x = level(x)
+        if self.global_context:
+            x = self.context(torch.cat([x, x.mean(dim=(2, 3), keepdim=True).expand_as(x)], dim=1))
         z = self.head(x).view(b, 2, self.num_classes, x.shape[-2], x.shape[-1])
         z = z[torch.arange(b, device=z.device), holding.long()]  # (B, K, R/4, R/4)
         return F.interpolate(z, size=(r, w), mode="bilinear", align_corners=False)
@@ -152,6 +165,8 @@ class DRNClassifier(TorchClassifier):
         coord_channels: add two input channels holding each pixel's row and column in [-1, 1]
             (beyond the thesis: component and stairs depend on where pucks are relative to each
             other; registered as the classifier kind ``drn_coord``).
+        global_context: add the global-context layers before the head (module docstring; beyond
+            the thesis; with ``coord_channels`` registered as the kind ``drn_context``).
         symmetric: use the table's symmetries twice (beyond the thesis; the kind ``drn_d4``):
             train on D4-augmented pairs (``TrainConfig.augment="d4"``, whatever ``config`` says)
             and predict by the vote of the eight symmetric images (``symmetry_votes``).
@@ -159,7 +174,7 @@ class DRNClassifier(TorchClassifier):
 
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
                  channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
-                 symmetric: bool = False) -> None:
+                 global_context: bool = False, symmetric: bool = False) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
         if symmetric:
@@ -170,6 +185,7 @@ class DRNClassifier(TorchClassifier):
             raise ClassifierError(f"channels must be in [1, {MAX_CHANNELS}], got {channels}")
         self.channels = channels
         self.coord_channels = coord_channels
+        self.global_context = global_context
 
     @classmethod
     def default_config(cls) -> TrainConfig:
@@ -196,4 +212,6 @@ class DRNClassifier(TorchClassifier):
         return self._folded[1]
 
     def build_model(self, resolution: int, num_classes: int) -> nn.Module:
-        return DRN(num_classes, channels=self.channels, coord_channels=self.__dict__.get("coord_channels", False))
+        # .get: classifiers pickled before an option existed load with it off
+        return DRN(num_classes, channels=self.channels, coord_channels=self.__dict__.get("coord_channels", False),
+                   global_context=self.__dict__.get("global_context", False))

@@ -241,6 +241,10 @@ register_classifier("drn", torch_factory("abstraction.classifiers.drn:DRNClassif
                     applies=has_pixel_actions, description="pixel-action puck worlds")
 register_classifier("drn_coord", torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True),
                     applies=has_pixel_actions, description="the DRN with row / column input channels (beyond the thesis)")
+register_classifier("drn_context", torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True,
+                                                  global_context=True),
+                    applies=has_pixel_actions,
+                    description="the DRN with row / column channels and scene-mean features before its head (beyond the thesis)")
 register_classifier("drn_d4", torch_factory("abstraction.classifiers.drn:DRNClassifier", symmetric=True),
                     applies=has_pixel_actions,
                     description="the DRN trained on D4-augmented pairs, voting over the 8 symmetric images (beyond the thesis)")
