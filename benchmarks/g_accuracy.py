@@ -146,6 +146,10 @@ class GBenchConfig:
     eval_precisions: tuple[str | None, ...] = (None,)
     """Precisions of the held-out scoring; the policy runs in the first. None: g's own."""
     min_block_area: int = 1
+    """Robust projection of the held-out scoring: blocks a state predicts on fewer pixels are dropped."""
+    policy_block_areas: tuple[int, ...] | None = None
+    """``min_block_area`` values of the policy runs, each one a run (None: ``min_block_area`` alone);
+    the policy needs no refit to try another, so one g is scored under several."""
     refine_holding: bool = True
     """Key holding states also by the descriptors their placements reach (:class:`Descriptors`)."""
     oracle: bool = True
@@ -576,15 +580,18 @@ def evaluate_policy(clf: StateActionClassifier, env: Any, reference: Reference, 
                     successes += 1
                 if terminated or truncated:
                     break
-    return {"confidence_rule": confidence_rule, "acting_rule": acting_rule, "T_c": threshold, "episodes": episodes,
+    return {"confidence_rule": confidence_rule, "acting_rule": acting_rule, "T_c": threshold,
+            "min_block_area": min_block_area, "episodes": episodes,
             "success_rate": successes / episodes, "steps": steps,
             "wrong_block_share": mismatched / max(steps, 1), "unknown_outcome_share": unknown / max(steps, 1)}
 
 
-def policy_runs(config: GBenchConfig) -> list[tuple[str, float, str]]:
-    """(rule, T_c, acting rule) of the policy evaluations: each T_c rule once (the original rules
-    ignore T_c) with each acting rule."""
-    return [(r, config.policy_threshold, a) for r in config.confidence_rules for a in config.acting_rules]
+def policy_runs(config: GBenchConfig) -> list[tuple[str, float, str, int]]:
+    """(rule, T_c, acting rule, min block area) of the policy evaluations: each T_c rule once (the
+    original rules ignore T_c) with each acting rule and each robust-projection area."""
+    areas = config.policy_block_areas or (config.min_block_area,)
+    return [(r, config.policy_threshold, a, m) for m in areas for r in config.confidence_rules
+            for a in config.acting_rules]
 
 
 def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Dataset, config: GBenchConfig,
@@ -592,9 +599,9 @@ def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Data
     held = {str(p): score_heldout(clf, data, reference.num_blocks, config.thresholds, config.confidence_rules,
                                   config.min_block_area, p) for p in config.eval_precisions}
     policy = [evaluate_policy(clf, env, reference, episodes=config.episodes, seed=config.seed,
-                              confidence_rule=r, threshold=tc, min_block_area=config.min_block_area,
+                              confidence_rule=r, threshold=tc, min_block_area=m,
                               precision=config.eval_precisions[0], oracle=oracle, acting_rule=a)
-              for r, tc, a in policy_runs(config)]
+              for r, tc, a, m in policy_runs(config)]
     return {"heldout": held, "policy": policy}
 
 
@@ -740,7 +747,9 @@ def markdown_rows(summary: dict[str, Any], threshold: float = 0.9) -> list[str]:
     for r in sorted(summary["results"], key=lambda r: (r["task"], r["resolution"], r["variant_name"], r["steps"])):
         held = next(iter(r["heldout"].values()))
         row = next((t for t in held["by_threshold"] if abs(t["T_c"] - threshold) < 1e-9), held["by_threshold"][-1])
-        policy = ", ".join(f"{p['confidence_rule']}/{p['acting_rule']} {p['success_rate']:.2f}" for p in r["policy"])
+        policy = ", ".join(f"{p['confidence_rule']}/{p['acting_rule']}"
+                           f"{'' if p.get('min_block_area', 1) == 1 else '/area ' + str(p['min_block_area'])}"
+                           f" {p['success_rate']:.2f}" for p in r["policy"])
         lines.append(f"| {r['task']} | {r['resolution']} | {r['variant_name']} | {r['steps']} | "
                      f"{r['train']['core_seconds']:.0f} | {held['balanced_accuracy']:.3f} | "
                      f"{row['confident_wrong_rate']:.4f} | {row['states_with_confident_wrong']:.2f} | {policy} |")
@@ -849,7 +858,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--eval-precisions", type=_precisions,
                    help="projection precisions of the scoring: none (g's), fp32, bf16, auto; "
                         "the policy uses the first")
-    p.add_argument("--min-block-area", type=int)
+    p.add_argument("--min-block-area", type=int, help="robust projection of the held-out scoring (default 1)")
+    p.add_argument("--policy-block-areas", type=_ints,
+                   help="min_block_area values of the policy runs, each a run (default: --min-block-area)")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle g")
     p.add_argument("--threads", type=int, help="torch threads (default 1)")
     p.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
@@ -864,7 +875,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
               "pairs_per_state": a.pairs_per_state, "duplicate_fraction": a.duplicate_fraction,
               "batch_size": a.batch_size, "precision": a.precision, "confidence_rules": a.confidence_rules,
               "thresholds": a.thresholds, "policy_threshold": a.policy_threshold, "acting_rules": a.acting_rules,
-              "eval_precisions": a.eval_precisions, "min_block_area": a.min_block_area, "threads": a.threads}
+              "eval_precisions": a.eval_precisions, "min_block_area": a.min_block_area, "policy_block_areas": a.policy_block_areas,
+              "threads": a.threads}
     config = dataclasses.replace(config, **{k: v for k, v in simple.items() if v is not None})
     if a.no_oracle:
         config = dataclasses.replace(config, oracle=False)
@@ -882,6 +894,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
         base = dataclasses.replace(base, patience=a.patience)
     if a.warm_from is not None:
         base = dataclasses.replace(base, warm_from=a.warm_from)
+    for area in config.policy_block_areas or ():
+        if area < 1:
+            p.error(f"--policy-block-areas must be >= 1, got {area}")
     for rule in config.acting_rules:
         if rule not in ACTING_RULES:
             p.error(f"unknown acting rule {rule!r}; expected one of {ACTING_RULES}")

@@ -62,7 +62,7 @@ def test_descriptor_ignores_puck_order() -> None:
 def tiny() -> dict:
     config = GBenchConfig(tasks=("stack",), resolutions=(RES,), steps=(3,), train_states=16, heldout_states=4,
                           pairs_per_state=4, episodes=2, batch_size=8, thresholds=(0.5, 0.9),
-                          confidence_rules=("ours", "original"),
+                          confidence_rules=("ours", "original"), policy_block_areas=(1, 8),
                           variants=(Variant(),
                                     Variant(deduplicate=False, selection="original", max_eval_pairs=None),
                                     Variant(classifier="drn_ensemble3"),
@@ -84,7 +84,9 @@ def test_the_oracle_scores_one(tiny) -> None:
         assert row["confident_wrong_rate"] == 0.0 and row["states_with_confident_wrong"] == 0.0
         assert all(v == 0.0 for v in row["block_set_error"].values())
         assert row["counted_share"]["original"] == 1.0
-    for run in oracle["policy"]:
+    assert [(run["confidence_rule"], run["min_block_area"]) for run in oracle["policy"]] == \
+        [("ours", 1), ("original", 1), ("ours", 8), ("original", 8)]  # one g, scored under each area
+    for run in oracle["policy"][:2]:
         assert run["success_rate"] == 1.0
         assert run["wrong_block_share"] == 0.0 and run["unknown_outcome_share"] == 0.0
 
@@ -154,6 +156,10 @@ def test_cli_classifier_and_patience_flags_make_variants_and_bad_names_are_refus
     with pytest.raises(SystemExit):
         parse_args(["--quick", "--acting-rules", "vote"])
     assert "'vote'" in capsys.readouterr().err
+    assert parse_args(["--quick", "--policy-block-areas", "1,8"])[0].policy_block_areas == (1, 8)
+    with pytest.raises(SystemExit):
+        parse_args(["--quick", "--policy-block-areas", "0"])
+    assert "got 0" in capsys.readouterr().err
 
 
 def test_merge_joins_runs_and_tabulates_every_g(tiny, tmp_path, capsys) -> None:
