@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -31,6 +32,7 @@ import numpy as np
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.quotient import QuotientMDP, QuotientPolicy
 from agents.dqn import DQNAgent, DQNConfig, EpisodeStats, train_dqn
+from agents.dqn import checkpoint as dqn_checkpoint
 from agents.episodes import EpisodeLog, EpisodeRecord, run_steps
 from agents.errors import AgentError
 from agents.quotient_agent import obs_batch
@@ -303,7 +305,8 @@ def discounted_return(rewards: list[float], gamma: float) -> float:
 def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classifier: StateActionClassifier,
                        config: TransferConfig, *, seed: int,
                        progress: Callable[[int], None] | None = None,
-                       on_step: OptionStepLog | None = None) -> tuple[EpisodeLog, OptionValues]:
+                       on_step: OptionStepLog | None = None,
+                       checkpoint_path: Any = None) -> tuple[EpisodeLog, OptionValues]:
     """Options + DQN on the target task for ``config.steps`` env steps (see the module docstring).
 
     The log's ``choices`` hold the option chosen per episode (``num_options``: "no option").
@@ -312,11 +315,20 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
     or "dqn"), ``obs`` (before the step), ``action``, ``reward``, ``proba`` (g's (A, K) scores of
     ``obs``), ``block`` (the action's predicted block), ``abstract_state`` (``obs`` projected on
     the source quotient) and, in the option phase, ``option_reached``.
+
+    With ``checkpoint_path`` the run writes a checkpoint there (the DQN's, with the option values,
+    the episodes so far and the choice generator) at the first episode end after every
+    ``config.dqn.checkpoint_interval`` env steps and at its end, and, when one is there already,
+    continues from it, ending exactly as an uninterrupted run.
     """
     rng = make_rng(seed)
     values = OptionValues(len(options), config.alpha)
     curve = EpisodeLog()
     episode = 0
+    if checkpoint_path is not None and Path(checkpoint_path).is_file():
+        episode = _restore_options_run(agent, checkpoint_path, rng, values, curve)
+    interval = agent.config.checkpoint_interval
+    next_checkpoint = (agent.env_steps // interval + 1) * interval
     while agent.env_steps < config.steps:
         obs, _ = env.reset(seed=episode_seed(seed, episode))
         start_steps = agent.env_steps
@@ -342,9 +354,50 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
         episode += 1
         if progress is not None:
             progress(agent.env_steps - start_steps)
+        finished = config.reached(curve) or agent.env_steps >= config.steps
+        if checkpoint_path is not None and (finished or agent.env_steps >= next_checkpoint):
+            _save_options_run(agent, checkpoint_path, rng, values, curve, episode)
+            next_checkpoint = (agent.env_steps // interval + 1) * interval
         if config.reached(curve):
             break
     return curve, values
+
+
+_OPTIONS_RUN = "options_run"
+"""The key of an options run's own state in its DQN checkpoint."""
+
+
+def _save_options_run(agent: DQNAgent, path: Any, rng: np.random.Generator, values: OptionValues,
+                      curve: EpisodeLog, episode: int) -> None:
+    state = agent.state_dict()
+    # plain Python values only: checkpoints are read with torch.load(weights_only=True)
+    state[_OPTIONS_RUN] = {"episode": episode, "rng": rng.bit_generator.state,
+                           "values": [float(v) for v in values.values],
+                           "reached": [bool(v) for v in values.outcomes["reached"]],
+                           "steps": [int(v) for v in values.outcomes["steps"]],
+                           "curve": [(float(r.reward), int(r.length), bool(r.success), int(r.end_step), int(r.choice))
+                                     for r in curve.records]}
+    dqn_checkpoint.save(state, path)
+
+
+def _restore_options_run(agent: DQNAgent, path: Any, rng: np.random.Generator, values: OptionValues,
+                         curve: EpisodeLog) -> int:
+    """Load an options run's checkpoint into ``agent``, ``rng``, ``values`` and ``curve``; returns
+    the next episode's index."""
+    state = dqn_checkpoint.read(path)
+    run = state.get(_OPTIONS_RUN)
+    if run is None:
+        raise TransferError(f"{path} is a DQN checkpoint without an options run's state")
+    if len(run["values"]) != len(values.values):
+        raise TransferError(f"{path} holds values of {len(run['values']) - 1} options, this run has "
+                            f"{values.num_options}")
+    dqn_checkpoint.restore(agent, state, str(path))
+    rng.bit_generator.state = run["rng"]
+    values.values[:] = run["values"]
+    values.outcomes = {"reached": list(run["reached"]), "steps": list(run["steps"])}
+    for fields in run["curve"]:
+        curve.add(EpisodeRecord(*fields))
+    return int(run["episode"])
 
 
 def _step_log(on_step: OptionStepLog, episode: int, choice: int, options: list[Option],
@@ -430,9 +483,9 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
                progress: Callable[[int], None] | None = None,
                on_step: OptionStepLog | None = None, checkpoint_path: Any = None) -> dict[str, Any]:
     """One method of Table 4.1 on the target ``env``; returns its curve and metric (``on_step``:
-    the option methods' step log, see :func:`train_with_options`; ``checkpoint_path``: the DQN
-    baselines checkpoint there and resume from it, see :func:`train_plain`; the option methods
-    do not checkpoint)."""
+    the option methods' step log, see :func:`train_with_options`; ``checkpoint_path``: every
+    method checkpoints there and resumes from it, see :func:`train_plain` and
+    :func:`train_with_options`)."""
     if method not in ALL_METHODS:
         raise TransferError(f"unknown method {method!r}; choose from {', '.join(ALL_METHODS)}")
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
@@ -447,7 +500,7 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
             raise TransferError(f"source classifier has {classifier.num_actions} actions, the target "
                                 f"task {env.action_space.n}")
         curve, values = train_with_options(env, agent, options, classifier, config, seed=seed,
-                                           progress=progress, on_step=on_step)
+                                           progress=progress, on_step=on_step, checkpoint_path=checkpoint_path)
         extra = {"option_targets": [o.target for o in options],
                  "option_values": values.values.tolist(),
                  "option_reached": values.outcomes["reached"], "option_steps": values.outcomes["steps"],

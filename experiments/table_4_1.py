@@ -38,8 +38,8 @@ option places kept out of the DQN's replay, runs stopped at their first 80% wind
 LEDGER_FILE = "trials.jsonl"
 """The append-only ledger inside ``OUT``."""
 CHECKPOINT_DIR = "checkpoints"
-"""Inside ``OUT``: the running DQN-baseline trials' checkpoints (replay included; not committed),
-so that a trial stopped with its session resumes where it was."""
+"""Inside ``OUT``: the running trials' checkpoints (replay included; not committed), so that a
+trial stopped with its session resumes where it was."""
 
 METHOD_NAMES = {"options": "options", "dqn": "dqn", "dqn_shared_weights": "shared_weights",
                 "goal_option": "goal_option"}
@@ -329,7 +329,7 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
     """One method of one trial on the row's target task; ``inputs``: the source partition
     (option methods) or the source weights (shared weights), else none. Returns its record.
 
-    The DQN baselines checkpoint to ``checkpoint`` (None: not at all) as they train and resume
+    Every method checkpoints to ``checkpoint`` (None: not at all) as it trains and resumes
     from it, so a trial stopped with its session goes on from there; the file is removed once
     the record is made. A resumed run's record equals an uninterrupted one's."""
     from abstraction.compute import set_threads
@@ -403,8 +403,7 @@ def jobs(config: TableConfig, out: Path) -> list[Job]:
             needs = (partition,)
         elif trial.method == "dqn_shared_weights":
             needs = (f"{source}:weights",)
-        checkpoint = None if trial.method in OPTION_METHODS else \
-            Path(out) / CHECKPOINT_DIR / f"{trial.key.replace('/', '_')}_{config.trial_fingerprint(trial)}.pt"
+        checkpoint = Path(out) / CHECKPOINT_DIR / f"{trial.key.replace('/', '_')}_{config.trial_fingerprint(trial)}.pt"
         graph.append(Job(trial.key, method_job, (config, trial, checkpoint), needs=needs,
                          fingerprint=config.trial_fingerprint(trial)))
     return graph

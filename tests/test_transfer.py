@@ -177,6 +177,42 @@ def test_train_with_options_learns_option_values(env) -> None:
     assert usage[goal]["goals"] == usage[goal]["episodes"]
 
 
+def test_an_options_run_resumed_from_its_checkpoint_ends_as_an_uninterrupted_one(env, tmp_path) -> None:
+    """Killed after a checkpoint, a second call with the same path goes on from it: the same
+    episodes, option values and weights as a run that was never stopped."""
+    clf = OracleClassifier(GRID)
+    options = make_options(stacking_quotient())
+    config = TransferConfig(steps=90, option_epsilon=0.5, option_step_cap=5, stop_at_threshold=False,
+                            dqn=DQNConfig.tiny(learning_starts=10, grid_hidden=16, checkpoint_interval=25))
+    full_agent = DQNAgent.for_env(env, config.dqn, seed=3)
+    full_curve, full_values = train_with_options(env, full_agent, options, clf, config, seed=3)
+
+    class Killed(RuntimeError):
+        pass
+
+    path = tmp_path / "options.pt"
+
+    def kill_once_checkpointed(_steps: int) -> None:
+        if path.exists():
+            raise Killed
+
+    with pytest.raises(Killed):
+        train_with_options(env, DQNAgent.for_env(env, config.dqn, seed=3), options, clf, config, seed=3,
+                           progress=kill_once_checkpointed, checkpoint_path=path)
+    agent = DQNAgent.for_env(env, config.dqn, seed=3)
+    curve, values = train_with_options(env, agent, options, clf, config, seed=3, checkpoint_path=path)
+    assert 0 < curve.episodes and curve.records == full_curve.records
+    assert np.array_equal(values.values, full_values.values) and values.outcomes == full_values.outcomes
+    assert agent.env_steps == full_agent.env_steps
+    for a, b in zip(agent.online.parameters(), full_agent.online.parameters()):
+        assert torch.equal(a, b)
+    plain = tmp_path / "plain.pt"
+    DQNAgent.for_env(env, config.dqn, seed=3).save_checkpoint(plain)
+    with pytest.raises(TransferError, match="without an options run"):
+        train_with_options(env, DQNAgent.for_env(env, config.dqn, seed=3), options, clf, config, seed=3,
+                           checkpoint_path=plain)
+
+
 def test_option_usage_counts_each_choice_and_refuses_ragged_records() -> None:
     usage = option_usage([0, 1, 1, 2], [True, False, True, False], [2, 10, 3, 0], [True, False, True, False], 2)
     assert usage == [
