@@ -329,7 +329,7 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
         episode = _restore_options_run(agent, checkpoint_path, rng, values, curve)
     interval = agent.config.checkpoint_interval
     next_checkpoint = (agent.env_steps // interval + 1) * interval
-    while agent.env_steps < config.steps:
+    while agent.env_steps < config.steps and not config.reached(curve):  # a resumed run may be done
         obs, _ = env.reset(seed=episode_seed(seed, episode))
         start_steps = agent.env_steps
         choice = values.choose(rng, config.option_epsilon)
