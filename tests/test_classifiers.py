@@ -269,6 +269,17 @@ def test_drn_global_context_labels_every_pixel_by_a_far_away_puck() -> None:
         torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
 
 
+def test_a_drn_pickled_before_its_options_existed_still_runs() -> None:
+    """A cached partition's g, pickled by code without ``coord_channels`` / ``global_context``,
+    unpickles without those attributes; the forward pass must not need them."""
+    model = DRN(3).eval()
+    images, holding = torch.rand(2, 1, 16, 16), torch.tensor([0, 1])
+    with torch.no_grad():
+        expected = model(images, holding)
+        del model.coord_channels, model.global_context  # as unpickled from the older code
+        torch.testing.assert_close(model(images, holding), expected)
+
+
 def test_warm_start_refits_from_the_previous_weights_in_fewer_steps() -> None:
     """Beyond the thesis: OPI's next fit starts from the last one (a new head where the block count
     changed) and trains warm_steps steps."""

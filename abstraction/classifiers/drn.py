@@ -86,6 +86,11 @@ class BasicBlock(nn.Module):
 class DRN(nn.Module):
     """``(images (B,1,R,R), holding (B,)) -> logits (B, R*R, K)`` (row-major pixels); ``R % 4 == 0``."""
 
+    # Class-level defaults: a DRN pickled before an option existed (a cached OPI partition's g)
+    # unpickles without the instance attribute and must run as it was trained.
+    coord_channels: bool = False
+    global_context: bool = False
+
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
                  coord_channels: bool = False, global_context: bool = False) -> None:
         super().__init__()
