@@ -329,7 +329,7 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
         episode = _restore_options_run(agent, checkpoint_path, rng, values, curve)
     interval = agent.config.checkpoint_interval
     next_checkpoint = (agent.env_steps // interval + 1) * interval
-    while agent.env_steps < config.steps and not config.reached(curve):  # a resumed run may be done
+    while agent.env_steps < config.steps and not config.reached(curve):  # also ends a resumed finished run
         obs, _ = env.reset(seed=episode_seed(seed, episode))
         start_steps = agent.env_steps
         choice = values.choose(rng, config.option_epsilon)
@@ -358,8 +358,6 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
         if checkpoint_path is not None and (finished or agent.env_steps >= next_checkpoint):
             _save_options_run(agent, checkpoint_path, rng, values, curve, episode)
             next_checkpoint = (agent.env_steps // interval + 1) * interval
-        if config.reached(curve):
-            break
     return curve, values
 
 
