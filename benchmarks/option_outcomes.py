@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import pickle
 import time
 from pathlib import Path
 from typing import Any
@@ -40,15 +39,18 @@ def world_outcome(state: Any) -> dict[str, Any]:
 
 
 def option_outcomes(env: Any, options: list[Any], classifier: Any, *, episodes: int, seed: int,
-                    step_cap: int = 10) -> list[dict[str, Any]]:
+                    step_cap: int | None = None) -> list[dict[str, Any]]:
     """Run each of ``options`` alone from ``episodes`` starts of ``env`` (the same starts for
-    every option); one record per (option, episode): the option's steps, g's ``reached``, the
-    target's ``success`` and :func:`world_outcome` after it."""
-    from agents.transfer import run_option
+    every option), a state option for at most ``step_cap`` steps (None: the transfer runs' cap);
+    one record per (option, episode): the option's steps, g's ``reached``, the target's
+    ``success`` and :func:`world_outcome` after it."""
+    from agents.transfer import TransferConfig, run_option
     from sim.seeding import episode_seed, make_rng
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    if step_cap is None:
+        step_cap = TransferConfig().option_step_cap
     records = []
     for index, option in enumerate(options):
         rng = make_rng(seed + index)
@@ -84,9 +86,10 @@ def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def load_partition(path: Path) -> tuple[Any, Any]:
-    """The quotient and g of a cached campaign partition."""
-    with open(path, "rb") as f:
-        partition = pickle.load(f)
+    """The quotient and g of a cached campaign partition (read as the campaign reads it)."""
+    from experiments.campaign import Artifact
+
+    partition = Artifact(Path(path)).load()
     if not isinstance(partition, dict) or not {"quotient", "classifier"} <= partition.keys():
         raise ValueError(f"{path} is not a campaign partition (a dict with 'quotient' and 'classifier')")
     return partition["quotient"], partition["classifier"]
