@@ -98,7 +98,7 @@ def _default_collect(steps: int) -> CollectConfig:
     from agents.dqn import DQNConfig
 
     # the original's grid learning rule; an update every 8 steps keeps the demo short
-    dqn = DQNConfig.thesis_grid(train_frequency=8, exploration_steps=steps, grid_hidden=64, replay_capacity=steps,
+    dqn = DQNConfig.thesis_grid(train_frequency=8, exploration_steps=steps, replay_capacity=steps,
                                 device="cpu")
     return CollectConfig(steps=steps, num_transitions=steps, scripted_fraction=0.2, dqn=dqn)
 

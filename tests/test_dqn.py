@@ -257,7 +257,13 @@ def test_he_init_has_the_fan_in_variance_and_zero_biases() -> None:
     assert conv.weight.std().item() == pytest.approx((2.0 / fan_in) ** 0.5, rel=0.1)
     assert all(float(m.bias.detach().abs().max()) == 0.0 for m in net.modules() if isinstance(m, torch.nn.Conv2d))
     with pytest.raises(ValueError, match="init"):
-        DQNConfig(init="xavier")
+        DQNConfig(init="orthogonal")
+    # Xavier (the original grid DQN's tf.contrib.layers default): Glorot-uniform, zero biases
+    net = FCQNetwork(ActionSpec(112, 112 * 112, None), 50.0, init="xavier")
+    conv = net.trunk[2]
+    fan_out = conv.weight.shape[0] * conv.weight[0, 0].numel()
+    assert conv.weight.std().item() == pytest.approx((2.0 / (fan_in + fan_out)) ** 0.5, rel=0.1)
+    assert all(float(m.bias.detach().abs().max()) == 0.0 for m in net.modules() if isinstance(m, torch.nn.Conv2d))
 
 
 def test_tie_break_noise_spreads_greedy_actions_over_a_flat_q_map() -> None:
@@ -278,7 +284,7 @@ def test_thesis_presets_follow_the_original() -> None:
             pixel.max_grad_norm, pixel.tie_break_noise, pixel.timeout_terminal, pixel.learning_starts) == (
         "sgd", 1e-4, 0.9, "sum", "he", None, 0.01, True, 60)
     assert (grid.optimizer, grid.learning_rate, grid.loss_reduction, grid.max_grad_norm, grid.clip_per_tensor,
-            grid.priority_alpha) == ("adam", 1e-4, "sum", 1.0, True, 0.0)
+            grid.priority_alpha, grid.grid_network, grid.init) == ("adam", 1e-4, "sum", 1.0, True, 0.0, "branch", "xavier")
 
 
 def test_thesis_grid_preset_learns_the_grid_two_puck_stack() -> None:

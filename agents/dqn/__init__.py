@@ -6,6 +6,8 @@ One concept per module:
   errors (:class:`DQNError`, :class:`CheckpointMismatchError`).
 * :mod:`agents.dqn.network` -- :class:`FCQNetwork` (conv trunk, pixel Q-maps or grid head) and
   :class:`ActionSpec` (the action layout it fits).
+* :mod:`agents.dqn.branch_network` -- :class:`BranchQNetwork`, the original grid-world DQN's
+  network (``grid_network='branch'``).
 * :mod:`agents.dqn.agent` -- :class:`DQNAgent`: acting, replay and learning.
 * :mod:`agents.dqn.checkpoint` -- the checkpoint format, writing and reading it, and the
   mismatch checks.
@@ -15,7 +17,8 @@ One concept per module:
 Everything is importable from ``agents.dqn``.
 """
 
-from agents.dqn.agent import DQNAgent
+from agents.dqn.agent import DQNAgent, q_network
+from agents.dqn.branch_network import BranchQNetwork
 from agents.dqn.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
 from agents.dqn.config import CheckpointError, CheckpointMismatchError, DQNConfig, DQNError
 from agents.dqn.network import ActionSpec, FCQNetwork
@@ -25,6 +28,7 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "ActionSpec",
+    "BranchQNetwork",
     "CheckpointError",
     "CheckpointMismatchError",
     "DQNAgent",
@@ -35,5 +39,6 @@ __all__ = [
     "FCQNetwork",
     "evaluate",
     "play_training_episode",
+    "q_network",
     "train_dqn",
 ]

@@ -25,10 +25,19 @@ from abstraction.compute import ComputeError, autocast, resolve_device, resolve_
 from abstraction.optim import make_optimizer
 from agents.dqn import checkpoint
 from agents.dqn.config import DQNConfig, DQNError
+from agents.dqn.branch_network import BranchQNetwork
 from agents.dqn.network import ActionSpec, FCQNetwork
 from agents.episodes import EpisodeLog
 from agents.replay import PrioritizedReplay
 from sim.heights import to_millimetres
+
+
+def q_network(spec: ActionSpec, config: DQNConfig, init: str = "default") -> nn.Module:
+    """The network ``config`` asks for, initialised with ``init``: the original grid DQN's
+    :class:`BranchQNetwork` for ``grid_network='branch'``, else :class:`FCQNetwork`."""
+    if config.grid_network == "branch":
+        return BranchQNetwork(spec, config.height_scale, init)
+    return FCQNetwork(spec, config.height_scale, config.grid_hidden, init)
 
 
 class DQNAgent:
@@ -51,10 +60,9 @@ class DQNAgent:
         self.precision = resolve_precision(config.precision, self.device)
         with torch.random.fork_rng(devices=[]):  # initialise without touching global RNG state
             torch.manual_seed(seed)
-            self.online = FCQNetwork(spec, config.height_scale, config.grid_hidden, config.init)
+            self.online = q_network(spec, config, config.init)
         self.online.to(self.device, memory_format=torch.channels_last)
-        self.target = FCQNetwork(spec, config.height_scale, config.grid_hidden).to(
-            self.device, memory_format=torch.channels_last)
+        self.target = q_network(spec, config).to(self.device, memory_format=torch.channels_last)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = make_optimizer(self.online.parameters(), config.optimizer, config.learning_rate,

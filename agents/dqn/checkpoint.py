@@ -28,12 +28,15 @@ from sim.atomic import atomic_path
 CHECKPOINT_FORMAT = "fcdqn-checkpoint"
 CHECKPOINT_VERSION = 1
 
-STRUCTURAL_FIELDS = ("grid_hidden", "replay_capacity", "frames_per_transition", "priority_alpha",
-                     "optimizer")
+STRUCTURAL_FIELDS = ("grid_hidden", "grid_network", "replay_capacity", "frames_per_transition",
+                     "priority_alpha", "optimizer")
 """Config fields that shape the saved tensors; a checkpoint must agree on them."""
-NETWORK_FIELDS = ("grid_hidden",)
+NETWORK_FIELDS = ("grid_hidden", "grid_network")
 """The structural fields that shape the network's weights: all that copying weights needs to agree on
 (the replay and optimiser fields do not matter when only the weights move)."""
+
+
+_FIELD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(DQNConfig)}
 
 
 def spec_dict(spec: ActionSpec) -> dict[str, Any]:
@@ -121,9 +124,11 @@ def check_compatible(agent: Any, spec: dict[str, Any], structure: dict[str, Any]
             )
     here = structural(agent.config)
     for key in fields:
-        if structure.get(key) != here[key]:
+        # A field newer than the checkpoint had its default when the checkpoint was written.
+        there = structure.get(key, _FIELD_DEFAULTS.get(key))
+        if there != here[key]:
             raise CheckpointMismatchError(
-                f"checkpoint {source} is incompatible: config.{key} is {structure.get(key)!r} "
+                f"checkpoint {source} is incompatible: config.{key} is {there!r} "
                 f"there but {here[key]!r} here"
             )
 

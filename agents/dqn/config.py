@@ -11,12 +11,18 @@ per-variable clipping at 1, uniform replay. REPRODUCTION.md ("DQN") lists what e
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from abstraction.compute import ComputeError, check_precision
 from abstraction.optim import check_optimizer
 from agents.errors import AgentError
+from sim.config_fields import OMIT_AT_DEFAULT
+
+INITS = ("default", "he", "xavier")
+"""Weight initialisations: PyTorch's, He (the original FC-DQN's), Xavier (the original grid DQN's)."""
+GRID_NETWORKS = ("trunk", "branch")
+"""Grid-world networks: the FC-DQN trunk with a pooled head, or the original grid DQN's."""
 
 
 DQNError = AgentError
@@ -66,9 +72,10 @@ class DQNConfig:
     huber_delta: float = 1.0
     """Huber loss threshold (the original's: 1.0)."""
     init: str = "default"
-    """'default' (PyTorch's) or 'he': truncated-normal He/MSRA kernels (variance scaling, factor 2,
-    fan-in, as the original's ``variance_scaling_initializer(2.0, 'FAN_IN', uniform=False)``) and
-    zero biases."""
+    """'default' (PyTorch's), 'he': truncated-normal He/MSRA kernels (variance scaling, factor 2,
+    fan-in, as the original FC-DQN's ``variance_scaling_initializer(2.0, 'FAN_IN', uniform=False)``)
+    and zero biases, or 'xavier': Glorot-uniform kernels and zero biases (``tf.contrib.layers``'
+    defaults, as the original grid DQN's)."""
     tie_break_noise: float = 0.0
     """Greedy actions take argmax(q + U[0, tie_break_noise)); the original adds U[0, 0.01) so that
     near-ties (an untrained, flat, upsampled Q-map) break at random, not always to the first pixel."""
@@ -106,7 +113,11 @@ class DQNConfig:
     height_scale: float = 50.0
     """Network input = height [m] * height_scale (50 /m: one 2 cm puck layer -> 1.0)."""
     grid_hidden: int = 256
-    """Hidden units of the grid-world head."""
+    """Hidden units of the grid-world head of the 'trunk' network."""
+    grid_network: str = field(default="trunk", metadata={OMIT_AT_DEFAULT: True})
+    """Grid actions only: 'trunk' (the FC-DQN's conv trunk, 4 x 4 pooling, ``grid_hidden`` units)
+    or 'branch' (the original grid DQN's small CNN + hand MLP, :class:`~agents.dqn.BranchQNetwork`;
+    about a sixth of the trunk's compute at 112 px)."""
     device: str = "auto"
     """'auto' (cuda when available), 'cpu', 'cuda' or 'cuda:N'."""
     precision: str = "auto"
@@ -123,8 +134,10 @@ class DQNConfig:
             raise DQNError(str(exc)) from None
         if self.loss_reduction not in ("mean", "sum"):
             raise DQNError(f"loss_reduction must be 'mean' or 'sum', got {self.loss_reduction!r}")
-        if self.init not in ("default", "he"):
-            raise DQNError(f"init must be 'default' or 'he', got {self.init!r}")
+        if self.init not in INITS:
+            raise DQNError(f"init must be one of {INITS}, got {self.init!r}")
+        if self.grid_network not in GRID_NETWORKS:
+            raise DQNError(f"grid_network must be one of {GRID_NETWORKS}, got {self.grid_network!r}")
         if self.tie_break_noise < 0.0:
             raise DQNError(f"tie_break_noise must be >= 0, got {self.tie_break_noise}")
         if self.huber_delta <= 0.0:
@@ -158,11 +171,14 @@ class DQNConfig:
 
     @classmethod
     def thesis_grid(cls, **overrides: Any) -> DQNConfig:
-        """The original grid-world DQN's learning rule: Adam 1e-4 on the summed Huber loss,
-        per-tensor gradient clip 1.0, U[0, 0.01) tie-break, timeouts terminal, learning from step
-        60, uniform replay (alpha 0), epsilon over 5,000 steps (thesis 4.1)."""
+        """The original grid-world DQN: its network (``grid_network='branch'``, Xavier init) and
+        its learning rule: Adam 1e-4 on the summed Huber loss, per-tensor gradient clip 1.0,
+        U[0, 0.01) tie-break, timeouts terminal, learning from step 60, uniform replay (alpha 0),
+        epsilon over 5,000 steps (thesis 4.1). ``grid_network='trunk', init='default'`` is the
+        network this preset had before 2026-12-18."""
         base = cls.grid(optimizer="adam", loss_reduction="sum", max_grad_norm=1.0, clip_per_tensor=True,
-                        tie_break_noise=0.01, timeout_terminal=True, learning_starts=60, priority_alpha=0.0)
+                        tie_break_noise=0.01, timeout_terminal=True, learning_starts=60, priority_alpha=0.0,
+                        grid_network="branch", init="xavier")
         return dataclasses.replace(base, **overrides)
 
     @classmethod

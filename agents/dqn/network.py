@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from abstraction.compute import channels_last
-from agents.dqn.config import DQNError
+from agents.dqn.config import INITS, DQNError
 from sim.heights import HEIGHT_UNIT_M
 
 
@@ -98,10 +98,7 @@ class FCQNetwork(nn.Module):
                 nn.Linear(32 * c * c, grid_hidden), nn.ReLU(),
                 nn.Linear(grid_hidden, 2 * c * c),
             )
-        if init == "he":
-            self.apply(_he_init)
-        elif init != "default":
-            raise DQNError(f"init must be 'default' or 'he', got {init!r}")
+        init_weights(self, init)
 
     def _selected(self, heightmap_mm: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         """The hand state's coarse Q-map (B, R/8, R/8) for pixels, or its Q-values (B, C*C)."""
@@ -151,6 +148,26 @@ class FCQNetwork(nn.Module):
             up = F.interpolate(basis, size=(r, r), mode="bilinear", align_corners=False)
             cache[key] = up.reshape(h * w, r * r).T.contiguous()
         return cache[key]
+
+
+def init_weights(network: nn.Module, init: str) -> None:
+    """Initialise ``network``'s conv and linear layers: 'default' leaves PyTorch's, 'he' is
+    :func:`_he_init`, 'xavier' :func:`_xavier_init`."""
+    if init == "he":
+        network.apply(_he_init)
+    elif init == "xavier":
+        network.apply(_xavier_init)
+    elif init != "default":
+        raise DQNError(f"init must be one of {INITS}, got {init!r}")
+
+
+def _xavier_init(module: nn.Module) -> None:
+    """Glorot-uniform kernels and zero biases: ``tf.contrib.layers``' defaults
+    (``xavier_initializer()``), which the original grid DQN's layers use."""
+    if isinstance(module, (nn.Conv2d, nn.Linear)):
+        nn.init.xavier_uniform_(module.weight)
+        if module.bias is not None:
+            nn.init.zeros_(module.bias)
 
 
 def _he_init(module: nn.Module) -> None:

@@ -11,7 +11,6 @@ with other settings, so results of different protocols are never mixed into one 
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import subprocess
@@ -20,6 +19,7 @@ from typing import Any
 
 from experiments.campaign.config import CampaignError
 from experiments.results import append_jsonl
+from sim.config_fields import config_values
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
@@ -30,8 +30,9 @@ def fingerprint(obj: Any) -> str:
 
 
 def jsonable(config: Any) -> Any:
-    """A dataclass as plain JSON values (for fingerprints and logs)."""
-    return json.loads(json.dumps(dataclasses.asdict(config), default=str))
+    """A dataclass as plain JSON values (for fingerprints and logs); fields added since records
+    were made and marked :data:`~sim.config_fields.OMIT_AT_DEFAULT` are left out at their defaults."""
+    return json.loads(json.dumps(config_values(config), default=str))
 
 
 def read_records(path: str | Path) -> list[dict[str, Any]]:
