@@ -36,6 +36,7 @@ from agents.dqn import checkpoint as dqn_checkpoint
 from agents.episodes import EpisodeLog, EpisodeRecord, run_steps
 from agents.errors import AgentError
 from agents.quotient_agent import obs_batch
+from sim.config_fields import OMIT_AT_DEFAULT
 from sim.seeding import episode_seed, make_rng
 
 METHODS = ("options", "dqn", "dqn_shared_weights")
@@ -243,7 +244,10 @@ class TransferConfig:
     """Target-task training of :func:`train_with_options` and the baselines."""
 
     steps: int = 20_000
-    """Env steps of target-task training per method."""
+    """Env steps of target-task training per method (with ``episodes``: the most a run may take)."""
+    episodes: int | None = field(default=None, metadata={OMIT_AT_DEFAULT: True})
+    """Episode budget per method (thesis Figure 4.2: 1000 episodes a task); None: ``steps``
+    alone. With both, a run ends at whichever it reaches first."""
     alpha: float = 0.1
     """Monte Carlo step size of the option values (thesis: 0.1)."""
     option_epsilon: float = 0.1
@@ -271,11 +275,19 @@ class TransferConfig:
             raise TransferError(f"option_kind must be one of {OPTION_KINDS}, got {self.option_kind!r}")
         if self.option_place_steps not in ("skip", "learn"):
             raise TransferError(f"option_place_steps must be 'skip' or 'learn', got {self.option_place_steps!r}")
+        if self.episodes is not None and self.episodes < 1:
+            raise TransferError(f"episodes must be >= 1 or None, got {self.episodes!r}")
 
     def reached(self, curve: EpisodeLog) -> bool:
         """Whether ``curve``'s last window reached the threshold and the run should stop."""
         return (self.stop_at_threshold and curve.episodes >= self.window
                 and curve.recent_success_rate(self.window) >= self.threshold - 1e-12)
+
+    def finished(self, curve: EpisodeLog, env_steps: int) -> bool:
+        """Whether a run with ``curve`` after ``env_steps`` steps is over: its threshold reached
+        (:meth:`reached`), its step budget or its episode budget spent."""
+        return (self.reached(curve) or env_steps >= self.steps
+                or (self.episodes is not None and curve.episodes >= self.episodes))
     dqn: DQNConfig = field(default_factory=DQNConfig.grid)
     """The target-task DQN (all three methods)."""
 
@@ -307,7 +319,8 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
                        progress: Callable[[int], None] | None = None,
                        on_step: OptionStepLog | None = None,
                        checkpoint_path: Any = None) -> tuple[EpisodeLog, OptionValues]:
-    """Options + DQN on the target task for ``config.steps`` env steps (see the module docstring).
+    """Options + DQN on the target task for ``config.steps`` env steps or ``config.episodes``
+    episodes, whichever comes first (see the module docstring).
 
     The log's ``choices`` hold the option chosen per episode (``num_options``: "no option").
     ``on_step`` (for inspection; it costs a classifier call per DQN step) gets, after every step,
@@ -329,7 +342,7 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
         episode = _restore_options_run(agent, checkpoint_path, rng, values, curve)
     interval = agent.config.checkpoint_interval
     next_checkpoint = (agent.env_steps // interval + 1) * interval
-    while agent.env_steps < config.steps and not config.reached(curve):  # also ends a resumed finished run
+    while not config.finished(curve, agent.env_steps):  # also ends a resumed finished run
         obs, _ = env.reset(seed=episode_seed(seed, episode))
         start_steps = agent.env_steps
         choice = values.choose(rng, config.option_epsilon)
@@ -354,7 +367,7 @@ def train_with_options(env: Any, agent: DQNAgent, options: list[Option], classif
         episode += 1
         if progress is not None:
             progress(agent.env_steps - start_steps)
-        finished = config.reached(curve) or agent.env_steps >= config.steps
+        finished = config.finished(curve, agent.env_steps)
         if checkpoint_path is not None and (finished or agent.env_steps >= next_checkpoint):
             _save_options_run(agent, checkpoint_path, rng, values, curve, episode)
             next_checkpoint = (agent.env_steps // interval + 1) * interval
@@ -423,8 +436,9 @@ def _logged(observe: Callable[..., None], log: Callable[[dict[str, Any]], None],
 def train_plain(env: Any, agent: DQNAgent, config: TransferConfig, *, seed: int,
                 progress: Callable[[int], None] | None = None, checkpoint_path: Any = None) -> EpisodeLog:
     """DQN alone on the target task (the baselines; ``agent`` may carry copied weights):
-    :func:`~agents.dqn.train_dqn` until ``agent`` has taken ``config.steps`` env steps or, with
-    ``stop_at_threshold``, its last window reaches the threshold.
+    :func:`~agents.dqn.train_dqn` until ``agent`` has taken ``config.steps`` env steps, played
+    ``config.episodes`` episodes or, with ``stop_at_threshold``, its last window reaches the
+    threshold.
 
     Episodes continue the agent's episode count (a fresh agent's episode ``e`` resets with
     ``episode_seed(seed, e)``); ``progress(n)`` gets each episode's steps. With
@@ -437,7 +451,7 @@ def train_plain(env: Any, agent: DQNAgent, config: TransferConfig, *, seed: int,
     def after_episode(stats: EpisodeStats) -> bool:
         if progress is not None:
             progress(stats.length)
-        return config.reached(EpisodeLog(agent.history.records[first:]))
+        return config.finished(EpisodeLog(agent.history.records[first:]), agent.env_steps)
 
     result = train_dqn(env, agent.config, seed=seed, steps=config.steps, agent=agent, callback=after_episode,
                        checkpoint_path=checkpoint_path)

@@ -38,6 +38,7 @@ from agents.dqn import DQNAgent, DQNConfig, EpisodeStats, train_dqn
 from agents.episodes import EpisodeLog
 from agents.quotient_agent import QuotientAgent, StepHook, evaluate_quotient_agent, obs_batch
 from agents.scripted import scripted_action
+from sim.config_fields import OMIT_AT_DEFAULT
 from sim.errors import PucksError
 from sim.seeding import episode_seed, make_rng, seed_everything
 
@@ -87,7 +88,7 @@ class CollectConfig:
     """How experience is gathered for partitioning."""
 
     steps: int = 5_000
-    """Env steps of DQN training / collection."""
+    """Env steps of DQN training / collection (with ``episodes``: the most it may take)."""
     num_transitions: int = 5_000
     """Newest transitions kept as the dataset (<= the DQN's replay capacity)."""
     scripted_fraction: float = 0.0
@@ -97,10 +98,15 @@ class CollectConfig:
     """The collecting DQN's hyperparameters."""
     checkpoint_every: int = 0
     """Write the resumable checkpoint every this many episodes (0: only at the end)."""
+    episodes: int | None = field(default=None, metadata={OMIT_AT_DEFAULT: True})
+    """Episode budget (thesis Figure 4.2: 1000 source episodes); None: ``steps`` alone. With
+    both, collection ends at whichever it reaches first."""
 
     def __post_init__(self) -> None:
         if self.checkpoint_every < 0:
             raise PipelineError(f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
+        if self.episodes is not None and self.episodes < 1:
+            raise PipelineError(f"episodes must be >= 1 or None, got {self.episodes!r}")
         if self.steps < 1 or self.num_transitions < 1:
             raise PipelineError(f"steps and num_transitions must be >= 1, got {self.steps}, "
                                 f"{self.num_transitions}")
@@ -113,17 +119,18 @@ class CollectConfig:
     @classmethod
     def thesis(cls, grid: bool, steps: int, *, num_transitions: int | None = None,
                scripted_fraction: float = 0.0, exploration_steps: int | None = None,
-               **dqn_overrides: Any) -> "CollectConfig":
+               episodes: int | None = None, **dqn_overrides: Any) -> "CollectConfig":
         """Algorithm 2's collection with the thesis DQN (:meth:`DQNConfig.thesis`): ``steps`` env
         steps, the newest ``num_transitions`` (default: all, at most the replay) kept; epsilon
         anneals over ``exploration_steps`` (default half the run, as the original's 2-puck source
-        collection); the replay holds max(10k, steps) unless ``replay_capacity`` is given."""
+        collection); the replay holds max(10k, steps) unless ``replay_capacity`` is given;
+        ``episodes`` ends it earlier once that many episodes are played."""
         schedule = {"replay_capacity": max(10_000, steps),
                     "exploration_steps": steps // 2 if exploration_steps is None else exploration_steps,
                     "beta_anneal_steps": steps, **dqn_overrides}
         dqn = DQNConfig.thesis(grid, **schedule)
         kept = min(steps, dqn.replay_capacity) if num_transitions is None else num_transitions
-        return cls(steps=steps, num_transitions=kept, scripted_fraction=scripted_fraction, dqn=dqn)
+        return cls(steps=steps, num_transitions=kept, scripted_fraction=scripted_fraction, dqn=dqn, episodes=episodes)
 
     @classmethod
     def tiny(cls) -> "CollectConfig":
@@ -144,7 +151,8 @@ class CollectResult:
 def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
             progress: Callable[[int], None] | None = None,
             checkpoint_path: str | os.PathLike[str] | None = None, resume: bool = False) -> CollectResult:
-    """Train a DQN on ``env`` for ``config.steps`` steps and return its newest transitions.
+    """Train a DQN on ``env`` for ``config.steps`` steps (or ``config.episodes`` episodes, if
+    sooner) and return its newest transitions.
 
     Episode ``e`` resets with ``episode_seed(seed, e)`` and is played by the scripted solver
     with probability ``scripted_fraction``, decided by a generator seeded from the episode
@@ -171,13 +179,16 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
         scripted, scripted_rng = behaviour(episode)
         return (lambda obs: scripted_action(env.unwrapped, scripted_rng)) if scripted else None
 
-    def report(stats: EpisodeStats) -> None:
-        progress(stats.length)
+    def after_episode(stats: EpisodeStats) -> bool:
+        if progress is not None:
+            progress(stats.length)
+        return config.episodes is not None and agent.episodes >= config.episodes
 
     # resume=False: a checkpoint is continued only with ``resume``, and was loaded above
-    train_dqn(env, config.dqn, seed=seed, steps=config.steps, agent=agent, checkpoint_path=checkpoint_path,
-              resume=False, checkpoint_every_episodes=config.checkpoint_every, act_for_episode=act_for_episode,
-              callback=None if progress is None else report)
+    if config.episodes is None or agent.episodes < config.episodes:
+        train_dqn(env, config.dqn, seed=seed, steps=config.steps, agent=agent, checkpoint_path=checkpoint_path,
+                  resume=False, checkpoint_every_episodes=config.checkpoint_every, act_for_episode=act_for_episode,
+                  callback=after_episode)
     behaviours = ["scripted" if behaviour(e)[0] else "dqn" for e in range(agent.episodes)]
     raw = agent.last_transitions(config.num_transitions)
     meta = {**env_metadata(env), "env_id": env.spec.id if env.spec else None, "source": "dqn", "scripted_fraction": config.scripted_fraction,

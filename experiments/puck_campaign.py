@@ -40,6 +40,9 @@ class PuckCampaignConfig(CampaignConfig):
     collect_exploration_steps: int | None = None
     """Steps over which the collecting DQN's epsilon falls to 0.1 (None: half the run, as the
     original's 2-puck collection)."""
+    collect_episodes: int | None = None
+    """Episode budget of the collecting DQN (thesis Figure 4.2: 1000); None: collect_steps
+    alone; with both, collection ends at whichever comes first."""
     classifier: str = "auto"
     """g: a registered classifier kind (auto: the CNN in a grid world, the DRN on pixels)."""
     train_steps: int = 300
@@ -135,7 +138,8 @@ class PuckCampaignConfig(CampaignConfig):
 
         return CollectConfig.thesis(self.is_grid, self.collect_steps, num_transitions=self.num_transitions,
                                     scripted_fraction=self.scripted_fraction,
-                                    exploration_steps=self.collect_exploration_steps, device="cpu",
+                                    exploration_steps=self.collect_exploration_steps,
+                                    episodes=self.collect_episodes, device="cpu",
                                     precision=self.precision)
 
     def train_config(self) -> Any:
@@ -159,6 +163,7 @@ class PuckCampaignConfig(CampaignConfig):
             "resolution": self.resolution, "workspace_m": DEFAULT_WORKSPACE_SIZE,
             "pixel_m": DEFAULT_WORKSPACE_SIZE / self.resolution}
         return {**world, "seeds": self.seeds, "collect_steps": self.collect_steps,
+                "collect_episodes": self.collect_episodes,
                 "transitions": self.num_transitions, "scripted_fraction": self.scripted_fraction,
                 "classifier": self.classifier, "drn_steps": self.train_steps, "drn_batch": self.train_batch,
                 "max_blocks": self.max_blocks, "max_iterations": self.max_iterations,

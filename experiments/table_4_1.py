@@ -118,6 +118,9 @@ class TableConfig(PuckCampaignConfig):
     """OPI T_c of the source partitions (and of the options' projections)."""
     target_steps: int = 30_000
     """Env-step budget per method on the target task (a run stops earlier at its first 80% window)."""
+    target_episodes: int | None = None
+    """Episode budget per method on the target task (thesis Figure 4.2: 1000); None: target_steps
+    alone; with both, a run ends at whichever comes first."""
     target_exploration_steps: int = 10_000
     """Steps over which the target DQN's epsilon falls to 0.1 (the original: 0.025 of 400k)."""
     target_beta_anneal_steps: int = 400_000
@@ -149,6 +152,9 @@ class TableConfig(PuckCampaignConfig):
         for name in ("target_steps", "target_exploration_steps", "target_beta_anneal_steps"):
             if getattr(self, name) < 1:
                 raise CampaignError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("target_episodes", "collect_episodes"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise CampaignError(f"{name} must be >= 1 or None, got {getattr(self, name)!r}")
         if self.source_extra_pucks < 0:
             raise CampaignError(f"source_extra_pucks must be >= 0, got {self.source_extra_pucks!r}")
         if self.option_place_steps not in ("skip", "learn"):
@@ -177,12 +183,16 @@ class TableConfig(PuckCampaignConfig):
     @classmethod
     def figure_4_2(cls, **overrides: Any) -> TableConfig:
         """Thesis Figure 4.2 in the 4 x 4 grid world: (a) 2 -> 3 stack, (b) 3 stack -> 2 + 2
-        stacks; 20 runs of options, the goal option alone, DQN and shared weights; 5000-step
-        sources of pure DQN experience, T_a = T_c = 0 (the grid world's CNN makes few mistakes);
-        whole 5000-step runs (cumulative reward), epsilon over all of them, no redundant puck."""
+        stacks; 20 runs of options, the goal option alone, DQN and shared weights. As the
+        thesis's 4.1: every task runs for 1000 episodes (at most 20 steps each, so 20k steps
+        bound them), epsilon 1 -> 0.1 over 5000 steps, the newest 10k transitions as OPI's
+        dataset, pure DQN experience, T_a = T_c = 0, no redundant puck; whole runs (cumulative
+        reward), not stopped at 80%. Panel (b)'s source ran 1500 episodes in the thesis; here
+        both sources run 1000 (``collect_episodes``)."""
         base = cls(grid_size=4, rows=("stack2-stack3", "stack3-two_stacks4"), seeds=20,
-                   methods=("options", "goal_option", "dqn", "dqn_shared_weights"), target_steps=5000,
-                   collect_steps=5000, num_transitions=5000, scripted_fraction=0.0, size_threshold=0,
+                   methods=("options", "goal_option", "dqn", "dqn_shared_weights"), target_steps=20_000,
+                   target_episodes=1000, collect_steps=20_000, collect_episodes=1000, collect_exploration_steps=5000,
+                   num_transitions=10_000, scripted_fraction=0.0, size_threshold=0,
                    confidence_threshold=0.0, target_exploration_steps=5000, source_extra_pucks=0,
                    stop_at_threshold=False)
         return dataclasses.replace(base, **overrides)
@@ -214,7 +224,8 @@ class TableConfig(PuckCampaignConfig):
         config = TransferConfig.thesis(self.is_grid, self.target_steps, exploration_steps=self.target_exploration_steps,
                                        beta_anneal_steps=self.target_beta_anneal_steps,
                                        option_place_steps=self.option_place_steps,
-                                       stop_at_threshold=self.stop_at_threshold, option_kind=self.option_kind)
+                                       stop_at_threshold=self.stop_at_threshold, option_kind=self.option_kind,
+                                       episodes=self.target_episodes)
         return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, device="cpu", precision=self.precision))
 
     def source_fingerprint(self, row: TransferRow) -> str:
@@ -258,6 +269,7 @@ class TableConfig(PuckCampaignConfig):
     def scale(self) -> dict[str, Any]:
         return {**self.world_scale(), "trials": self.seeds, "size_threshold": self.size_threshold,
                 "confidence_threshold": self.confidence_threshold, "target_steps": self.target_steps,
+                "target_episodes": self.target_episodes,
                 "target_exploration_steps": self.target_exploration_steps,
                 "target_beta_anneal_steps": self.target_beta_anneal_steps,
                 "source_extra_pucks": self.source_extra_pucks, "option_place_steps": self.option_place_steps,

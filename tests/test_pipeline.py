@@ -154,3 +154,19 @@ def test_collect_resumed_from_a_checkpoint_equals_an_uninterrupted_run(tmp_path)
     assert whole.summary["curve"] == resumed.summary["curve"]
     for p, q in zip(whole.agent.online.parameters(), resumed.agent.online.parameters()):
         assert torch.equal(p, q)
+
+
+def test_collect_with_an_episode_budget_stops_at_that_many_episodes():
+    import dataclasses
+
+    import gymnasium
+
+    from experiments.pipeline import CollectConfig, PipelineError, collect
+
+    env = gymnasium.make("pucks/GridStack-v0", grid_size=2, num_pucks=2)
+    config = dataclasses.replace(CollectConfig.tiny(), steps=5_000, episodes=6)
+    result = collect(env, config, seed=1)
+    assert result.agent.episodes == 6 and result.agent.env_steps < 5_000
+    assert len(result.transitions) == result.agent.env_steps  # fewer than num_transitions: all kept
+    with pytest.raises(PipelineError, match="episodes must be >= 1"):
+        dataclasses.replace(config, episodes=0)

@@ -251,3 +251,23 @@ def test_the_options_agent_logs_every_step_of_an_episode(env) -> None:
     assert option_steps and all("option_reached" in s for s in option_steps)
     assert {s["abstract_state"] for s in steps} <= {EMPTY, HOLDING, GOAL, -1}
     assert all(s["block"] == int(s["proba"][s["action"]].argmax()) for s in steps)
+
+
+def test_an_episode_budget_ends_options_and_plain_runs_at_that_many_episodes(env) -> None:
+    from agents.transfer import train_plain
+
+    clf = OracleClassifier(GRID)
+    options = make_options(stacking_quotient())
+    config = TransferConfig(steps=10_000, episodes=7, stop_at_threshold=False, option_step_cap=5,
+                            dqn=DQNConfig.tiny(learning_starts=10_000, grid_hidden=16))
+    curve, _ = train_with_options(env, DQNAgent.for_env(env, config.dqn, seed=0), options, clf, config, seed=0)
+    assert curve.episodes == 7
+    agent = DQNAgent.for_env(env, config.dqn, seed=0)
+    plain = train_plain(env, agent, config, seed=0)
+    assert plain.episodes == 7 and agent.env_steps < 10_000
+    # the step budget still binds when it comes first
+    short = TransferConfig(steps=12, episodes=1000, stop_at_threshold=False, dqn=config.dqn)
+    agent = DQNAgent.for_env(env, config.dqn, seed=0)
+    assert 1 <= train_plain(env, agent, short, seed=0).episodes < 1000 and agent.env_steps >= 12
+    with pytest.raises(TransferError, match="episodes must be >= 1"):
+        TransferConfig(episodes=0)

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments.campaign import CampaignError, read_records
+from experiments.campaign import CampaignError, jsonable, read_records
 from experiments.report.table_4_1 import success_curve, welch_p
 from experiments.table_4_1 import LEDGER_FILE, TABLE_4_1, TableConfig
 from scripts import transfer_table
@@ -194,3 +194,16 @@ def test_a_stopped_dqn_trial_resumes_from_its_checkpoint_to_the_same_record(tmp_
     assert not ckpt.exists()
     for key in ("end_steps", "successes", "returns", "steps_to_threshold", "final_success_rate", "episodes"):
         assert resumed[key] == whole[key], key
+
+
+def test_the_figure_4_2_preset_runs_the_thesis_episode_budgets():
+    config = TableConfig.figure_4_2()
+    assert (config.target_episodes, config.collect_episodes) == (1000, 1000)
+    assert config.transfer_config().episodes == 1000 and config.collect_config().episodes == 1000
+    assert config.transfer_config().dqn.exploration_steps == 5000
+    assert config.collect_config().dqn.exploration_steps == 5000 and config.num_transitions == 10_000
+    # a step budget alone (the Table 4.1 default) leaves the fingerprints as they were
+    assert "episodes" not in jsonable(TableConfig().transfer_config())
+    assert "episodes" not in jsonable(TableConfig().collect_config())
+    with pytest.raises(CampaignError, match="target_episodes must be >= 1"):
+        TableConfig(target_episodes=0)
