@@ -80,6 +80,8 @@ class PuckCampaignConfig(CampaignConfig):
         if self.train_steps < 3:
             raise CampaignError(f"train_steps must be >= 3 (the schedule divides it in thirds), "
                                 f"got {self.train_steps!r}")
+        if self.collect_episodes is not None and self.collect_episodes < 1:
+            raise CampaignError(f"collect_episodes must be >= 1 or None, got {self.collect_episodes!r}")
         if self.num_transitions > self.collect_steps:
             raise CampaignError(f"num_transitions={self.num_transitions} exceeds collect_steps={self.collect_steps}")
         if not 0.0 <= self.scripted_fraction <= 1.0:

@@ -152,9 +152,8 @@ class TableConfig(PuckCampaignConfig):
         for name in ("target_steps", "target_exploration_steps", "target_beta_anneal_steps"):
             if getattr(self, name) < 1:
                 raise CampaignError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("target_episodes", "collect_episodes"):
-            if getattr(self, name) is not None and getattr(self, name) < 1:
-                raise CampaignError(f"{name} must be >= 1 or None, got {getattr(self, name)!r}")
+        if self.target_episodes is not None and self.target_episodes < 1:
+            raise CampaignError(f"target_episodes must be >= 1 or None, got {self.target_episodes!r}")
         if self.source_extra_pucks < 0:
             raise CampaignError(f"source_extra_pucks must be >= 0, got {self.source_extra_pucks!r}")
         if self.option_place_steps not in ("skip", "learn"):

@@ -27,9 +27,10 @@ def config_values(obj: Any) -> Any:
                 continue
             out[f.name] = config_values(value)
         return out
+    if isinstance(obj, tuple) and hasattr(obj, "_fields"):  # a namedtuple, as dataclasses.asdict
+        return type(obj)(*(config_values(v) for v in obj))
     if isinstance(obj, (list, tuple)):
-        return type(obj)(config_values(v) for v in obj) if not hasattr(obj, "_fields") else \
-            type(obj)(*(config_values(v) for v in obj))
+        return type(obj)(config_values(v) for v in obj)
     if isinstance(obj, dict):
         return {k: config_values(v) for k, v in obj.items()}
     return obj

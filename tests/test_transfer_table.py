@@ -207,3 +207,5 @@ def test_the_figure_4_2_preset_runs_the_thesis_episode_budgets():
     assert "episodes" not in jsonable(TableConfig().collect_config())
     with pytest.raises(CampaignError, match="target_episodes must be >= 1"):
         TableConfig(target_episodes=0)
+    with pytest.raises(CampaignError, match="collect_episodes must be >= 1"):
+        TableConfig(collect_episodes=0)
