@@ -44,6 +44,7 @@ core-seconds).
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import itertools
 import time
@@ -607,10 +608,16 @@ def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Data
 
 # ---------------------------------------------------------------------- g
 def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: Variant,
-            config: GBenchConfig, seed: int) -> tuple[StateActionClassifier, dict[str, Any]]:
+            config: GBenchConfig, seed: int,
+            warm_fits: dict[Variant, tuple[StateActionClassifier, float]] | None = None,
+            ) -> tuple[StateActionClassifier, dict[str, Any]]:
     """A g of ``variant``'s kind trained ``steps`` steps on ``data``, with what the fit cost
     (an ensemble's figures: the sum of its members' core-seconds, the rest per member; a warm
-    variant's: the refit's, the previous fit's apart)."""
+    variant's: the refit's, the previous fit's apart).
+
+    ``warm_fits`` caches a warm variant's first fit (on the reward partition) across step budgets:
+    every refit starts from a copy of it, which gives what fitting it again would (each fit
+    reseeds torch) without paying for it once per budget."""
     from abstraction.classifiers.registry import make_classifier
     from abstraction.classifiers.training import TrainConfig
 
@@ -626,10 +633,18 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
     clf = make_classifier(variant.classifier, env, train)
     previous_cpu = None
     if variant.warm_from is not None:
-        rewarding = (reference.quotient.block_reward > 0).astype(np.int64)
-        cpu0 = time.process_time()
-        clf.fit(data.states, data.actions, rewarding[data.labels], 2, seed=seed)
-        previous_cpu = time.process_time() - cpu0
+        if warm_fits is not None and variant in warm_fits:
+            fitted, previous_cpu = warm_fits[variant]
+            clf = copy.deepcopy(fitted)
+            for member in getattr(clf, "members", [clf]):
+                member.config = dataclasses.replace(member.config, warm_steps=steps)
+        else:
+            rewarding = (reference.quotient.block_reward > 0).astype(np.int64)
+            cpu0 = time.process_time()
+            clf.fit(data.states, data.actions, rewarding[data.labels], 2, seed=seed)
+            previous_cpu = time.process_time() - cpu0
+            if warm_fits is not None:
+                warm_fits[variant] = (copy.deepcopy(clf), previous_cpu)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     clf.fit(data.states, data.actions, data.labels, num_blocks, seed=seed)
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
@@ -703,8 +718,9 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
             # otherwise be charged to the first budget.
             train_g(data, reference, env, 3, dataclasses.replace(config.variants[0], warm_from=None), config,
                     config.seed)
+            warm_fits: dict[Variant, tuple[StateActionClassifier, float]] = {}
             for variant, steps in itertools.product(config.variants, config.steps):
-                clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed)
+                clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed, warm_fits)
                 scores = score(clf, env, reference, data, config)
                 h = scores["heldout"][str(config.eval_precisions[0])]
                 last = h["by_threshold"][-1]

@@ -180,3 +180,24 @@ def test_merge_joins_runs_and_tabulates_every_g(tiny, tmp_path, capsys) -> None:
     assert json.loads((tmp_path / "g.json").read_text())["results"][4]["run"] == 1
     assert (tmp_path / "g.png").stat().st_size > 1000
     assert "| stack | 32 |" in capsys.readouterr().out
+
+
+def test_a_cached_warm_fit_gives_what_refitting_it_gives() -> None:
+    """The benchmark fits a warm variant's reward partition once for all step budgets; a refit
+    from the cached copy must predict exactly what a refit after a fresh first fit predicts."""
+    import torch
+
+    from benchmarks.g_accuracy import train_g
+
+    config = GBenchConfig(tasks=("stack",), resolutions=(RES,), steps=(3,), train_states=16, heldout_states=4,
+                          pairs_per_state=4, episodes=2, batch_size=8)
+    env, reference, data, _ = prepare("stack", RES, config)
+    variant = Variant(warm_from=3)
+    fresh, _ = train_g(data, reference, env, 4, variant, config, seed=0)
+    cache: dict = {}
+    train_g(data, reference, env, 2, variant, config, seed=0, warm_fits=cache)
+    cached, info = train_g(data, reference, env, 4, variant, config, seed=0, warm_fits=cache)
+    assert info["train_config"]["warm_steps"] == 4 and info["previous_fit_core_seconds"] > 0
+    for a, b in zip(fresh.model.state_dict().values(), cached.model.state_dict().values()):
+        assert torch.equal(a, b)
+    env.close()
