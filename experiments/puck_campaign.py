@@ -10,12 +10,13 @@ built here once.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from envs.pucks import DEFAULT_WORKSPACE_SIZE
 from envs.task_table import TaskSpec
 from experiments.campaign import CampaignConfig, CampaignError
+from sim.config_fields import OMIT_AT_DEFAULT
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,9 @@ class PuckCampaignConfig(CampaignConfig):
     warm_steps: int | None = None
     """Beyond the thesis: g's refits in OPI's later iterations start from the last fit and train
     this many steps (None: every fit from scratch, the thesis)."""
+    augment: str = field(default="none", metadata={OMIT_AT_DEFAULT: True})
+    """g's training images: none (the thesis) or d4 (beyond the thesis: each pair also as the
+    table's seven other rotations and reflections, which the world's rules commute with)."""
     selection: str = "ours"
     """g's kept weights: ours (the best of evaluations every min(100, steps/3) steps on at most 2000
     held-out pairs) or original (every 100 steps on the whole 20% split, the earliest best)."""
@@ -96,6 +100,10 @@ class PuckCampaignConfig(CampaignConfig):
 
         if self.warm_steps is not None and self.warm_steps < 1:
             raise CampaignError(f"warm_steps must be >= 1 or None, got {self.warm_steps!r}")
+        from abstraction.classifiers.training import AUGMENTATIONS
+
+        if self.augment not in AUGMENTATIONS:
+            raise CampaignError(f"augment must be one of {', '.join(AUGMENTATIONS)}, got {self.augment!r}")
         if self.selection not in ("ours", "original"):
             raise CampaignError(f"selection must be ours or original, got {self.selection!r}")
         from abstraction.quotient import ACTING_RULES
@@ -154,10 +162,10 @@ class PuckCampaignConfig(CampaignConfig):
         if self.selection == "original":
             return TrainConfig.original_drn(self.train_steps, batch_size=self.train_batch, device="cpu",
                                             precision=self.precision, deduplicate=self.deduplicate,
-                                            warm_steps=self.warm_steps)
+                                            warm_steps=self.warm_steps, augment=self.augment)
         return TrainConfig.thesis_drn(self.train_steps, batch_size=self.train_batch, device="cpu",
                                       precision=self.precision, deduplicate=self.deduplicate,
-                                      warm_steps=self.warm_steps)
+                                      warm_steps=self.warm_steps, augment=self.augment)
 
     def world_scale(self) -> dict[str, Any]:
         """The world and collection scale reported beside every number."""
@@ -170,7 +178,8 @@ class PuckCampaignConfig(CampaignConfig):
                 "classifier": self.classifier, "drn_steps": self.train_steps, "drn_batch": self.train_batch,
                 "max_blocks": self.max_blocks, "max_iterations": self.max_iterations,
                 "confidence_rule": self.confidence_rule, "deduplicate": self.deduplicate,
-                "selection": self.selection, "warm_steps": self.warm_steps, "acting_rule": self.acting_rule}
+                "selection": self.selection, "warm_steps": self.warm_steps, "acting_rule": self.acting_rule,
+                "augment": self.augment}
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

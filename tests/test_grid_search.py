@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from experiments.campaign import CampaignError, read_records
+from experiments.campaign import CampaignError, jsonable, read_records
 from experiments.figure_4_5 import LEDGER_FILE, SweepConfig
 from scripts import grid_search
 
@@ -203,3 +203,14 @@ def test_a_selection_seed_chooses_the_cell_and_is_kept_out_of_the_reported_means
     assert task["references"]["random"]["seeds"] == [0, 1] and task["references"]["random"]["mean_reward"] == 0.5
     with pytest.raises(CampaignError, match="selection_seed 1 is also a reported seed"):
         SweepConfig.tiny(seeds=2, selection_seed=1)
+
+
+def test_augmentation_reaches_g_and_only_a_run_that_sets_it_gets_new_fingerprints():
+    with pytest.raises(CampaignError, match="'d8'"):
+        SweepConfig(augment="d8")
+    plain, augmented = SweepConfig(), SweepConfig(augment="d4")
+    assert plain.train_config().augment == "none" and augmented.train_config().augment == "d4"
+    assert plain.reward_fit_fingerprint("stack") != augmented.reward_fit_fingerprint("stack")
+    # the field is left out at its default, so records made before it existed keep their fingerprint
+    assert "augment" not in jsonable(plain) and jsonable(augmented)["augment"] == "d4"
+    assert plain.dataset_fingerprint("stack") == augmented.dataset_fingerprint("stack")  # g only
