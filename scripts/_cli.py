@@ -154,7 +154,7 @@ def campaign_cli(config_cls: Any, argv: list[str] | None, *, prog: str, descript
     p.add_argument("--full", action="store_const", const="full", dest="preset")
     p.add_argument("--out", type=Path, default=Path(out_default))
     p.add_argument("--publish", default=None)
-    p.add_argument("--publish-dir", type=Path, default=Path("benchmarks/results"))
+    p.add_argument("--publish-dir", type=Path, default=None)
     p.add_argument("--no-progress", action="store_true")
     known, rest = p.parse_known_args(argv)
     name = known.preset or "reported"
@@ -162,7 +162,8 @@ def campaign_cli(config_cls: Any, argv: list[str] | None, *, prog: str, descript
              f"  --preset {{{','.join(sorted(presets))}}}  the defaults to start from (default reported;"
              f" --tiny and --full are shorthands)\n"
              f"  --out DIR        campaign folder: ledger, caches, results (default {out_default})\n"
-             f"  --publish NAME   also write benchmarks/results/NAME.json and .png (the reported run)\n"
+             f"  --publish NAME   also write benchmarks/results/NAME.json and .png (the reported run;\n"
+             f"                   a --tiny run only with --publish-dir DIR)\n"
              f"  --no-progress    hide the progress bar\n"
              + "".join(f"  {old:<16} the same as {new}\n" for old, new in (legacy_flags or {}).items()))
     with cli_errors():
@@ -172,8 +173,9 @@ def campaign_cli(config_cls: Any, argv: list[str] | None, *, prog: str, descript
                               description=usage)
         config.check()
     stems = [known.out / output_name(config)]
-    if known.publish is not None:
-        stems.append(known.publish_dir / known.publish)
+    # A tiny run is a smoke test: it publishes only where told to, never over the reported results.
+    if known.publish is not None and (known.publish_dir is not None or name != "tiny"):
+        stems.append((known.publish_dir or Path("benchmarks/results")) / known.publish)
     return CampaignRequest(config, known.out, stems, not known.no_progress, command)
 
 

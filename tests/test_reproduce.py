@@ -124,3 +124,10 @@ def test_a_new_driver_is_one_experiment_and_one_registry_line(tmp_path, capsys):
     with pytest.raises(SystemExit):
         campaign.main(["toy"])
     assert "unknown experiment 'toy'" in capsys.readouterr().err
+
+
+def test_a_tiny_run_never_publishes_over_the_reported_results(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    stats = reproduce.main(["figure-4-5", "--tiny", "--no-progress", "--out", str(tmp_path / "g")])
+    assert stats.new == 2 and (tmp_path / "g" / "grid_search.json").exists()
+    assert not (tmp_path / "benchmarks").exists()
