@@ -170,13 +170,14 @@ def collect_job(config: SweepConfig, task: str, seed: int) -> dict[str, Any]:
     from abstraction.compute import set_threads
     from experiments.pipeline import collect
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     set_threads(config.threads)
     env = config.task_spec(task).make()
     res = collect(env, config.collect_config(), seed=seed)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
-    return {"dataset": res.transitions, "summary": {**summary, "wall_s": time.perf_counter() - t0}}
+    return {"dataset": res.transitions, "summary": {**summary, "wall_s": time.perf_counter() - t0,
+                                                    "core_s": time.process_time() - cpu0}}
 
 
 def reward_fit_job(config: SweepConfig, task: str, seed: int, data: Any) -> dict[str, Any]:
@@ -216,7 +217,7 @@ def cell_job(config: SweepConfig, cell: CellKey, data: Any, reward_fit: Any) -> 
     from abstraction.opi import OPIConfig
     from experiments.pipeline import PartitionConfig, partition
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     set_threads(config.threads)
     data = resolve(data)
     env = config.task_spec(cell.task).make()
@@ -226,18 +227,28 @@ def cell_job(config: SweepConfig, cell: CellKey, data: Any, reward_fit: Any) -> 
                       min_block_area=cell.min_block_area, confidence_rule=config.confidence_rule),
         train=config.train_config(), eval_episodes=config.eval_episodes, precision=config.precision,
         acting_rule=config.acting_rule)
-    res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit))
+    reward_fit = resolve(reward_fit)
+    res = partition(data, env, pc, seed=cell.seed, reward_fit=reward_fit)
     env.close()
     q = res.summary["quotient"]
     ev = res.evaluation
     report = getattr(res.opi.classifier, "train_report", None)
+    reward_report = getattr(reward_fit, "train_report", None)
     return {"kind": "cell", **dataclasses.asdict(cell),
             "mean_reward": ev.mean_reward, "success_rate": ev.success_rate, "mean_length": ev.mean_length,
             "num_sa_blocks": q["num_blocks"], "num_state_blocks": q["num_states"],
             "iterations": q["iterations"], "stop_reason": q["stop_reason"],
             "num_transitions": len(data), "goal_transitions": int(np.asarray(data.dones).sum()),
             "g_balanced_accuracy": None if report is None else float(report.best_balanced_accuracy),
-            "wall_s": time.perf_counter() - t0}
+            "g_last_fit_core_s": _core_seconds(report), "reward_fit_core_s": _core_seconds(reward_report),
+            "wall_s": time.perf_counter() - t0, "core_s": time.process_time() - cpu0}
+
+
+def _core_seconds(report: Any) -> float | None:
+    """A fit's CPU seconds from its TrainReport (None where unknown: no report, or one pickled
+    before they were kept)."""
+    value = getattr(report, "core_seconds", None)
+    return None if value is None or value != value else float(value)
 
 
 # ---------------------------------------------------------------------------------- stages

@@ -49,6 +49,11 @@ def test_tiny_end_to_end_writes_json_png_and_cells(tiny_run):
     assert 0.0 <= refs["random"]["rewards"][0] < 10.0 and refs["random"]["seeds"] == [0]
     assert doc["tasks"]["stack"]["collection"]["seeds"] == [0]
     assert doc["tasks"]["stack"]["best_cell"]["1"]["n"] == 1
+    # what each cell cost in CPU time: the cell, OPI's last fit of g, the shared reward fit, the dataset
+    for c in cells:
+        assert c["cell_core_s"][0] > 0 and c["iterations"][0] >= 1
+        assert c["g_last_fit_core_s"][0] > 0 and c["reward_fit_core_s"][0] > 0
+    assert doc["tasks"]["stack"]["collection"]["core_s"][0] > 0
 
 
 def test_resume_does_no_new_work_and_publishes(tiny_run, tmp_path):

@@ -328,6 +328,9 @@ class TrainReport:
     """(step, held-out balanced accuracy, mean training loss since the last evaluation)."""
     num_duplicates: int = 0
     """Training pairs dropped as duplicates (``TrainConfig.deduplicate``) before the split."""
+    core_seconds: float = float("nan")
+    """CPU time of the fit [s], all of the process's threads (``time.process_time``; NaN in a
+    report pickled before it was kept)."""
 
 
 def pair_logits(
@@ -433,7 +436,7 @@ def train_pairs(
                          weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, list(config.lr_milestones), config.lr_gamma)
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     st_all = torch.as_tensor(state_index, device=device)
     act_all = torch.as_tensor(actions, device=device)
     lab_all = torch.as_tensor(labels, device=device)
@@ -489,6 +492,7 @@ def train_pairs(
         num_heldout=len(held_idx),
         history=history,
         num_duplicates=num_duplicates,
+        core_seconds=time.process_time() - cpu0,
     )
     return report, z_held, labels[held_idx]
 
