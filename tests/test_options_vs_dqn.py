@@ -100,3 +100,13 @@ def test_the_pixel_world_runs_both_option_kinds_and_writes_json(tmp_path, capsys
     with pytest.raises(SystemExit):
         main(["--resolution", "32", "--methods", "options,nope"])
     assert "nope" in capsys.readouterr().err
+
+
+def test_options_reach_the_goal_sooner_than_the_dqn_from_scratch() -> None:
+    """Item 0's small-scale check: with the exact 2-stack quotient's options (3 x 3 grid, 2 pucks,
+    200 steps, seed 0) the options agent reaches an 80% window and the DQN from scratch does not.
+    (Measured on seeds 0-2: options 68 / 6 / 64 goal episodes, the DQN 8 / 6 / 4.)"""
+    options, dqn = main(["--grid", "3", "--pucks", "2", "--steps", "200", "--seeds", "1"])
+    assert options["method"] == "options" and dqn["method"] == "dqn"
+    assert options["first_80"] is not None and dqn["first_80"] is None
+    assert options["goals"] > 2 * dqn["goals"]
