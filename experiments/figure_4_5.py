@@ -227,20 +227,18 @@ def cell_job(config: SweepConfig, cell: CellKey, data: Any, reward_fit: Any) -> 
                       min_block_area=cell.min_block_area, confidence_rule=config.confidence_rule),
         train=config.train_config(), eval_episodes=config.eval_episodes, precision=config.precision,
         acting_rule=config.acting_rule)
-    reward_fit = resolve(reward_fit)
-    res = partition(data, env, pc, seed=cell.seed, reward_fit=reward_fit)
+    res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit))
     env.close()
     q = res.summary["quotient"]
     ev = res.evaluation
     report = getattr(res.opi.classifier, "train_report", None)
-    reward_report = getattr(reward_fit, "train_report", None)
     return {"kind": "cell", **dataclasses.asdict(cell),
             "mean_reward": ev.mean_reward, "success_rate": ev.success_rate, "mean_length": ev.mean_length,
             "num_sa_blocks": q["num_blocks"], "num_state_blocks": q["num_states"],
             "iterations": q["iterations"], "stop_reason": q["stop_reason"],
             "num_transitions": len(data), "goal_transitions": int(np.asarray(data.dones).sum()),
             "g_balanced_accuracy": None if report is None else float(report.best_balanced_accuracy),
-            "g_last_fit_core_s": _core_seconds(report), "reward_fit_core_s": _core_seconds(reward_report),
+            "g_last_fit_core_s": _core_seconds(report),
             "wall_s": time.perf_counter() - t0, "core_s": time.process_time() - cpu0}
 
 
@@ -325,11 +323,16 @@ def run_sweep(config: SweepConfig, out: Path, *, on_cell: Any = None) -> SweepSt
                                 ship_values=bool(config.ray_address), run_nothing=config.report_only,
                                 on_record=None if on_cell is None else
                                 (lambda r: on_cell(r) if r.get("kind") == "cell" else None))
-    summaries = {}
+    summaries: dict[tuple[str, int], dict[str, Any]] = {}
     for job in graph:
         if job.key.startswith("dataset/") and job.outputs["summary"].exists():
             task, seed = job.args[1], job.args[2]
             summaries[(TaskSpec(task).env_id, seed)] = job.outputs["summary"].load()
+    for job in graph:  # the shared reward fit's cost, from the fit itself (OPI refits its copies)
+        pair = (TaskSpec(job.args[1]).env_id, job.args[2]) if job.key.startswith("reward_fit/") else None
+        if pair in summaries and job.outputs["reward_fit"].exists():
+            fit = job.outputs["reward_fit"].load()
+            summaries[pair]["reward_fit_core_s"] = _core_seconds(getattr(fit, "train_report", None))
     new = sum(k.startswith("cell/") for k in run.new_keys)
     total = len(config.cells())
     done = sum(k.startswith("cell/") for k in run.records)

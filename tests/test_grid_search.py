@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import socket
 import subprocess
 import sys
@@ -52,8 +53,13 @@ def test_tiny_end_to_end_writes_json_png_and_cells(tiny_run):
     # what each cell cost in CPU time: the cell, OPI's last fit of g, the shared reward fit, the dataset
     for c in cells:
         assert c["cell_core_s"][0] > 0 and c["iterations"][0] >= 1
-        assert c["g_last_fit_core_s"][0] > 0 and c["reward_fit_core_s"][0] > 0
-    assert doc["tasks"]["stack"]["collection"]["core_s"][0] > 0
+        assert c["g_last_fit_core_s"][0] > 0
+    (fit,) = (out / "datasets").glob("*_g0.pkl")
+    with open(fit, "rb") as f:  # the shared reward fit's own cost, read from the fit itself
+        reward_fit_core_s = pickle.load(f).train_report.core_seconds
+    collection = doc["tasks"]["stack"]["collection"]
+    assert collection["core_s"][0] > 0 and reward_fit_core_s > 0
+    assert collection["reward_fit_core_s"] == [reward_fit_core_s]
 
 
 def test_resume_does_no_new_work_and_publishes(tiny_run, tmp_path):

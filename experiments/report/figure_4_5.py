@@ -34,7 +34,8 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                       "goal_transitions": [int(c["goal_transitions"]) for _, c in collected],
                       "dqn_success_rate_last50": [float(c["dqn_success_rate_last50"]) for _, c in collected],
                       "wall_s": [float(c.get("wall_s", 0.0)) for _, c in collected],
-                      "core_s": [c.get("core_s") for _, c in collected]}
+                      "core_s": [c.get("core_s") for _, c in collected],
+                      "reward_fit_core_s": [c.get("reward_fit_core_s") for _, c in collected]}
         grid = []
         for area, ta, tc in ((a, ta, tc) for a in config.min_block_areas for ta in config.size_thresholds
                              for tc in config.confidence_thresholds):
@@ -57,12 +58,11 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "num_state_blocks": [int(r["num_state_blocks"]) for r in sel],
                     "g_balanced_accuracy": [r.get("g_balanced_accuracy") for r in sel],
                     "cell_wall_s": [float(r["wall_s"]) for r in sel],
-                    # CPU time (None in records made before it was kept): the whole cell, OPI's
-                    # last fit of g, and the reward fit the cell continued from (shared per seed)
+                    # CPU time (None in records made before it was kept): the whole cell and OPI's
+                    # last fit of g (the reward fit it continued from is under "collection")
                     "cell_core_s": [r.get("core_s") for r in sel],
                     "iterations": [r.get("iterations") for r in sel],
                     "g_last_fit_core_s": [r.get("g_last_fit_core_s") for r in sel],
-                    "reward_fit_core_s": [r.get("reward_fit_core_s") for r in sel],
                     "selection_reward": None if chooser is None else float(chooser["mean_reward"]),
                     "selection_wall_s": None if chooser is None else float(chooser["wall_s"]),
                     "selection_core_s": None if chooser is None else chooser.get("core_s")})
