@@ -95,3 +95,30 @@ def threads(n: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; the platform's processor string elsewhere)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def machine_description() -> dict[str, object]:
+    """What computes here, as a record field: the CPU model and its logical CPUs, whether it has
+    bf16 matrix units (so what ``precision="auto"`` gives on the CPU), the GPU if any and torch's
+    version. Core-seconds and ``auto`` results of different machines are not comparable; records
+    that carry this say which machine made them."""
+    import os
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    return {"cpu": cpu_model(), "cpus": os.cpu_count(), "cpu_bf16_units": cpu_has_bf16_units(),
+            "cpu_auto_precision": resolve_precision("auto", torch.device("cpu")), "gpu": gpu,
+            "torch": torch.__version__}

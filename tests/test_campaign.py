@@ -34,6 +34,10 @@ def _plain(x):
     return {"x": x}
 
 
+def _listed(x):
+    return [x]
+
+
 def _fails(x):
     raise RuntimeError(f"job {x} failed")
 
@@ -78,6 +82,22 @@ def test_a_lost_artifact_is_remade_only_where_a_record_still_needs_it(tmp_path):
     assert third.ran == ["square/1"] and third.new_keys == ["record/1"]
     assert third.records["record/1"]["square"] == 1
     assert third.records["record/1"]["pid"] != os.getpid()  # it ran in a pool worker
+
+
+def test_every_record_says_which_machine_made_it(tmp_path):
+    from abstraction.compute import machine_description
+
+    here = machine_description()
+    assert here["cpu"] and here["cpus"] >= 1 and here["cpu_auto_precision"] in ("fp32", "bf16")
+    assert here["cpu_auto_precision"] == ("bf16" if here["cpu_bf16_units"] else "fp32")
+    for workers in (0, 1):  # inline and in a pool worker, where the job itself ran
+        out = tmp_path / str(workers)
+        run = run_jobs(_graph(out), runner=make_runner(CampaignConfig(workers=workers)), ledger=_ledger(out))
+        assert all(r["machine"] == here for r in run.records.values())
+        assert all(r["machine"] == here for r in read_records(out / "ledger.jsonl"))
+    with pytest.raises(CampaignError, match="returns a dict.*list"):
+        run_jobs([Job("bad", _listed, (1,), fingerprint="v1")], runner=make_runner(CampaignConfig(workers=0)),
+                 ledger=_ledger(tmp_path / "bad"))
 
 
 def test_ledger_refuses_other_protocols_settings_and_experiments(tmp_path):

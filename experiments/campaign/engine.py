@@ -86,6 +86,19 @@ def _stop_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def run_record_job(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
+    """Run a record job's ``fn`` where the runner puts it (a pool process, a Ray node) and add
+    ``machine`` (:func:`abstraction.compute.machine_description`) to its value: core-seconds and
+    ``precision="auto"`` results depend on the machine that made them."""
+    from abstraction.compute import machine_description
+
+    value = fn(*args)
+    if not isinstance(value, dict):
+        raise CampaignError(f"a record job returns a dict, {getattr(fn, '__name__', fn)!r} returned "
+                            f"{type(value).__name__}")
+    return {**value, "machine": value.get("machine", machine_description())}
+
+
 def _split_need(need: str) -> tuple[str, str | None]:
     key, sep, output = need.partition(":")
     return key, (output if sep else None)
@@ -175,7 +188,9 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                 return
             if job.key in needed and job.key not in submitted and ready(job):
                 submitted.add(job.key)
-                pending[runner.submit(job.fn, *job.args, *(ship(n) for n in job.needs))] = job
+                args = (*job.args, *(ship(n) for n in job.needs))
+                fut = runner.submit(run_record_job, job.fn, *args) if job.is_record else runner.submit(job.fn, *args)
+                pending[fut] = job
 
     new_keys: list[str] = []
     ran: list[str] = []
