@@ -10,6 +10,10 @@ Each name is a campaign script, a preset of its config and where it writes: ``fi
 figure_4_5``; ``table-4-1`` is :mod:`scripts.transfer_table` with ``--out runs/table_4_1
 --publish table_4_1``; ``figure-4-2`` the same script with the preset ``TableConfig.figure_4_2()``.
 All are resumable, and every flag of the underlying script passes through (a flag given here wins).
+A run given its own ``--out`` is the user's own run: it writes there and publishes to
+``benchmarks/results`` only with an explicit ``--publish NAME`` (or, under the default name, to
+an explicit ``--publish-dir DIR``), so a run elsewhere (a report of another ledger, a trial)
+never overwrites the reported results.
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ def main(argv: list[str] | None = None) -> object:
     given = {a.split("=", 1)[0] for a in rest if a.startswith("--")}
     if given & {"--tiny", "--full"}:
         given.add("--preset")  # a preset flag given on the command line wins
+    if "--out" in given and "--publish-dir" not in given:
+        given.add("--publish")  # the default --publish belongs to the default --out
     extra = [v for flag, value in defaults.items() if flag not in given for v in (flag, value)]
     return importlib.import_module(module).main([*extra, *rest])
 

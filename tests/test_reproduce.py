@@ -131,3 +131,13 @@ def test_a_tiny_run_never_publishes_over_the_reported_results(tmp_path, monkeypa
     stats = reproduce.main(["figure-4-5", "--tiny", "--no-progress", "--out", str(tmp_path / "g")])
     assert stats.new == 2 and (tmp_path / "g" / "grid_search.json").exists()
     assert not (tmp_path / "benchmarks").exists()
+
+
+def test_a_run_with_its_own_out_publishes_only_when_told(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    run = ["table-4-1", "--report-only", "--no-progress", "--out", str(tmp_path / "t")]
+    reproduce.main(run)
+    assert (tmp_path / "t" / "table_4_1.json").exists()
+    assert not (tmp_path / "benchmarks").exists()  # the reported results are left alone
+    reproduce.main([*run, "--publish", "table_4_1"])
+    assert (tmp_path / "benchmarks" / "results" / "table_4_1.json").exists()
