@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from experiments.campaign import CampaignError, jsonable, read_records
@@ -225,3 +226,24 @@ def test_augmentation_reaches_g_and_only_a_run_that_sets_it_gets_new_fingerprint
     # the field is left out at its default, so records made before it existed keep their fingerprint
     assert "augment" not in jsonable(plain) and jsonable(augmented)["augment"] == "d4"
     assert plain.dataset_fingerprint("stack") == augmented.dataset_fingerprint("stack")  # g only
+
+
+def test_goal_confidence_reads_a_campaigns_reward_fit(tiny_run, tmp_path):
+    from benchmarks import goal_confidence
+
+    out, _ = tiny_run
+    (dataset,) = (out / "datasets").glob("*.npz")
+    (fit,) = (out / "datasets").glob("*_g0.pkl")
+    result = goal_confidence.main(["--dataset", str(dataset), "--fit", str(fit), "--states", "5",
+                                   "--out", str(tmp_path / "gc.json")])
+    assert json.loads((tmp_path / "gc.json").read_text()) == json.loads(json.dumps(result))
+    groups = [g for g in result["groups"].values() if g is not None]
+    assert groups and result["groups"].keys() == {"goal_reaching", "other_holding"}
+    for group in groups:
+        assert 1 <= group["states"] <= 5
+        assert np.allclose(sum(group["mean_proba_of_recorded_action"]), 1.0)
+        shares = [group["share_with_a_pixel_at_least"][str(t)] for t in goal_confidence.THRESHOLDS]
+        for low, high in zip(shares, shares[1:]):  # a higher T_c keeps no more states
+            assert all(0.0 <= h <= lo <= 1.0 for lo, h in zip(low, high))
+    with pytest.raises(ValueError, match="states must be >= 1, got 0"):
+        goal_confidence.goal_confidence(None, None, states=0, seed=0)
