@@ -6,7 +6,9 @@ probability >= T_c, so a block g never predicts that confidently is invisible to
 to the quotient policy. This probe reads a Figure 4.5 campaign's committed dataset and reward fit
 (``OUT/datasets/*.npz`` and ``*_g0.pkl``) and reports, for states whose recorded action reached the
 goal and for other states with the hand full, the share that have at least one pixel at or above
-each T_c for each block, with g's calibration temperature.
+each T_c for each block, with g's calibration temperature. The second group is not a negative
+control: a hand-full state whose recorded action missed the goal may still admit a goal action
+(the datasets keep height maps, not world states, so the probe cannot tell).
 
 Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.goal_confidence --dataset
 benchmarks/results/figure_4_5_context/datasets/Stairs-v0_s100_aa81b68e9fc8.npz --fit
