@@ -96,7 +96,7 @@ def run_record_job(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, A
     if not isinstance(value, dict):
         raise CampaignError(f"a record job returns a dict, {getattr(fn, '__name__', fn)!r} returned "
                             f"{type(value).__name__}")
-    return {**value, "machine": value.get("machine", machine_description())}
+    return value if "machine" in value else {**value, "machine": machine_description()}
 
 
 def _split_need(need: str) -> tuple[str, str | None]:
