@@ -255,6 +255,12 @@ def dataset_stem(out: Path, config: SweepConfig, task: str, seed: int) -> Path:
     return Path(out) / "datasets" / f"{name}_s{seed}_{config.dataset_fingerprint(task)}"
 
 
+def reward_fit_path(out: Path, config: SweepConfig, task: str, seed: int) -> Path:
+    """Where the campaign in ``out`` keeps g's reward fit of a (task, seed) dataset."""
+    stem = dataset_stem(out, config, task, seed)
+    return stem.with_name(f"{stem.name.rsplit('_', 1)[0]}_{config.reward_fit_fingerprint(task)}_g0.pkl")
+
+
 def jobs(config: SweepConfig, out: Path) -> list[Job]:
     """The sweep's stage graph, seed-major (an interrupted campaign has every task at its first
     seeds; the selection seed first): per (task, seed) the dataset, g's reward fit, the references, then the cells."""
@@ -271,7 +277,7 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
             graph.append(Job(dataset, collect_job, (config, task, seed), outputs={
                 "dataset": Artifact(stem.with_suffix(".npz"), "transitions"),
                 "summary": Artifact(stem.with_suffix(".json"), "json")}))
-            fit_path = stem.with_name(f"{stem.name.rsplit('_', 1)[0]}_{config.reward_fit_fingerprint(task)}_g0.pkl")
+            fit_path = reward_fit_path(out, config, task, seed)
             graph.append(Job(fit, reward_fit_job, (config, task, seed), needs=(f"{dataset}:dataset",),
                              outputs={"reward_fit": Artifact(fit_path)}))
             graph.append(Job(f"reference/{pair}", reference_job, (config, task, seed),

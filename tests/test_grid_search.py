@@ -247,3 +247,47 @@ def test_goal_confidence_reads_a_campaigns_reward_fit(tiny_run, tmp_path):
             assert all(0.0 <= h <= lo <= 1.0 for lo, h in zip(low, high))
     with pytest.raises(ValueError, match="states must be >= 1, got 0"):
         goal_confidence.goal_confidence(None, None, states=0, seed=0)
+
+
+def test_opi_trace_reruns_a_cell_against_the_world_states(tiny_run, tmp_path):
+    """The trace re-collects the committed dataset step for step (else it refuses), re-runs the
+    cell's OPI to the ledger's partition, and accounts for every transition."""
+    import shutil
+
+    from abstraction.transitions import Transitions
+    from benchmarks import opi_trace
+
+    out, _ = tiny_run
+    report = opi_trace.main(["--task", "stack", "--seed", "0", "--cell", "5", "0.0", "--per-kind", "3",
+                             "--json", str(tmp_path / "trace.json"), "--", "--tiny", "--out", str(out)])
+    assert json.loads((tmp_path / "trace.json").read_text())["opi"] == report["opi"]
+    (cell,) = [c for c in _cells(out / LEDGER_FILE) if c["size_threshold"] == 5]
+    assert (report["opi"]["num_sa_blocks"], report["opi"]["num_state_blocks"]) == (
+        cell["num_sa_blocks"], cell["num_state_blocks"])
+    n = report["num_transitions"]
+    for stage in ("reward_partition", "final_partition"):
+        part = report[stage]
+        assert sum(b["size"] for b in part["blocks"]) == n
+        proj = part["projection"]
+        assert sum(s["next_states"] for s in proj["states"]) + proj["unreliable"] == n
+        assert sum(k["count"] for k in proj["next_state_kinds"]) == n
+        for g in part["goal_pixels"]:  # every pixel g shows as the goal block is resolved by the rules
+            assert g["kind"].startswith("full") and g["states"] >= 1
+            assert 0 <= g["showing_it_without_a_goal_action"] <= g["states_showing_goal_block"] <= g["states"]
+            assert 0 <= g["of_which_reach_the_goal"] <= g["goal_block_pixels"]
+            assert sum(c for _, c in g["outcomes"]) <= g["goal_block_pixels"]
+    assert any(part["goal_pixels"] for part in (report["reward_partition"], report["final_partition"]))
+    assert all(k.startswith(("empty | stacks", "full | stacks")) for k, _ in report["transition_kinds"])
+
+    tampered = tmp_path / "campaign"
+    shutil.copytree(out, tampered)
+    (path,) = (tampered / "datasets").glob("*.npz")
+    data = Transitions.load(path)
+    data.states["holding"][3] = 1 - data.states["holding"][3]
+    data.save(path)
+    with pytest.raises(opi_trace.TraceError, match="transition 3: the re-collection's holding"):
+        opi_trace.main(["--task", "stack", "--seed", "0", "--cell", "5", "0.0", "--", "--tiny",
+                        "--out", str(tampered)])
+    with pytest.raises(opi_trace.TraceError, match="task 'stairs' is not one of"):
+        opi_trace.main(["--task", "stairs", "--seed", "0", "--cell", "5", "0.0", "--", "--tiny",
+                        "--out", str(out)])
