@@ -101,6 +101,10 @@ class CollectConfig:
     episodes: int | None = field(default=None, metadata={OMIT_AT_DEFAULT: True})
     """Episode budget (thesis Figure 4.2: 1000 source episodes); None: ``steps`` alone. With
     both, collection ends at whichever it reaches first."""
+    scripted_epsilon: float = field(default=0.0, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis: in the scripted solver's episodes, a uniformly random action with this
+    probability instead of the solver's (the noise of the DQN's epsilon-greedy episodes), so the
+    states the solver makes goal-able also show actions that miss the goal; 0: the solver alone."""
 
     def __post_init__(self) -> None:
         if self.checkpoint_every < 0:
@@ -115,11 +119,14 @@ class CollectConfig:
                                 f"capacity {self.dqn.replay_capacity}")
         if not 0.0 <= self.scripted_fraction <= 1.0:
             raise PipelineError(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction}")
+        if not 0.0 <= self.scripted_epsilon <= 1.0:
+            raise PipelineError(f"scripted_epsilon must be in [0, 1], got {self.scripted_epsilon}")
 
     @classmethod
     def thesis(cls, grid: bool, steps: int, *, num_transitions: int | None = None,
                scripted_fraction: float = 0.0, exploration_steps: int | None = None,
-               episodes: int | None = None, **dqn_overrides: Any) -> "CollectConfig":
+               episodes: int | None = None, scripted_epsilon: float = 0.0,
+               **dqn_overrides: Any) -> "CollectConfig":
         """Algorithm 2's collection with the thesis DQN (:meth:`DQNConfig.thesis`): ``steps`` env
         steps, the newest ``num_transitions`` (default: all, at most the replay) kept; epsilon
         anneals over ``exploration_steps`` (default half the run, as the original's 2-puck source
@@ -130,7 +137,8 @@ class CollectConfig:
                     "beta_anneal_steps": steps, **dqn_overrides}
         dqn = DQNConfig.thesis(grid, **schedule)
         kept = min(steps, dqn.replay_capacity) if num_transitions is None else num_transitions
-        return cls(steps=steps, num_transitions=kept, scripted_fraction=scripted_fraction, dqn=dqn, episodes=episodes)
+        return cls(steps=steps, num_transitions=kept, scripted_fraction=scripted_fraction, dqn=dqn, episodes=episodes,
+                   scripted_epsilon=scripted_epsilon)
 
     @classmethod
     def tiny(cls) -> "CollectConfig":
@@ -177,7 +185,15 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
 
     def act_for_episode(episode: int) -> Callable[[dict[str, Any]], int] | None:
         scripted, scripted_rng = behaviour(episode)
-        return (lambda obs: scripted_action(env.unwrapped, scripted_rng)) if scripted else None
+        if not scripted:
+            return None
+
+        def act(obs: dict[str, Any]) -> int:
+            # drawn only when the option is on, so epsilon 0 replays the solver-only datasets exactly
+            if config.scripted_epsilon > 0 and scripted_rng.random() < config.scripted_epsilon:
+                return int(scripted_rng.integers(env.action_space.n))
+            return scripted_action(env.unwrapped, scripted_rng)
+        return act
 
     def after_episode(stats: EpisodeStats) -> bool:
         if progress is not None:

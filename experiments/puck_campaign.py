@@ -38,6 +38,10 @@ class PuckCampaignConfig(CampaignConfig):
     scripted_fraction: float = 0.5
     """Fraction of collection episodes the scripted solver plays (their steps train the DQN too);
     0 is the thesis's pure DQN experience."""
+    scripted_epsilon: float = field(default=0.0, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis: in the scripted episodes, a uniformly random action with this
+    probability instead of the solver's, so goal-able states also show actions that miss the goal
+    (0: the solver alone)."""
     collect_exploration_steps: int | None = None
     """Steps over which the collecting DQN's epsilon falls to 0.1 (None: half the run, as the
     original's 2-puck collection)."""
@@ -90,6 +94,8 @@ class PuckCampaignConfig(CampaignConfig):
             raise CampaignError(f"num_transitions={self.num_transitions} exceeds collect_steps={self.collect_steps}")
         if not 0.0 <= self.scripted_fraction <= 1.0:
             raise CampaignError(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction!r}")
+        if not 0.0 <= self.scripted_epsilon <= 1.0:
+            raise CampaignError(f"scripted_epsilon must be in [0, 1], got {self.scripted_epsilon!r}")
         if self.grid_size is not None and self.grid_size < 2:
             raise CampaignError(f"grid_size must be >= 2 or None, got {self.grid_size!r}")
         if self.grid_size is None and self.resolution % 4:
@@ -149,7 +155,8 @@ class PuckCampaignConfig(CampaignConfig):
         return CollectConfig.thesis(self.is_grid, self.collect_steps, num_transitions=self.num_transitions,
                                     scripted_fraction=self.scripted_fraction,
                                     exploration_steps=self.collect_exploration_steps,
-                                    episodes=self.collect_episodes, device="cpu",
+                                    episodes=self.collect_episodes, scripted_epsilon=self.scripted_epsilon,
+                                    device="cpu",
                                     precision=self.precision)
 
     def train_config(self) -> Any:
@@ -175,7 +182,7 @@ class PuckCampaignConfig(CampaignConfig):
         return {**world, "seeds": self.seeds, "collect_steps": self.collect_steps,
                 "collect_episodes": self.collect_episodes,
                 "transitions": self.num_transitions, "scripted_fraction": self.scripted_fraction,
-                "classifier": self.classifier, "drn_steps": self.train_steps, "drn_batch": self.train_batch,
+                "scripted_epsilon": self.scripted_epsilon, "classifier": self.classifier, "drn_steps": self.train_steps, "drn_batch": self.train_batch,
                 "max_blocks": self.max_blocks, "max_iterations": self.max_iterations,
                 "confidence_rule": self.confidence_rule, "deduplicate": self.deduplicate,
                 "selection": self.selection, "warm_steps": self.warm_steps, "acting_rule": self.acting_rule,

@@ -228,6 +228,17 @@ def test_augmentation_reaches_g_and_only_a_run_that_sets_it_gets_new_fingerprint
     assert plain.dataset_fingerprint("stack") == augmented.dataset_fingerprint("stack")  # g only
 
 
+def test_scripted_epsilon_reaches_the_collection_and_only_a_run_that_sets_it_gets_new_datasets():
+    with pytest.raises(CampaignError, match="scripted_epsilon must be in \\[0, 1\\], got -0.1"):
+        SweepConfig(scripted_epsilon=-0.1)
+    plain, noisy = SweepConfig(), SweepConfig(scripted_epsilon=0.2)
+    assert plain.collect_config().scripted_epsilon == 0.0 and noisy.collect_config().scripted_epsilon == 0.2
+    assert "scripted_epsilon" not in jsonable(plain) and jsonable(noisy)["scripted_epsilon"] == 0.2
+    assert plain.dataset_fingerprint("stairs") != noisy.dataset_fingerprint("stairs")
+    assert SweepConfig(scripted_epsilon=0.0).dataset_fingerprint("stairs") == plain.dataset_fingerprint("stairs")
+    assert noisy.scale()["scripted_epsilon"] == 0.2
+
+
 def test_goal_confidence_reads_a_campaigns_reward_fit(tiny_run, tmp_path):
     from benchmarks import goal_confidence
 

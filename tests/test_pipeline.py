@@ -170,3 +170,29 @@ def test_collect_with_an_episode_budget_stops_at_that_many_episodes():
     assert len(result.transitions) == result.agent.env_steps  # fewer than num_transitions: all kept
     with pytest.raises(PipelineError, match="episodes must be >= 1"):
         dataclasses.replace(config, episodes=0)
+
+
+def test_scripted_epsilon_adds_random_actions_to_the_solvers_episodes_only_when_set():
+    import dataclasses
+
+    import gymnasium
+
+    from experiments.campaign import jsonable
+    from experiments.pipeline import CollectConfig, PipelineError, collect
+
+    def run(epsilon):
+        env = gymnasium.make("pucks/GridStack-v0", grid_size=3, num_pucks=2)
+        no_learning = dataclasses.replace(CollectConfig.tiny().dqn, learning_starts=10**9)
+        config = dataclasses.replace(CollectConfig.tiny(), steps=300, num_transitions=300, scripted_fraction=1.0,
+                                     dqn=no_learning, scripted_epsilon=epsilon)
+        return collect(env, config, seed=2).transitions
+
+    solver, noisy, random = run(0.0), run(0.3), run(1.0)
+    baseline = dataclasses.replace(CollectConfig.tiny(), scripted_fraction=1.0)
+    assert "scripted_epsilon" not in jsonable(baseline)  # datasets made before the option keep their fingerprint
+    assert jsonable(dataclasses.replace(baseline, scripted_epsilon=0.3))["scripted_epsilon"] == 0.3
+    # the solver reaches the goal every few steps; its noisy episodes less often; uniform actions rarely
+    assert solver.dones.sum() > noisy.dones.sum() > random.dones.sum()
+    assert not np.array_equal(solver.actions, noisy.actions)
+    with pytest.raises(PipelineError, match="scripted_epsilon must be in \\[0, 1\\], got 1.5"):
+        dataclasses.replace(baseline, scripted_epsilon=1.5)
