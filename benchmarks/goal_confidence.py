@@ -18,7 +18,6 @@ benchmarks/results/figure_4_5_context/datasets/Stairs-v0_s100_6b436ace8bfb_g0.pk
 from __future__ import annotations
 
 import argparse
-import json
 import pickle
 from pathlib import Path
 from typing import Any
@@ -59,7 +58,7 @@ def goal_confidence(fit: Any, data: Any, *, states: int, seed: int,
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     from abstraction.compute import set_threads
     from abstraction.transitions import Transitions
-    from sim.atomic import atomic_write_bytes
+    from experiments.results import write_json
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--dataset", type=Path, required=True, help="a campaign dataset (.npz)")
@@ -83,8 +82,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for t, shares in group["share_with_a_pixel_at_least"].items():
             print(f"  a pixel >= {t}: " + ", ".join(f"block {b} {s:.2f}" for b, s in enumerate(shares)))
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(args.out, (json.dumps(result, indent=2) + "\n").encode())
+        write_json(args.out, result)
     return result
 
 

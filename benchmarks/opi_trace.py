@@ -28,7 +28,6 @@ ten minutes at 56 px: the collection and one OPI refit per iteration; no evaluat
 from __future__ import annotations
 
 import argparse
-import json
 import pickle
 import time
 from collections import Counter
@@ -350,7 +349,7 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     from experiments.report.figure_4_5 import EXPERIMENT
     from scripts._cli import campaign_cli
-    from sim.atomic import atomic_write_bytes
+    from experiments.results import write_json
 
     import sys
 
@@ -380,8 +379,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for line in summary_lines(report):
         print(line)
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(args.json, (json.dumps(report, indent=1) + "\n").encode())
+        write_json(args.json, report)
     return report
 
 
