@@ -37,11 +37,13 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from sim.errors import PucksError
+
 TOP = 8
 """Kinds listed per block / abstract state / next-state kind (the most frequent first)."""
 
 
-class TraceError(ValueError):
+class TraceError(PucksError, ValueError):
     """The trace cannot be made: bad arguments, or a re-collection that is not the committed dataset."""
 
 
@@ -384,4 +386,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    from scripts._cli import cli_errors
+
+    with cli_errors():  # a bad argument or a dataset this collection did not make: one line, exit 2
+        main()
