@@ -82,16 +82,16 @@ def describe(desc: tuple) -> str:
             f"{'touching ' + ' '.join(near) if near else 'apart'}")
 
 
-def recollect(config: Any, task: str, seed: int) -> tuple[Any, list[tuple[Any, Any, dict, dict]]]:
-    """The campaign's collection of (task, seed), through a :class:`WorldStateRecorder`."""
+def recollect(config: Any, task: str, seed: int) -> list[tuple[Any, Any, dict, dict]]:
+    """The steps of the campaign's collection of (task, seed), recorded by a :class:`WorldStateRecorder`."""
     from abstraction.compute import set_threads
     from experiments.pipeline import collect
 
     set_threads(config.threads)
     env = WorldStateRecorder(config.task_spec(task).make())
-    res = collect(env, config.collect_config(), seed=seed)
+    collect(env, config.collect_config(), seed=seed)
     env.close()
-    return res.transitions, env.steps
+    return env.steps
 
 
 def align(data: Any, steps: list[tuple[Any, Any, dict, dict]]) -> list[tuple[Any, Any]]:
@@ -166,22 +166,29 @@ def split_groups(labels: np.ndarray, state_blocks: np.ndarray, size_threshold: i
     return out
 
 
+def sample_by_kind(next_kinds: list[str], eligible: np.ndarray, *, per_kind: int, kinds: int,
+                   rng: np.random.Generator) -> list[tuple[str, np.ndarray, int]]:
+    """The ``kinds`` most frequent kinds among the ``eligible`` next states: ``(kind, up to
+    per_kind of its indices drawn without replacement and sorted, how many it has)``."""
+    pool: dict[str, list[int]] = {}
+    for i, kind in enumerate(next_kinds):
+        if eligible[i]:
+            pool.setdefault(kind, []).append(i)
+    return [(kind, np.sort(rng.choice(pool[kind], min(per_kind, len(pool[kind])), replace=False)), len(pool[kind]))
+            for kind in sorted(pool, key=lambda k: -len(pool[k]))[:kinds]]
+
+
 def block_confidence(classifier: Any, next_states: dict[str, np.ndarray], next_kinds: list[str],
                      terminal: np.ndarray, *, per_kind: int, kinds: int, seed: int) -> list[dict[str, Any]]:
     """For the ``kinds`` most frequent kinds of non-terminal next state: over up to ``per_kind``
     of them, the mean and the quartiles of each block's probability at its most confident pixel."""
-    rng = np.random.default_rng(seed)
-    pool: dict[str, list[int]] = {}
-    for i, kind in enumerate(next_kinds):
-        if not terminal[i]:
-            pool.setdefault(kind, []).append(i)
     out = []
-    for kind in sorted(pool, key=lambda k: -len(pool[k]))[:kinds]:
-        idx = np.sort(rng.choice(pool[kind], min(per_kind, len(pool[kind])), replace=False))
+    for kind, idx, of in sample_by_kind(next_kinds, ~terminal, per_kind=per_kind, kinds=kinds,
+                                        rng=np.random.default_rng(seed)):
         proba = classifier.predict_proba({k: np.asarray(v)[idx] for k, v in next_states.items()})
         best = proba.max(axis=1)  # (n, K): each block's most confident pixel
         q1, q2, q3 = np.quantile(best, [0.25, 0.5, 0.75], axis=0)
-        out.append({"kind": kind, "states": int(len(idx)), "of": len(pool[kind]),
+        out.append({"kind": kind, "states": int(len(idx)), "of": of,
                     "max_proba_mean": best.mean(axis=0).round(3).tolist(),
                     "max_proba_quartiles": [[round(float(a), 3), round(float(b), 3), round(float(c), 3)]
                                             for a, b, c in zip(q1, q2, q3)]})
@@ -208,16 +215,11 @@ def goal_pixels(classifier: Any, data: Any, worlds: list[tuple[Any, Any]], next_
     from sim import rules
 
     u = env.unwrapped
-    rng = np.random.default_rng(seed)
     holding = np.asarray(data.next_states["holding"]) == 1
-    terminal = np.asarray(data.dones, bool)
-    pool: dict[str, list[int]] = {}
-    for i, kind in enumerate(next_kinds):
-        if holding[i] and not terminal[i]:
-            pool.setdefault(kind, []).append(i)
+    eligible = holding & ~np.asarray(data.dones, bool)
     out = []
-    for kind in sorted(pool, key=lambda k: -len(pool[k]))[:kinds]:
-        idx = np.sort(rng.choice(pool[kind], min(per_kind, len(pool[kind])), replace=False))
+    for kind, idx, _ in sample_by_kind(next_kinds, eligible, per_kind=per_kind, kinds=kinds,
+                                       rng=np.random.default_rng(seed)):
         proba = classifier.predict_proba({k: np.asarray(v)[idx] for k, v in data.next_states.items()})
         flagged = (proba.argmax(axis=-1) == goal_block) & (proba.max(axis=-1) >= confidence_threshold)
         outcomes: Counter = Counter()
@@ -248,7 +250,7 @@ def trace(config: Any, task: str, seed: int, size_threshold: int, confidence_thr
           min_block_area: int, *, out: Path, per_kind: int = 50, confidence_kinds: int = 10) -> dict[str, Any]:
     """The trace of one cell of the campaign ``config`` whose folder is ``out`` (see the module
     docstring)."""
-    from abstraction.opi import OPIConfig, online_partition_iteration, project
+    from abstraction.opi import OPIConfig, online_partition_iteration, project, split_rewards
     from abstraction.transitions import Transitions
     from benchmarks.g_accuracy import descriptor
     from experiments.figure_4_5 import dataset_stem, reward_fit_path
@@ -262,8 +264,7 @@ def trace(config: Any, task: str, seed: int, size_threshold: int, confidence_thr
                              f"with these flags and --out {out}")
     data = Transitions.load(dataset)
     t0, cpu0 = time.perf_counter(), time.process_time()
-    _, steps = recollect(config, task, seed)
-    worlds = align(data, steps)
+    worlds = align(data, recollect(config, task, seed))
     collect_s = time.process_time() - cpu0
     kinds_s = [describe(descriptor(s)) for s, _ in worlds]
     kinds_t = [describe(descriptor(t)) for _, t in worlds]
@@ -275,8 +276,6 @@ def trace(config: Any, task: str, seed: int, size_threshold: int, confidence_thr
     classifier = pickle.loads(fit_path.read_bytes())
     first = project(classifier, data.next_states, terminal, confidence_threshold=confidence_threshold,
                     min_block_area=min_block_area, confidence_rule=config.confidence_rule)
-    from abstraction.opi import split_rewards
-
     reward_labels, _ = split_rewards(data.rewards)
     goal_block = final_goal_block(reward_labels, terminal)
     env = config.task_spec(task).make()
