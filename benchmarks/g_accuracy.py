@@ -16,7 +16,11 @@ Per task (stack, component, stairs; 3 pucks) and resolution:
 2. **Dataset.** Training states with ``pairs_per_state`` labelled actions each (half uniform
    pixels, half drawn block by block so rare blocks occur), plus ``duplicate_fraction`` repeated
    no-op pairs, the repeats a stuck DQN leaves in OPI's data (what deduplication removes);
-   held-out states, disjoint, scored on **every** pixel.
+   held-out states, disjoint, scored on **every** pixel. With ``pairs="experience"`` each
+   training state gives the one pair its episode took, and whole episodes are scripted (with
+   ``scripted_epsilon`` random pixels) or random, as OPI's data comes from the campaigns'
+   collection: a goal-able state is then mostly seen followed by its goal action, the confound
+   that lets g learn states instead of pixels (REPRODUCTION.md, "what stops stairs' splits").
 3. **g.** :class:`~abstraction.classifiers.drn.DRNClassifier` with
    ``TrainConfig.thesis_drn(steps)`` per step budget, the issue's switches selectable
    (``deduplicate``, ``selection``, ``max_eval_pairs``, ``eval_every``, training ``precision``);
@@ -75,6 +79,8 @@ from sim.tasks import COMPONENT_GAP
 RESULTS = Path(__file__).resolve().parent / "results" / "g_accuracy.json"
 GAMMA = 0.9
 GOAL_REWARD = 10.0
+PAIR_KINDS = ("designed", "experience")
+"""How training pairs are drawn (``GBenchConfig.pairs``)."""
 EVAL_BATCH = 16
 """States per predict_proba call when scoring held-out states."""
 
@@ -131,6 +137,16 @@ class GBenchConfig:
     pairs_per_state: int = 4
     duplicate_fraction: float = 0.2
     scripted_prob: float = 0.5
+    """Share of the generating policy's steps (``pairs="designed"``) or episodes (``"experience"``)
+    that the scripted solver plays; the rest take a random outcome."""
+    pairs: str = "designed"
+    """Training pairs: designed (``pairs_per_state`` per state, half uniform pixels, half drawn block
+    by block so every block occurs) or experience (one per state, the action its generating episode
+    took, as OPI's dataset holds; whole episodes are scripted, as the campaigns' collection plays
+    them, so g can learn a goal-able state's visits instead of its pixels)."""
+    scripted_epsilon: float = 0.0
+    """With ``pairs="experience"``: in the scripted episodes a uniformly random pixel with this
+    probability instead of the solver's action (the campaigns' ``--scripted-epsilon``)."""
     episodes: int = 50
     seed: int = 0
     batch_size: int = 64
@@ -155,6 +171,15 @@ class GBenchConfig:
     """Key holding states also by the descriptors their placements reach (:class:`Descriptors`)."""
     oracle: bool = True
     threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.pairs not in PAIR_KINDS:
+            raise ValueError(f"pairs must be one of {PAIR_KINDS}, got {self.pairs!r}")
+        for name in ("scripted_prob", "scripted_epsilon"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if self.scripted_epsilon and self.pairs != "experience":
+            raise ValueError(f"scripted_epsilon {self.scripted_epsilon!r} needs pairs='experience'")
 
     @classmethod
     def quick(cls, **overrides: Any) -> "GBenchConfig":
@@ -288,6 +313,8 @@ class StateRecord:
     holding: int
     desc: int
     outcomes: np.ndarray  # (A,) outcome descriptor ids
+    action: int = -1
+    """The action the generating episode took in this state (-1: none recorded)."""
 
 
 def record(state: WorldState, env: Any, desc: Descriptors) -> StateRecord:
@@ -299,21 +326,31 @@ def record(state: WorldState, env: Any, desc: Descriptors) -> StateRecord:
 
 
 def generate_states(env: Any, n: int, rng: np.random.Generator, desc: Descriptors,
-                    scripted_prob: float = 0.5) -> list[StateRecord]:
-    """``n`` states from episodes of the mixed policy (the state before each step)."""
+                    scripted_prob: float = 0.5, *, whole_episodes: bool = False,
+                    scripted_epsilon: float = 0.0) -> list[StateRecord]:
+    """``n`` states from episodes of the mixed policy (the state before each step), each with the
+    action taken in it. The policy mixes the scripted solver and random outcomes per step, or
+    with ``whole_episodes`` per episode (the scripted ones taking a uniformly random pixel with
+    probability ``scripted_epsilon``, drawn only when it is > 0)."""
     out: list[StateRecord] = []
+    num_actions = len(env.unwrapped._action_xy)
     while len(out) < n:
         env.reset(seed=int(rng.integers(2**31 - 1)))
+        scripted_episode = whole_episodes and rng.random() < scripted_prob
         while len(out) < n:
             rec = record(env.unwrapped.state, env, desc)
             out.append(rec)
-            if rng.random() < scripted_prob:
+            scripted = scripted_episode if whole_episodes else rng.random() < scripted_prob
+            if scripted and scripted_epsilon > 0 and rng.random() < scripted_epsilon:
+                action = int(rng.integers(num_actions))
+            elif scripted:
                 action = scripted_action(env, rng)
             else:
                 kinds = np.unique(rec.outcomes)
                 pick = kinds[rng.integers(len(kinds))]
                 cand = np.flatnonzero(rec.outcomes == pick)
                 action = int(cand[rng.integers(len(cand))])
+            rec.action = action
             _, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 break
@@ -455,10 +492,18 @@ class Dataset:
 
 
 def make_dataset(reference: Reference, train: list[StateRecord], held: list[StateRecord],
-                 pairs_per_state: int, duplicate_fraction: float, rng: np.random.Generator) -> Dataset:
+                 pairs_per_state: int, duplicate_fraction: float, rng: np.random.Generator,
+                 pairs: str = "designed") -> Dataset:
+    """The labelled training pairs (``pairs``: see :attr:`GBenchConfig.pairs`) and the held-out states."""
     rows, acts, labs = [], [], []
     for i, rec in enumerate(train):
         lab = reference.labels(rec)
+        if pairs == "experience":
+            if lab[rec.action] >= 0:
+                rows.append(i)
+                acts.append(rec.action)
+                labs.append(int(lab[rec.action]))
+            continue
         known = np.flatnonzero(lab >= 0)
         if not known.size:
             continue
@@ -676,11 +721,12 @@ def prepare(task: str, resolution: int,
     t0 = time.perf_counter()
     rng_train = make_rng(config.seed * 1000 + 1)
     rng_held = make_rng(config.seed * 1000 + 2)
-    train = generate_states(env, config.train_states, rng_train, desc, config.scripted_prob)
-    held = generate_states(env, config.heldout_states, rng_held, desc, config.scripted_prob)
+    policy = {"whole_episodes": config.pairs == "experience", "scripted_epsilon": config.scripted_epsilon}
+    train = generate_states(env, config.train_states, rng_train, desc, config.scripted_prob, **policy)
+    held = generate_states(env, config.heldout_states, rng_held, desc, config.scripted_prob, **policy)
     reference, added = build_reference(env, train + held, desc)
     data = make_dataset(reference, train, held, config.pairs_per_state, config.duplicate_fraction,
-                        make_rng(config.seed * 1000 + 3))
+                        make_rng(config.seed * 1000 + 3), config.pairs)
     info = {"task": task, "env_id": spec.env_id, "resolution": resolution, "num_pucks": config.num_pucks,
             "num_descriptors": reference.num_descriptors, "num_sa_blocks": reference.num_blocks,
             "num_state_blocks": reference.minimization.num_state_blocks,
@@ -848,6 +894,12 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--train-states", type=int)
     p.add_argument("--heldout-states", type=int)
     p.add_argument("--pairs-per-state", type=int)
+    p.add_argument("--pairs", choices=PAIR_KINDS,
+                   help="training pairs: designed (default: per state, half uniform, half block by block) or "
+                        "experience (the action each generating episode took; whole episodes scripted)")
+    p.add_argument("--scripted-prob", type=float, help="share of scripted steps, or episodes with --pairs experience (0.5)")
+    p.add_argument("--scripted-epsilon", type=float,
+                   help="with --pairs experience: a uniform random pixel in scripted episodes with this probability")
     p.add_argument("--duplicate-fraction", type=float,
                    help="repeated no-op pairs added, as a share of the pairs")
     p.add_argument("--batch-size", type=int, help="DRN batch (default 64)")
@@ -889,11 +941,15 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
               "seed": a.seed,
               "num_pucks": a.num_pucks, "train_states": a.train_states, "heldout_states": a.heldout_states,
               "pairs_per_state": a.pairs_per_state, "duplicate_fraction": a.duplicate_fraction,
+              "pairs": a.pairs, "scripted_prob": a.scripted_prob, "scripted_epsilon": a.scripted_epsilon,
               "batch_size": a.batch_size, "precision": a.precision, "confidence_rules": a.confidence_rules,
               "thresholds": a.thresholds, "policy_threshold": a.policy_threshold, "acting_rules": a.acting_rules,
               "eval_precisions": a.eval_precisions, "min_block_area": a.min_block_area, "policy_block_areas": a.policy_block_areas,
               "threads": a.threads}
-    config = dataclasses.replace(config, **{k: v for k, v in simple.items() if v is not None})
+    try:
+        config = dataclasses.replace(config, **{k: v for k, v in simple.items() if v is not None})
+    except ValueError as exc:
+        p.error(str(exc))
     if a.no_oracle:
         config = dataclasses.replace(config, oracle=False)
     for rule in config.confidence_rules:

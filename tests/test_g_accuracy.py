@@ -201,3 +201,38 @@ def test_a_cached_warm_fit_gives_what_refitting_it_gives() -> None:
     for a, b in zip(fresh.model.state_dict().values(), cached.model.state_dict().values()):
         assert torch.equal(a, b)
     env.close()
+
+
+def test_experience_pairs_are_the_actions_the_episodes_took() -> None:
+    """pairs="experience": one pair per training state, the action its episode took, labelled by
+    the world rules; whole scripted episodes make few no-ops, and scripted_epsilon 1 (uniform
+    pixels) many more."""
+    config = GBenchConfig(tasks=("stack",), resolutions=(RES,), steps=(3,), train_states=40, heldout_states=4,
+                          duplicate_fraction=0.0, pairs="experience", scripted_prob=1.0)
+    env, reference, data, info = prepare("stack", RES, config)
+    taken = [r.action for r in data.train_records if reference.labels(r)[r.action] >= 0]
+    assert data.actions.tolist() == taken and info["train_pairs"] == len(taken) > 30
+    assert data.labels.tolist() == [int(reference.labels(r)[r.action]) for r in data.train_records
+                                    if reference.labels(r)[r.action] >= 0]
+
+    def noop_share(epsilon: float) -> float:
+        u = env.unwrapped
+        desc = Descriptors(u.task.is_goal, u.workspace, u._action_xy)
+        recs = generate_states(env, 60, make_rng(5), desc, 1.0, whole_episodes=True, scripted_epsilon=epsilon)
+        return float(np.mean([r.outcomes[r.action] == r.desc for r in recs]))
+
+    assert noop_share(0.0) < 0.1 < noop_share(1.0)
+    env.close()
+
+
+def test_bad_pair_settings_are_refused_by_name(capsys) -> None:
+    with pytest.raises(ValueError, match="0.2"):
+        GBenchConfig(scripted_epsilon=0.2)  # only experience pairs have scripted episodes
+    with pytest.raises(ValueError, match="'uniform'"):
+        GBenchConfig(pairs="uniform")
+    config, _, _ = parse_args(["--quick", "--pairs", "experience", "--scripted-epsilon", "0.2",
+                               "--scripted-prob", "0.5"])
+    assert (config.pairs, config.scripted_epsilon, config.scripted_prob) == ("experience", 0.2, 0.5)
+    with pytest.raises(SystemExit):
+        parse_args(["--quick", "--scripted-epsilon", "1.5", "--pairs", "experience"])
+    assert "1.5" in capsys.readouterr().err
