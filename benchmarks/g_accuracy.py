@@ -594,6 +594,20 @@ def score_heldout(clf: StateActionClassifier, data: Dataset, num_blocks: int, th
     return out
 
 
+def score_reward_fit(clf: StateActionClassifier, reference: Reference, data: Dataset,
+                     config: GBenchConfig) -> dict[str, Any]:
+    """A warm variant's first fit -- g on the reward partition (goal-reaching actions against the
+    rest), OPI's first iteration -- scored on every held-out pixel against the true reward labels.
+    Its ``block_set_error`` is the share of held-out states where g's confident goal block is
+    present and the state has no goal action, or the reverse: the states OPI's first split cannot
+    tell apart (REPRODUCTION.md, "what stops stairs' splits")."""
+    rewarding = (reference.quotient.block_reward > 0).astype(np.int64)
+    held_labels = np.where(data.held_labels >= 0, rewarding[np.maximum(data.held_labels, 0)], -1)
+    relabelled = dataclasses.replace(data, held_labels=held_labels)
+    return score_heldout(clf, relabelled, 2, config.thresholds, config.confidence_rules, config.min_block_area,
+                         config.eval_precisions[0])
+
+
 def evaluate_policy(clf: StateActionClassifier, env: Any, reference: Reference, *, episodes: int, seed: int,
                     confidence_rule: str, threshold: float, min_block_area: int = 1,
                     precision: str | None = None, oracle: OracleClassifier | None = None,
@@ -765,15 +779,24 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
             train_g(data, reference, env, 3, dataclasses.replace(config.variants[0], warm_from=None), config,
                     config.seed)
             warm_fits: dict[Variant, tuple[StateActionClassifier, float]] = {}
+            reward_scores: dict[Variant, dict[str, Any]] = {}
             for variant, steps in itertools.product(config.variants, config.steps):
                 clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed, warm_fits)
                 scores = score(clf, env, reference, data, config)
+                if variant.warm_from is not None:
+                    if variant not in reward_scores:
+                        reward_scores[variant] = score_reward_fit(warm_fits[variant][0], reference, data, config)
+                    scores["reward_fit"] = reward_scores[variant]
                 h = scores["heldout"][str(config.eval_precisions[0])]
                 last = h["by_threshold"][-1]
                 progress(f"  {variant.name} {steps} steps: bacc {h['balanced_accuracy']:.3f}, "
                          f"conf-wrong@{last['T_c']} {last['confident_wrong_rate']:.4f}, "
                          f"{train_info['core_seconds']:.1f} core-s, success "
                          f"{[p['success_rate'] for p in scores['policy']]}")
+                if "reward_fit" in scores:
+                    fit = scores["reward_fit"]["by_threshold"][-1]
+                    progress(f"    its reward fit: bacc {scores['reward_fit']['balanced_accuracy']:.3f}, "
+                             f"states it cannot split @{fit['T_c']} {fit['block_set_error']}")
                 results.append({"task": task, "resolution": res, "steps": steps,
                                 "variant": dataclasses.asdict(variant), "variant_name": variant.name,
                                 "train": train_info, **scores})

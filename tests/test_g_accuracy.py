@@ -115,6 +115,11 @@ def test_a_trained_g_has_numbers_in_range(tiny) -> None:
     assert dedup_on["train"]["previous_fit_core_seconds"] is None
     assert warm["train"]["previous_fit_core_seconds"] > 0  # the reward-partition fit, charged apart
     assert warm["train"]["train_config"]["warm_steps"] == 3 and warm["train"]["warm_tensors"] > 0
+    assert "reward_fit" not in dedup_on  # only a warm variant has a first fit on the reward partition
+    fit = warm["reward_fit"]
+    assert fit["pixels"] == held["pixels"] and set(fit["per_block_recall"]) <= {0, 1}
+    assert 0.0 <= fit["balanced_accuracy"] <= 1.0
+    assert all(0.0 <= v <= 1.0 for row in fit["by_threshold"] for v in row["block_set_error"].values())
     assert dedup_off["train"]["num_duplicates_dropped"] == 0
     ref = tiny["references"][0]
     assert ref["repeated_pairs"] > 0  # every added repeat is dropped, besides natural ones
