@@ -116,6 +116,33 @@ def test_ledger_refuses_other_protocols_settings_and_experiments(tmp_path):
         other.finished({})
 
 
+def test_a_ledger_reuses_another_folders_records_of_the_same_settings_only(tmp_path):
+    """reuse_from: a job another folder holds with the same key and fingerprint is not run again
+    (its record comes back marked, this ledger's file is not written); other settings are run."""
+    main, column = tmp_path / "main", tmp_path / "column"
+    main.mkdir()
+    column.mkdir()
+    run_jobs(_graph(main), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(main))
+    # the column changes "record/1" and "plain" (another fingerprint) and shares the rest
+    graph = [Job(j.key, j.fn, j.args, j.needs, {k: Artifact(column / a.path.name) for k, a in j.outputs.items()},
+                 "v2" if j.key in ("record/1", "plain") else j.fingerprint) for j in _graph(main)]
+    reusing = _ledger(column, reuse_from=(main / "ledger.jsonl",))
+    run = run_jobs(graph, runner=make_runner(CampaignConfig(workers=0)), ledger=reusing)
+    assert sorted(run.new_keys) == ["plain", "record/1"]
+    assert sorted(run.ran) == ["square/1"]  # the reused records' inputs are not recomputed
+    assert run.records["record/0"]["reused_from"] == str(main / "ledger.jsonl")
+    assert "reused_from" not in run.records["record/1"]
+    assert sorted(r["key"] for r in read_records(column / "ledger.jsonl")) == ["plain", "record/1"]
+    with pytest.raises(CampaignError, match="no ledger to reuse records from at .*nosuch"):
+        _ledger(column, reuse_from=(tmp_path / "nosuch.jsonl",))
+    with pytest.raises(CampaignError, match="own ledger"):
+        _ledger(column, reuse_from=(column / "ledger.jsonl",))
+    other = Ledger(column / "ledger.jsonl", experiment="another", protocol=1, reuse_from=(main / "ledger.jsonl",))
+    (column / "ledger.jsonl").unlink()
+    with pytest.raises(CampaignError, match="'toy', not 'another'"):
+        other.finished({"plain": "v1"})  # a reused folder of another experiment is refused too
+
+
 def test_bad_graphs_are_refused_and_a_failing_job_keeps_the_finished_records(tmp_path):
     with pytest.raises(CampaignError, match="nosuch"):
         run_jobs([Job("a", _plain, (1,), needs=("nosuch",))], runner=make_runner(CampaignConfig(workers=0)),

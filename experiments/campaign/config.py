@@ -47,6 +47,9 @@ class CampaignConfig:
     """Reuse ledger records made under another protocol version instead of refusing the file."""
     report_only: bool = False
     """Run no job: report the records the ledger holds (a running campaign's results so far)."""
+    reuse_from: tuple[str, ...] = ()
+    """Other campaign folders of this experiment: a job whose record one of them holds with the
+    same settings (key and fingerprint) counts as finished here and is not run again."""
 
     def __post_init__(self) -> None:
         if not _checks_deferred.get():

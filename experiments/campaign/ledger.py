@@ -7,6 +7,12 @@ the ``experiment`` it belongs to, that experiment's ``protocol`` version and the
 ``commit`` that made it. Reading refuses, with a one-line error, a record of another experiment,
 of another protocol version (unless asked to keep them) or of one of this campaign's jobs made
 with other settings, so results of different protocols are never mixed into one mean.
+
+A ledger may also *reuse* the records of other campaign folders of the same experiment
+(``reuse_from``): a job this ledger lacks counts as finished where another ledger holds it with
+the same key and fingerprint (e.g. a column that changes only g reuses the DQN-from-scratch runs
+of the main campaign, whose fingerprints do not depend on g). Reused records are read, never
+copied, and carry ``reused_from``; records there with other fingerprints are simply not reused.
 """
 
 from __future__ import annotations
@@ -74,15 +80,34 @@ class Ledger:
         protocol: the experiment's protocol version; bump it when a change to the code changes
             what a record means.
         keep_other_protocols: reuse records of another protocol version instead of refusing them.
+        reuse_from: other ledger files of this experiment whose records of the same job and
+            fingerprint count as finished here (read, not copied).
     """
 
     def __init__(self, path: str | Path, *, experiment: str, protocol: int,
-                 keep_other_protocols: bool = False) -> None:
+                 keep_other_protocols: bool = False, reuse_from: tuple[str | Path, ...] = ()) -> None:
         self.path = Path(path)
         self.experiment = experiment
         self.protocol = int(protocol)
         self.keep_other_protocols = keep_other_protocols
+        self.reuse_from = tuple(Path(r) for r in reuse_from)
+        for other in self.reuse_from:
+            if not other.is_file():
+                raise CampaignError(f"no ledger to reuse records from at {other}")
+            if other.resolve() == self.path.resolve():
+                raise CampaignError(f"{other} is this campaign's own ledger; reuse_from names other folders")
         self.commit = project_commit()  # now: the code this campaign runs, not a later checkout's
+
+    def _check(self, path: Path, record: dict[str, Any]) -> None:
+        experiment = record.get("experiment")
+        if experiment != self.experiment:
+            raise CampaignError(f"{path} holds records of experiment {experiment!r}, not "
+                                f"{self.experiment!r}; use another --out")
+        protocol = record.get("protocol")
+        if protocol != self.protocol and not self.keep_other_protocols:
+            raise CampaignError(f"{path} holds {self.experiment} records of protocol {protocol!r}, this "
+                                f"code is protocol {self.protocol}; use another --out, delete the "
+                                f"file, or pass --keep-other-protocols to reuse them")
 
     def finished(self, fingerprints: dict[str, str]) -> dict[str, dict[str, Any]]:
         """Records of the jobs in ``fingerprints`` (job key -> fingerprint), by key.
@@ -90,18 +115,12 @@ class Ledger:
         Raises :class:`CampaignError` for a record of another experiment, of another protocol
         version (unless ``keep_other_protocols``), or of one of these jobs with another
         fingerprint. Records of jobs not asked for (other rows, other seeds) are left alone.
+        Jobs this ledger lacks are then looked up in ``reuse_from``, in order: the first record
+        with the same key and fingerprint is returned, with ``reused_from`` set to its file.
         """
         done: dict[str, dict[str, Any]] = {}
         for record in read_records(self.path):
-            experiment = record.get("experiment")
-            if experiment != self.experiment:
-                raise CampaignError(f"{self.path} holds records of experiment {experiment!r}, not "
-                                    f"{self.experiment!r}; use another --out")
-            protocol = record.get("protocol")
-            if protocol != self.protocol and not self.keep_other_protocols:
-                raise CampaignError(f"{self.path} holds {self.experiment} records of protocol {protocol!r}, this "
-                                    f"code is protocol {self.protocol}; use another --out, delete the "
-                                    f"file, or pass --keep-other-protocols to reuse them")
+            self._check(self.path, record)
             key = record.get("key")
             if key not in fingerprints:
                 continue
@@ -110,6 +129,12 @@ class Ledger:
                                     f"{record.get('fingerprint')!r}, this run {fingerprints[key]!r}); use "
                                     f"another --out or delete the file")
             done[key] = record
+        for other in self.reuse_from:
+            for record in read_records(other):
+                self._check(other, record)
+                key = record.get("key")
+                if key in fingerprints and key not in done and record.get("fingerprint") == fingerprints[key]:
+                    done[key] = {**record, "reused_from": str(other)}
         return done
 
     def append(self, key: str, fingerprint: str, value: dict[str, Any]) -> dict[str, Any]:
