@@ -375,6 +375,12 @@ class Reference:
     def num_blocks(self) -> int:
         return self.minimization.num_sa_blocks
 
+    @property
+    def rewarding(self) -> np.ndarray:
+        """``(num_blocks,)`` 1 for a block whose actions reach the goal, else 0: the reward
+        partition (OPI's first iteration) as a map from reference blocks."""
+        return (self.quotient.block_reward > 0).astype(np.int64)
+
     def labels(self, rec: StateRecord) -> np.ndarray:
         """``(A,)`` true block of every action of a recorded state (-1: not in the reference)."""
         d = rec.desc
@@ -601,8 +607,7 @@ def score_reward_fit(clf: StateActionClassifier, reference: Reference, data: Dat
     Its ``block_set_error`` is the share of held-out states where g's confident goal block is
     present and the state has no goal action, or the reverse: the states OPI's first split cannot
     tell apart (REPRODUCTION.md, "what stops stairs' splits")."""
-    rewarding = (reference.quotient.block_reward > 0).astype(np.int64)
-    held_labels = np.where(data.held_labels >= 0, rewarding[np.maximum(data.held_labels, 0)], -1)
+    held_labels = np.where(data.held_labels >= 0, reference.rewarding[np.maximum(data.held_labels, 0)], -1)
     relabelled = dataclasses.replace(data, held_labels=held_labels)
     return score_heldout(clf, relabelled, 2, config.thresholds, config.confidence_rules, config.min_block_area,
                          config.eval_precisions[0])
@@ -698,9 +703,8 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
             for member in getattr(clf, "members", [clf]):
                 member.config = dataclasses.replace(member.config, warm_steps=steps)
         else:
-            rewarding = (reference.quotient.block_reward > 0).astype(np.int64)
             cpu0 = time.process_time()
-            clf.fit(data.states, data.actions, rewarding[data.labels], 2, seed=seed)
+            clf.fit(data.states, data.actions, reference.rewarding[data.labels], 2, seed=seed)
             previous_cpu = time.process_time() - cpu0
             if warm_fits is not None:
                 warm_fits[variant] = (copy.deepcopy(clf), previous_cpu)

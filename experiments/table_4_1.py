@@ -437,9 +437,7 @@ class TableStats:
 
 
 def ledger(config: TableConfig, out: Path) -> Ledger:
-    return Ledger(Path(out) / LEDGER_FILE, experiment=EXPERIMENT_NAME, protocol=PROTOCOL,
-                  keep_other_protocols=config.keep_other_protocols,
-                  reuse_from=tuple(Path(d) / LEDGER_FILE for d in config.reuse_from))
+    return Ledger.in_folder(out, LEDGER_FILE, config, experiment=EXPERIMENT_NAME, protocol=PROTOCOL)
 
 
 def finished_trials(config: TableConfig, out: Path) -> int:

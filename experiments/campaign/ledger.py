@@ -98,6 +98,15 @@ class Ledger:
                 raise CampaignError(f"{other} is this campaign's own ledger; reuse_from names other folders")
         self.commit = project_commit()  # now: the code this campaign runs, not a later checkout's
 
+    @classmethod
+    def in_folder(cls, out: str | Path, file: str, config: Any, *, experiment: str, protocol: int) -> Ledger:
+        """The ledger ``file`` of the campaign folder ``out``, reading as ``config`` (a
+        :class:`~experiments.campaign.config.CampaignConfig`) says: other protocols kept or not,
+        and the same file in each of its ``reuse_from`` folders."""
+        return cls(Path(out) / file, experiment=experiment, protocol=protocol,
+                   keep_other_protocols=config.keep_other_protocols,
+                   reuse_from=tuple(Path(d) / file for d in config.reuse_from))
+
     def _check(self, path: Path, record: dict[str, Any]) -> None:
         experiment = record.get("experiment")
         if experiment != self.experiment:
