@@ -325,7 +325,7 @@ def run_sweep(config: SweepConfig, out: Path, *, on_cell: Any = None) -> SweepSt
     out = Path(out)
     graph = jobs(config, out)
     run: CampaignRun = run_jobs(graph, runner=make_runner(config), ledger=ledger(config, out),
-                                ship_values=bool(config.ray_address), run_nothing=config.report_only,
+                                ship_values=bool(config.ray_address), run_nothing=config.report_only, only=config.only,
                                 on_record=None if on_cell is None else
                                 (lambda r: on_cell(r) if r.get("kind") == "cell" else None))
     summaries: dict[tuple[str, int], dict[str, Any]] = {}

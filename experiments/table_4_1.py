@@ -450,7 +450,8 @@ def run_table(config: TableConfig, out: Path, *, on_result: Any = None) -> Table
     """Run the missing (row, trial, method) jobs of ``config``, appending each as it finishes."""
     graph = jobs(config, out)
     run: CampaignRun = run_jobs(graph, runner=make_runner(config), ledger=ledger(config, out),
-                                ship_values=bool(config.ray_address), run_nothing=config.report_only, on_record=on_result)
+                                ship_values=bool(config.ray_address), run_nothing=config.report_only, only=config.only,
+                                on_record=on_result)
     sources, partitions = {}, {}
     for job in graph:
         if job.key.startswith("source/") and job.outputs["summary"].exists():

@@ -227,6 +227,20 @@ def test_run_nothing_reports_what_the_ledger_holds(tmp_path):
     assert report.new_keys == [] and report.ran == [] and list(report.records) == ["record/0"]
 
 
+def test_only_runs_the_matching_records_and_what_they_need_then_the_rest_resumes(tmp_path):
+    first = run_jobs(_graph(tmp_path), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path),
+                     only=("record/1", "pl*"))
+    assert sorted(first.new_keys) == ["plain", "record/1"] and first.ran == ["square/1"]
+    rest = run_jobs(_graph(tmp_path), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path))
+    assert sorted(rest.new_keys) == ["record/0", "record/2"] and sorted(rest.ran) == ["square/0", "square/2"]
+    with pytest.raises(CampaignError, match="'trial/\\*' matches no record job"):
+        run_jobs(_graph(tmp_path), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path),
+                 only=("trial/*",))
+    with pytest.raises(CampaignError, match="'square/0' matches no record job"):  # a cached job is no record
+        run_jobs(_graph(tmp_path), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path),
+                 only=("square/0",))
+
+
 def test_a_job_ready_later_runs_before_lower_priority_jobs_ready_earlier(tmp_path):
     """With one worker, a record whose cached input appears mid-run goes next, not behind every
     job that was ready at the start."""

@@ -50,6 +50,9 @@ class CampaignConfig:
     reuse_from: tuple[str, ...] = ()
     """Other campaign folders of this experiment: a job whose record one of them holds with the
     same settings (key and fingerprint) counts as finished here and is not run again."""
+    only: tuple[str, ...] = ()
+    """Record keys to run now, as shell-style patterns (``trial/stack2-stairs3/t1/*``), with the
+    cached values they need; the campaign's other jobs wait for a run without it. Empty: all."""
 
     def __post_init__(self) -> None:
         if not _checks_deferred.get():

@@ -11,6 +11,7 @@ scratch) starts at once while another job collects a dataset. Only this process 
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import signal
 import threading
 import time
@@ -105,7 +106,8 @@ def _split_need(need: str) -> tuple[str, str | None]:
 
 
 def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool = False,
-             on_record: Callable[[dict[str, Any]], None] | None = None, run_nothing: bool = False) -> CampaignRun:
+             on_record: Callable[[dict[str, Any]], None] | None = None, run_nothing: bool = False,
+             only: tuple[str, ...] = ()) -> CampaignRun:
     """Run the missing record jobs of ``jobs`` and whatever cached values they still need, at
     most ``runner.capacity`` at a time (where the runner has one), each time the first ready
     ones in list order.
@@ -118,6 +120,9 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
             this disk) instead of as artifacts a local worker reads.
         on_record: called with each new record.
         run_nothing: only read the ledger (a running campaign's report so far).
+        only: run just the missing record jobs whose keys match one of these shell-style patterns
+            (and what they need); every record the ledger holds is still returned. A pattern
+            that matches no record job is refused by name.
 
     On any exception, SIGTERM or Ctrl-C the runner is closed with ``cancel`` (its workers are
     stopped) and the exception propagates; the ledger holds every record finished before.
@@ -142,6 +147,14 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
             raise CampaignError(f"{need!r}: job {key!r} has no output {output!r} (has {sorted(job.outputs)})")
         return job, output
 
+    for pattern in only:
+        if not any(j.is_record and fnmatch.fnmatchcase(j.key, pattern) for j in jobs):
+            examples = [j.key for j in jobs if j.is_record][:3]
+            raise CampaignError(f"only: {pattern!r} matches no record job of the campaign (keys look like {examples})")
+
+    def wanted(job: Job) -> bool:
+        return not only or any(fnmatch.fnmatchcase(job.key, p) for p in only)
+
     records = ledger.finished({j.key: j.fingerprint for j in jobs if j.is_record})
     needed: set[str] = set()
 
@@ -155,7 +168,7 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                 require(dep)
 
     for job in jobs:
-        if job.is_record and job.key not in records and not run_nothing:
+        if job.is_record and job.key not in records and not run_nothing and wanted(job):
             require(job)
 
     shipped: dict[str, Any] = {}
