@@ -29,7 +29,7 @@ import numpy as np
 from envs.task_table import TaskSpec
 from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, fingerprint, jsonable, \
     make_runner, resolve, run_jobs
-from experiments.puck_campaign import PuckCampaignConfig
+from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 
 EXPERIMENT_NAME = "figure_4_5"
 PROTOCOL = 2
@@ -101,6 +101,21 @@ class SweepConfig(PuckCampaignConfig):
                    resolution=112, collect_steps=800_000, num_transitions=20_000, scripted_fraction=0.0,
                    max_iterations=50, train_steps=1500, train_batch=64, eval_episodes=50)
         return dataclasses.replace(base, **overrides)
+
+    @classmethod
+    def context(cls, **overrides: Any) -> SweepConfig:
+        """Beyond the thesis: g = :data:`~experiments.puck_campaign.SETTLED_G` on the solver's own
+        scripted episodes, the 2 x 2 grid T_a 100, 200 x T_c 0.5, 0.9, cells chosen on seed 100
+        (``benchmarks/results/figure_4_5_context``)."""
+        base = cls(**SETTLED_G, selection_seed=100, size_thresholds=(100, 200), confidence_thresholds=(0.5, 0.9))
+        return dataclasses.replace(base, **overrides)
+
+    @classmethod
+    def settled_g(cls, **overrides: Any) -> SweepConfig:
+        """:meth:`context` with scripted epsilon
+        :data:`~experiments.puck_campaign.SETTLED_SCRIPTED_EPSILON`
+        (``benchmarks/results/figure_4_5_scripted_epsilon``)."""
+        return cls.context(scripted_epsilon=SETTLED_SCRIPTED_EPSILON, **overrides)
 
     # ---------------------------------------------------------------- derived
     def task_spec(self, task: str) -> TaskSpec:

@@ -18,6 +18,15 @@ from envs.task_table import TaskSpec
 from experiments.campaign import CampaignConfig, CampaignError
 from sim.config_fields import OMIT_AT_DEFAULT
 
+SETTLED_G: dict[str, Any] = {"classifier": "drn_context", "augment": "d4", "train_steps": 1500, "warm_steps": 500}
+"""Beyond the thesis: g as issue 17's benchmark and Figure 4.5's selection seed settled it (the
+DRN with coordinate and scene-context features, trained on the table's D4 symmetries, 1500 steps
+for OPI's first fit and 500-step warm refits after it)."""
+
+SETTLED_SCRIPTED_EPSILON = 0.2
+"""Beyond the thesis: the data setting that goes with :data:`SETTLED_G` where the selection seed
+chose it (the scripted episodes take a uniformly random action this often)."""
+
 
 @dataclass(frozen=True)
 class PuckCampaignConfig(CampaignConfig):

@@ -28,7 +28,7 @@ from typing import Any
 from agents.transfer import ALL_METHODS, OPTION_METHODS
 from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, fingerprint, jsonable, \
     make_runner, resolve, run_jobs
-from experiments.puck_campaign import PuckCampaignConfig
+from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 
 EXPERIMENT_NAME = "table_4_1"
 PROTOCOL = 3
@@ -177,6 +177,17 @@ class TableConfig(PuckCampaignConfig):
         800k steps: add ``collect_steps=800_000, collect_exploration_steps=40_000``)."""
         base = cls(seeds=10, collect_steps=40_000, num_transitions=20_000, scripted_fraction=0.0,
                    train_steps=1500)
+        return dataclasses.replace(base, **overrides)
+
+    @classmethod
+    def settled_g(cls, **overrides: Any) -> TableConfig:
+        """Beyond the thesis: the options' g as Figure 4.5 settled it
+        (:data:`~experiments.puck_campaign.SETTLED_G` on sources collected with scripted epsilon
+        :data:`~experiments.puck_campaign.SETTLED_SCRIPTED_EPSILON`), the four bold rows, options
+        and the DQN from scratch (``benchmarks/results/table_4_1_settled_g``, which reuses the main
+        campaign's DQN runs with ``--reuse-from``)."""
+        base = cls(**SETTLED_G, scripted_epsilon=SETTLED_SCRIPTED_EPSILON, methods=("options", "dqn"),
+                   rows=("stack2-stack3", "stack2-stairs3", "stack3-stairs3", "component3-stack3"))
         return dataclasses.replace(base, **overrides)
 
     @classmethod

@@ -43,6 +43,25 @@ def test_figure_4_2_is_a_preset_of_the_table_config_and_flags_override_it():
     assert req.stems[0].name == "figure_4_2"
 
 
+def test_the_settled_g_presets_are_the_flags_their_campaigns_ran_with():
+    """``--preset settled-g`` / ``context`` stand for the flags the committed campaigns were run
+    with: the same config, so the same fingerprints and the same ledgers."""
+    from experiments.figure_4_5 import SweepConfig
+    from experiments.report.figure_4_5 import EXPERIMENT as FIGURE
+    from experiments.table_4_1 import TableConfig
+    from scripts._cli import campaign_cli
+
+    settled = dict(classifier="drn_context", augment="d4", train_steps=1500, warm_steps=500)
+    grid = dict(selection_seed=100, size_thresholds=(100, 200), confidence_thresholds=(0.5, 0.9))
+    req = _table_request(["--preset", "settled-g"])
+    assert req.config == TableConfig(**settled, scripted_epsilon=0.2, methods=("options", "dqn"),
+                                     rows=("stack2-stack3", "stack2-stairs3", "stack3-stairs3", "component3-stack3"))
+    for preset, epsilon in (("settled-g", 0.2), ("context", 0.0)):
+        config = campaign_cli(SweepConfig, ["--preset", preset, "--seeds", "2"], prog="x", description="",
+                              out_default="runs/x", presets=dict(FIGURE.presets), output_name=FIGURE.output_name).config
+        assert config == SweepConfig(**settled, **grid, scripted_epsilon=epsilon, seeds=2)
+
+
 def test_earlier_flags_and_comma_lists_still_parse():
     from experiments.table_4_1 import TableConfig
 

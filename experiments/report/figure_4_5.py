@@ -167,7 +167,8 @@ def _describe(cell: dict[str, Any]) -> str | None:
 
 EXPERIMENT = Experiment(
     name=EXPERIMENT_NAME, config=SweepConfig,
-    presets={"reported": SweepConfig, "tiny": SweepConfig.tiny, "full": SweepConfig.full},
+    presets={"reported": SweepConfig, "tiny": SweepConfig.tiny, "full": SweepConfig.full,
+             "context": SweepConfig.context, "settled-g": SweepConfig.settled_g},
     run=lambda config, out, on_record: run_sweep(config, out, on_cell=on_record),
     total=lambda config: len(config.cells()), finished=finished_cells, report=document,
     description="Grid search over OPI's block size threshold T_a and confidence threshold T_c (thesis Figure 4.5).",

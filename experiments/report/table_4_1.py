@@ -218,7 +218,7 @@ def _describe(run: dict[str, Any]) -> str:
 EXPERIMENT = Experiment(
     name=EXPERIMENT_NAME, config=TableConfig,
     presets={"reported": TableConfig, "tiny": TableConfig.tiny, "full": TableConfig.full,
-             "figure-4-2": TableConfig.figure_4_2},
+             "figure-4-2": TableConfig.figure_4_2, "settled-g": TableConfig.settled_g},
     run=lambda config, out, on_record: run_table(config, out, on_result=on_record),
     total=lambda config: len(config.trials()), finished=finished_trials, report=document,
     description="Thesis Table 4.1: options transfer against DQN from scratch and DQN with shared weights.",
