@@ -18,11 +18,19 @@ def _cell(ta, tc, selection, rewards):
             "num_sa_blocks": [5] * len(rewards), "num_state_blocks": [6] * len(rewards), "cell_core_s": []}
 
 
+def _chosen(cells):
+    """The report's ``chosen_cell`` entry: its best selection-seed cell, the first in grid order on ties."""
+    scored = [c for c in cells if c["selection_reward"] is not None]
+    return {"1": max(scored, key=lambda c: c["selection_reward"]) if scored else None}
+
+
 def _report(grid: dict[str, dict[tuple[int, float], tuple[float | None, list[float]]]], seed: int = 100):
-    return {"config": {}, "scale": {"resolution": 56},
-            "tasks": {task: {"selection_seed": seed, "references": {"random": {"mean_reward": 0.1}},
-                             "cells": [_cell(ta, tc, sel, rw) for (ta, tc), (sel, rw) in cells.items()]}
-                      for task, cells in grid.items()}}
+    tasks = {}
+    for task, cells in grid.items():
+        rows = [_cell(ta, tc, sel, rw) for (ta, tc), (sel, rw) in cells.items()]
+        tasks[task] = {"selection_seed": seed, "references": {"random": {"mean_reward": 0.1}}, "cells": rows,
+                       "chosen_cell": _chosen(rows)}
+    return {"config": {}, "scale": {"resolution": 56}, "tasks": tasks}
 
 
 GRID_A = {"stack": {(100, 0.5): (9.0, [8.0, 9.0]), (100, 0.9): (10.0, [10.0, 9.0]),

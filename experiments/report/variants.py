@@ -9,8 +9,9 @@ chosen cell's T_a and T_c neighbours in the same variant (how sensitive the numb
 choice) and every variant's own choice (what choosing the variant changed).
 
 The inputs are the campaigns' published reports (``grid_search.json`` documents of
-:mod:`experiments.report.figure_4_5`), not their ledgers: a report names the cells it holds, its
-selection seed and its floor and ceiling.
+:mod:`experiments.report.figure_4_5`), not their ledgers: a report names the cells it holds, the
+cell its selection seed chose (``chosen_cell``: the choice within a variant is the report's own),
+its selection seed and its floor and ceiling.
 """
 
 from __future__ import annotations
@@ -58,22 +59,24 @@ def choose_variants(reports: dict[str, dict[str, Any]], min_block_area: int = 1)
     if len(set(seeds.values())) != 1:
         raise CampaignError(f"the reports were chosen on different selection seeds: {seeds}")
     tasks: dict[str, Any] = {}
+    area = str(int(min_block_area))
     for task in dict.fromkeys(t for doc in reports.values() for t in doc["tasks"]):
-        candidates, own = [], {}
+        chosen, own = None, {}
         for name, doc in reports.items():
             entry = doc["tasks"].get(task)
-            if entry is None:
+            pick = None if entry is None else (entry.get("chosen_cell") or {}).get(area)
+            if pick is None:
                 continue
+            # the report's own choice (experiments.report.figure_4_5.summarise), as its full cell
             cells = [c for c in entry["cells"] if c["min_block_area"] == int(min_block_area)]
-            scored = [c for c in cells if c["selection_reward"] is not None]
-            if not scored:
-                continue
-            best = max(scored, key=lambda c: c["selection_reward"])  # ties: the first in grid order
+            best = next(c for c in cells if c["size_threshold"] == pick["size_threshold"]
+                        and c["confidence_threshold"] == pick["confidence_threshold"])
             own[name] = _cell(best)
-            candidates.append((best["selection_reward"], -len(candidates), name, best, cells, entry))
-        if not candidates:
+            if chosen is None or best["selection_reward"] > chosen[1]["selection_reward"]:  # ties: the first named
+                chosen = (name, best, cells, entry)
+        if chosen is None:
             raise CampaignError(f"no report has a selection-seed cell of task {task!r}")
-        _, _, name, best, cells, entry = max(candidates, key=lambda c: (c[0], c[1]))
+        name, best, cells, entry = chosen
         tasks[task] = {"variant": name, "cell": _cell(best), "neighbours": _neighbours(cells, best),
                        "each_variants_choice": own, "references": entry.get("references"),
                        "scale": reports[name].get("scale")}
