@@ -50,19 +50,27 @@ Decisions (thesis 3.3, as the project applies them):
   :mod:`abstraction.exact` -- store time-limit truncations as ``done=False``.
 - ``max_blocks`` caps the number of state-action blocks; splits beyond it are not applied (in
   block-id order) and the iteration stops.
+- Beyond the thesis, ``merge_confused`` adds a merge step after every split and its refit:
+  same-reward blocks that g tells apart with a pairwise balanced accuracy below ``merge_below``
+  (scored on up to ``merge_sample`` of each block's pairs) are merged and g is refitted
+  (:mod:`abstraction.merging`). A split that hits ``max_blocks`` then stops the iteration only
+  when no merge follows it, and a merge that brings back an earlier partition stops it with
+  ``stop_reason = "cycle"``.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.errors import AbstractionError
+from abstraction.merging import canonical_labels, merge_confused_blocks
 from abstraction.transitions import StateBatch, Transitions, num_states, take_states
+from sim.config_fields import OMIT_AT_DEFAULT
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +109,9 @@ class OPIConfig:
     min_block_area: int = 1
     confidence_rule: str = "ours"
     projection_precision: str | None = None
+    merge_confused: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
+    merge_sample: int = field(default=256, metadata={OMIT_AT_DEFAULT: True})
+    merge_below: float = field(default=0.75, metadata={OMIT_AT_DEFAULT: True})
 
     def __post_init__(self) -> None:
         if self.size_threshold < 0:
@@ -118,6 +129,10 @@ class OPIConfig:
         if self.min_block_area < 1:
             raise OPIError(f"min_block_area must be >= 1, got {self.min_block_area}")
         check_confidence_rule(self.confidence_rule)
+        if self.merge_sample < 1:
+            raise OPIError(f"merge_sample must be >= 1, got {self.merge_sample}")
+        if not 0.5 <= self.merge_below <= 1.0:
+            raise OPIError(f"merge_below must be in [0.5, 1] (a pairwise balanced accuracy), got {self.merge_below}")
         if self.projection_precision not in PROJECTION_PRECISIONS:
             raise OPIError(f"projection_precision must be one of {PROJECTION_PRECISIONS}, got "
                            f"{self.projection_precision!r}")
@@ -145,7 +160,8 @@ class OPIResult:
     ``sa_labels[i]``: state-action block of transition i; ``next_state_blocks[i]``: state block
     of its next state (row of ``membership``; ``-1`` = unreliable); ``membership`` (M, K) and
     ``terminal`` (M,) describe the state blocks; ``classifier`` is g fitted on the final labels.
-    ``stop_reason`` is ``"converged"``, ``"max_blocks"`` or ``"max_iterations"``.
+    ``stop_reason`` is ``"converged"``, ``"max_blocks"``, ``"max_iterations"`` or (``merge_confused``
+    only) ``"cycle"``; ``merges`` counts the merge steps that changed the partition.
     """
 
     sa_labels: np.ndarray
@@ -159,6 +175,7 @@ class OPIResult:
     next_state_confident: np.ndarray | None = None
     """Original confidence rules: whether transition i's next state counted toward T_a (None
     under ``"ours"``, where the uncounted ones have ``next_state_blocks == -1``)."""
+    merges: int = 0
 
     @property
     def num_state_blocks(self) -> int:
@@ -444,6 +461,9 @@ def online_partition_iteration(
         classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
         return project_next_states()
 
+    reward_labels = labels.copy()
+    seen_after_merge: set[bytes] = set()
+    merges = 0
     stop_reason = "max_iterations"
     iterations = 0
     proj = project_next_states() if fitted_on_rewards else fit_and_project(labels, k)
@@ -458,7 +478,22 @@ def online_partition_iteration(
         if changed:
             labels, k = new_labels, new_k
             proj = fit_and_project(labels, k)  # keep g and the projection in step with labels
-        if hit_limit:
+        merged = False
+        if config.merge_confused and changed:
+            merged_labels, merged_k = merge_confused_blocks(
+                classifier, transitions.states, transitions.actions, labels, k, reward_labels,
+                max_pair_accuracy=config.merge_below, per_block=config.merge_sample, batch_size=min(config.batch_size, 256), seed=config.seed + iterations)
+            if merged_k < k:
+                log.debug("OPI iteration %d: merged %d -> %d blocks", iterations, k, merged_k)
+                labels, k, merged = merged_labels, merged_k, True
+                merges += 1
+                proj = fit_and_project(labels, k)
+                signature = canonical_labels(labels).tobytes()
+                if signature in seen_after_merge:
+                    stop_reason = "cycle"
+                    break
+                seen_after_merge.add(signature)
+        if hit_limit and not merged:
             stop_reason = "max_blocks"
             break
         if not changed:
@@ -474,4 +509,5 @@ def online_partition_iteration(
         iterations=iterations,
         stop_reason=stop_reason,
         next_state_confident=proj.confident,
+        merges=merges,
     )

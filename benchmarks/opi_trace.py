@@ -272,7 +272,8 @@ def trace(config: Any, task: str, seed: int, size_threshold: int, confidence_thr
     terminal = np.asarray(data.dones, bool)
     opi = OPIConfig(size_threshold=size_threshold, confidence_threshold=confidence_threshold,
                     max_blocks=config.max_blocks, max_iterations=config.max_iterations,
-                    min_block_area=min_block_area, confidence_rule=config.confidence_rule, seed=seed)
+                    min_block_area=min_block_area, confidence_rule=config.confidence_rule, seed=seed,
+                    merge_confused=config.merge_confused)
     classifier = pickle.loads(fit_path.read_bytes())
     first = project(classifier, data.next_states, terminal, confidence_threshold=confidence_threshold,
                     min_block_area=min_block_area, confidence_rule=config.confidence_rule)
@@ -282,6 +283,7 @@ def trace(config: Any, task: str, seed: int, size_threshold: int, confidence_thr
     report: dict[str, Any] = {
         "task": task, "seed": seed, "size_threshold": size_threshold, "confidence_threshold": confidence_threshold,
         "min_block_area": min_block_area, "confidence_rule": config.confidence_rule,
+        **({"merge_confused": True} if config.merge_confused else {}),
         "dataset": str(dataset), "reward_fit": str(fit_path), "num_transitions": len(data),
         "recollection_matches_dataset": True, "recollect_core_s": round(collect_s, 1),
         "transition_kinds": Counter(pair_kinds).most_common(3 * TOP),
@@ -298,7 +300,7 @@ def trace(config: Any, task: str, seed: int, size_threshold: int, confidence_thr
     seed_everything(seed)
     cpu1 = time.process_time()
     result = online_partition_iteration(data, classifier, opi, fitted_on_rewards=True)
-    report["opi"] = {"iterations": result.iterations, "stop_reason": result.stop_reason,
+    report["opi"] = {"iterations": result.iterations, "stop_reason": result.stop_reason, "merges": result.merges,
                      "num_sa_blocks": result.num_sa_blocks, "num_state_blocks": result.num_state_blocks,
                      "core_s": round(time.process_time() - cpu1, 1)}
     report["final_partition"] = {

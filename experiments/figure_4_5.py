@@ -139,7 +139,8 @@ class SweepConfig(PuckCampaignConfig):
         """What a cell's value depends on besides (seed, T_a, T_c, projection)."""
         return fingerprint({"reward_fit": self.reward_fit_fingerprint(task), "max_blocks": self.max_blocks,
                             "max_iterations": self.max_iterations, "eval_episodes": self.eval_episodes,
-                            "confidence_rule": self.confidence_rule, "acting_rule": self.acting_rule})
+                            "confidence_rule": self.confidence_rule, "acting_rule": self.acting_rule,
+                            **({"merge_confused": True} if self.merge_confused else {})})
 
     def scale(self) -> dict[str, Any]:
         """The scale a result was produced at (reported beside every number)."""
@@ -239,7 +240,8 @@ def cell_job(config: SweepConfig, cell: CellKey, data: Any, reward_fit: Any) -> 
     pc = PartitionConfig(
         opi=OPIConfig(size_threshold=cell.size_threshold, confidence_threshold=cell.confidence_threshold,
                       max_blocks=config.max_blocks, max_iterations=config.max_iterations,
-                      min_block_area=cell.min_block_area, confidence_rule=config.confidence_rule),
+                      min_block_area=cell.min_block_area, confidence_rule=config.confidence_rule,
+                      merge_confused=config.merge_confused),
         train=config.train_config(), eval_episodes=config.eval_episodes, precision=config.precision,
         acting_rule=config.acting_rule)
     res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit))

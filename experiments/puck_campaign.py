@@ -86,6 +86,9 @@ class PuckCampaignConfig(CampaignConfig):
     confidence_rule: str = "ours"
     """OPI's T_c rule: ours (predictions below T_c leave a state's block set: the thesis's text),
     original (the original code: T_c gates only the counting toward T_a) or original_exclude."""
+    merge_confused: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis: after each OPI split, merge the same-reward blocks g cannot tell apart
+    (:mod:`abstraction.merging`); False: OPI only splits, the thesis."""
 
     def check(self) -> None:
         """Raise :class:`CampaignError` naming the first bad shared setting."""
@@ -196,7 +199,7 @@ class PuckCampaignConfig(CampaignConfig):
                 "max_blocks": self.max_blocks, "max_iterations": self.max_iterations,
                 "confidence_rule": self.confidence_rule, "deduplicate": self.deduplicate,
                 "selection": self.selection, "warm_steps": self.warm_steps, "acting_rule": self.acting_rule,
-                "augment": self.augment}
+                "augment": self.augment, **({"merge_confused": True} if self.merge_confused else {})}
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
