@@ -176,6 +176,7 @@ class OPIResult:
     """Original confidence rules: whether transition i's next state counted toward T_a (None
     under ``"ours"``, where the uncounted ones have ``next_state_blocks == -1``)."""
     merges: int = 0
+    """Merge steps that changed the partition (``merge_confused`` only)."""
 
     @property
     def num_state_blocks(self) -> int:
@@ -482,7 +483,8 @@ def online_partition_iteration(
         if config.merge_confused and changed:
             merged_labels, merged_k = merge_confused_blocks(
                 classifier, transitions.states, transitions.actions, labels, k, reward_labels,
-                max_pair_accuracy=config.merge_below, per_block=config.merge_sample, batch_size=min(config.batch_size, 256), seed=config.seed + iterations)
+                max_pair_accuracy=config.merge_below, per_block=config.merge_sample,
+                batch_size=min(config.batch_size, 256), seed=config.seed + iterations)
             if merged_k < k:
                 log.debug("OPI iteration %d: merged %d -> %d blocks", iterations, k, merged_k)
                 labels, k, merged = merged_labels, merged_k, True
