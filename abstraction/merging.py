@@ -13,23 +13,18 @@ apart little better than chance: their pairwise balanced accuracy is below ``max
 (0.75 by default, halfway from chance to perfect). Blocks g cannot tell apart are, to g, one
 block; no projection could show the difference. A genuine block that
 g merely finds hard is re-split by the next iteration if its next states really differ, so OPI
-stops when a merge brings back a partition it has seen (:func:`canonical_labels`).
+stops when a merge brings back a partition it has seen.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.errors import AbstractionError
 from abstraction.transitions import StateBatch, take_states
-
-
-def canonical_labels(labels: np.ndarray) -> np.ndarray:
-    """``labels`` renumbered in order of first appearance: equal iff the partitions are equal."""
-    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
-    order = np.argsort(np.argsort(first))  # rank of each distinct label by first appearance
-    return order[inverse.ravel()].astype(np.int64)
 
 
 def confusion_counts(classifier: StateActionClassifier, states: StateBatch, actions: np.ndarray,
@@ -74,21 +69,13 @@ def merge_map(counts: np.ndarray, block_rewards: np.ndarray, max_pair_accuracy: 
     ``max_pair_accuracy`` (:func:`pair_accuracy`); merges chain (b ~ j ~ l is one block), and a
     group keeps its smallest id."""
     k = len(counts)
-    parent = np.arange(k)
-
-    def root(b: int) -> int:
-        while parent[b] != b:
-            parent[b] = parent[parent[b]]
-            b = parent[b]
-        return b
-
     acc = pair_accuracy(counts)
     rewards = np.asarray(block_rewards)
-    for b, j in zip(*np.nonzero(acc < max_pair_accuracy)):  # NaN compares False
-        if b < j and rewards[b] == rewards[j]:
-            rb, rj = root(int(b)), root(int(j))
-            parent[max(rb, rj)] = min(rb, rj)
-    return np.array([root(b) for b in range(k)], dtype=np.int64)
+    same = (rewards[:, None] == rewards[None, :]) & (acc < max_pair_accuracy)  # NaN compares False
+    _, group = connected_components(csr_matrix(same), directed=False)
+    smallest = np.full(k, k, dtype=np.int64)
+    np.minimum.at(smallest, group, np.arange(k))
+    return smallest[group]
 
 
 def merge_confused_blocks(classifier: StateActionClassifier, states: StateBatch, actions: np.ndarray,

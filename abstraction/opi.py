@@ -68,7 +68,8 @@ import numpy as np
 
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.errors import AbstractionError
-from abstraction.merging import canonical_labels, merge_confused_blocks
+from abstraction.merging import merge_confused_blocks
+from abstraction.partition import canonicalize
 from abstraction.transitions import StateBatch, Transitions, num_states, take_states
 from sim.config_fields import OMIT_AT_DEFAULT
 
@@ -490,7 +491,7 @@ def online_partition_iteration(
                 labels, k, merged = merged_labels, merged_k, True
                 merges += 1
                 proj = fit_and_project(labels, k)
-                signature = canonical_labels(labels).tobytes()
+                signature = canonicalize(labels)[0].tobytes()
                 if signature in seen_after_merge:
                     stop_reason = "cycle"
                     break

@@ -11,10 +11,10 @@ from abstraction.classifiers import NearestNeighborClassifier, TreeClassifier
 from abstraction.errors import AbstractionError
 from abstraction.exact import minimize
 from abstraction.exact import planted_symmetry_mdp as planted_mdp
-from abstraction.merging import canonical_labels, merge_confused_blocks, merge_map, pair_accuracy
+from abstraction.merging import merge_confused_blocks, merge_map, pair_accuracy
 from abstraction.opi import OPIConfig, OPIError, online_partition_iteration, split_rewards
-from abstraction.partition import same_partition
-from tests.test_opi import covering_experience
+from abstraction.partition import canonicalize, same_partition
+from tests.test_opi import covering_experience, planted_experience
 
 
 @settings(max_examples=50, deadline=None)
@@ -22,8 +22,8 @@ from tests.test_opi import covering_experience
 def test_canonical_labels_are_the_same_for_renamed_partitions(labels, seed) -> None:
     labels = np.array(labels)
     renamed = np.random.default_rng(seed).permutation(7)[labels]
-    canon = canonical_labels(labels)
-    assert np.array_equal(canon, canonical_labels(renamed))
+    canon, _ = canonicalize(labels)
+    assert np.array_equal(canon, canonicalize(renamed)[0])
     assert same_partition(canon, labels)
     assert canon[0] == 0 and set(canon.tolist()) == set(range(len(set(labels.tolist()))))
 
@@ -88,12 +88,7 @@ def test_a_duplicated_block_is_merged_back_and_genuine_blocks_are_kept(seed) -> 
        copies=st.integers(1, 3), terminal_frac=st.floats(0.0, 0.3))
 def test_merging_leaves_the_exact_minimisation_of_a_perfect_g_alone(seed, base, actions, copies,
                                                                     terminal_frac) -> None:
-    rng = np.random.default_rng(seed)
-    nxt, rew, term = planted_mdp(rng, base, actions, copies, num_rewards=2, terminal_frac=terminal_frac)
-    if np.all(term):
-        term[0] = False
-    exact = minimize(nxt, rew, term)
-    data, s, a, _ = covering_experience(rng, nxt, rew, term, one_hot=True)
+    exact, _, (data, s, a, _) = planted_experience(seed, base, actions, copies, terminal_frac, one_hot=True)
     out = online_partition_iteration(data, NearestNeighborClassifier(actions),
                                      OPIConfig(max_blocks=10_000, merge_confused=True))
     assert out.stop_reason == "converged" and out.merges == 0

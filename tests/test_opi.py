@@ -36,16 +36,21 @@ def covering_experience(rng, nxt, rew, term, max_repeats=2, one_hot=False):
     return Transitions(feat[s], a, rew[s, a], feat[ns], term[ns]), s, a, ns
 
 
-@settings(max_examples=30, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), base=st.integers(1, 7), actions=st.integers(1, 4),
-       copies=st.integers(1, 3), terminal_frac=st.floats(0.0, 0.3), one_hot=st.booleans())
-def test_theorem_3_opi_with_1nn_equals_exact_minimisation(seed, base, actions, copies, terminal_frac, one_hot) -> None:
+def planted_experience(seed, base, actions, copies, terminal_frac, one_hot):
+    """A planted-symmetry MDP (with a non-terminal state), its exact minimisation, its terminal
+    states and :func:`covering_experience` of it."""
     rng = np.random.default_rng(seed)
     nxt, rew, term = planted_mdp(rng, base, actions, copies, num_rewards=2, terminal_frac=terminal_frac)
     if np.all(term):
         term[0] = False
-    exact = minimize(nxt, rew, term)
-    data, s, a, ns = covering_experience(rng, nxt, rew, term, one_hot=one_hot)
+    return minimize(nxt, rew, term), term, covering_experience(rng, nxt, rew, term, one_hot=one_hot)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), base=st.integers(1, 7), actions=st.integers(1, 4),
+       copies=st.integers(1, 3), terminal_frac=st.floats(0.0, 0.3), one_hot=st.booleans())
+def test_theorem_3_opi_with_1nn_equals_exact_minimisation(seed, base, actions, copies, terminal_frac, one_hot) -> None:
+    exact, term, (data, s, a, ns) = planted_experience(seed, base, actions, copies, terminal_frac, one_hot)
     out = online_partition_iteration(data, NearestNeighborClassifier(actions), OPIConfig(max_blocks=10_000))
     assert out.stop_reason == "converged"
     assert out.num_sa_blocks == exact.num_sa_blocks
