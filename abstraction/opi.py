@@ -61,7 +61,9 @@ Decisions (thesis 3.3, as the project applies them):
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -69,6 +71,7 @@ import numpy as np
 from abstraction.classifiers.base import StateActionClassifier
 from abstraction.errors import AbstractionError
 from abstraction.merging import merge_confused_blocks
+from abstraction.opi_checkpoint import OPIState, load_opi_checkpoint, save_opi_checkpoint
 from abstraction.partition import canonicalize
 from abstraction.transitions import StateBatch, Transitions, num_states, take_states
 from sim.config_fields import OMIT_AT_DEFAULT
@@ -433,10 +436,18 @@ def online_partition_iteration(
     *,
     action_mask_fn: ActionMaskFn | None = None,
     fitted_on_rewards: bool = False,
+    checkpoint_path: str | os.PathLike[str] | None = None,
 ) -> OPIResult:
     """Run OPI (Algorithm 3); ``action_mask_fn(states) -> (N, A) bool`` gives admissible actions
     (default: all ``classifier.num_actions`` actions). With ``fitted_on_rewards`` the classifier
-    comes from :func:`fit_on_rewards` on these transitions and the first fit is skipped."""
+    comes from :func:`fit_on_rewards` on these transitions and the first fit is skipped.
+
+    With ``checkpoint_path`` the state after every fit is written there atomically
+    (:mod:`abstraction.opi_checkpoint`), a run finding a checkpoint there continues from it (g
+    then takes the saved weights; a checkpoint of other transitions, another config or another
+    classifier type raises :class:`~abstraction.opi_checkpoint.OPICheckpointError`), and the file
+    is removed once OPI returns. A resumed run returns what the uninterrupted run would have.
+    """
     labels, k = _reward_labels(transitions, classifier, config)
     if fitted_on_rewards and classifier.num_classes != k:
         raise OPIError(
@@ -463,19 +474,31 @@ def online_partition_iteration(
         classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
         return project_next_states()
 
+    def save(state: OPIState) -> None:
+        if checkpoint_path is not None:
+            save_opi_checkpoint(checkpoint_path, state, config, transitions)
+
     reward_labels = labels.copy()
-    seen_after_merge: set[bytes] = set()
-    merges = 0
     stop_reason = "max_iterations"
-    iterations = 0
-    proj = project_next_states() if fitted_on_rewards else fit_and_project(labels, k)
-    while iterations < config.max_iterations:
-        iterations += 1
+    if checkpoint_path is not None and Path(checkpoint_path).exists():
+        state = load_opi_checkpoint(checkpoint_path, config, transitions, classifier)
+        # The caller's object becomes the saved g, so references to it stay valid.
+        vars(classifier).update(vars(state.classifier))
+        state.classifier = classifier
+        log.info("OPI resumed from %s after %d iterations (%d blocks)", checkpoint_path,
+                 state.iterations, state.num_blocks)
+    else:
+        proj = project_next_states() if fitted_on_rewards else fit_and_project(labels, k)
+        state = OPIState(labels, k, proj, classifier)
+        save(state)
+    while state.iterations < config.max_iterations:
+        state.iterations += 1
+        labels, k, proj = state.labels, state.num_blocks, state.projection
         new_labels, new_k, hit_limit = split_all(
             labels, k, proj.state_blocks, len(proj.membership), config.size_threshold, config.max_blocks,
             counted=proj.confident, at_least=config.confidence_rule in ORIGINAL_RULES,
         )
-        log.debug("OPI iteration %d: %d -> %d blocks", iterations, k, new_k)
+        log.debug("OPI iteration %d: %d -> %d blocks", state.iterations, k, new_k)
         changed = new_k != k
         if changed:
             labels, k = new_labels, new_k
@@ -485,32 +508,38 @@ def online_partition_iteration(
             merged_labels, merged_k = merge_confused_blocks(
                 classifier, transitions.states, transitions.actions, labels, k, reward_labels,
                 max_pair_accuracy=config.merge_below, per_block=config.merge_sample,
-                batch_size=min(config.batch_size, 256), seed=config.seed + iterations)
+                batch_size=min(config.batch_size, 256), seed=config.seed + state.iterations)
             if merged_k < k:
-                log.debug("OPI iteration %d: merged %d -> %d blocks", iterations, k, merged_k)
+                log.debug("OPI iteration %d: merged %d -> %d blocks", state.iterations, k, merged_k)
                 labels, k, merged = merged_labels, merged_k, True
-                merges += 1
+                state.merges += 1
                 proj = fit_and_project(labels, k)
                 signature = canonicalize(labels)[0].tobytes()
-                if signature in seen_after_merge:
+                if signature in state.seen_after_merge:
+                    state.labels, state.num_blocks, state.projection = labels, k, proj
                     stop_reason = "cycle"
                     break
-                seen_after_merge.add(signature)
+                state.seen_after_merge.add(signature)
+        state.labels, state.num_blocks, state.projection = labels, k, proj
         if hit_limit and not merged:
             stop_reason = "max_blocks"
             break
         if not changed:
             stop_reason = "converged"
             break
+        save(state)
+    if checkpoint_path is not None:
+        Path(checkpoint_path).unlink(missing_ok=True)
+    proj = state.projection
     return OPIResult(
-        sa_labels=labels,
-        num_sa_blocks=k,
+        sa_labels=state.labels,
+        num_sa_blocks=state.num_blocks,
         next_state_blocks=proj.state_blocks,
         membership=proj.membership,
         terminal=proj.terminal,
         classifier=classifier,
-        iterations=iterations,
+        iterations=state.iterations,
         stop_reason=stop_reason,
         next_state_confident=proj.confident,
-        merges=merges,
+        merges=state.merges,
     )

@@ -320,16 +320,20 @@ def format_quotient(summary: dict[str, Any]) -> str:
 
 def fit_partition(data: Transitions, classifier: StateActionClassifier, opi: OPIConfig, *, seed: int,
                   gamma: float = 0.9, fitted_on_rewards: bool = False,
-                  acting_rule: str = "proportional") -> tuple[OPIResult, QuotientAgent]:
+                  acting_rule: str = "proportional",
+                  checkpoint_path: str | os.PathLike[str] | None = None) -> tuple[OPIResult, QuotientAgent]:
     """OPI on ``data`` with ``classifier`` as g, then the quotient MDP's agent: the one
     "partition, then plan" step of every experiment.
 
     ``fitted_on_rewards``: ``classifier`` was already fitted on ``data``'s reward partition with
     this ``seed`` (:func:`abstraction.opi.fit_on_rewards`); OPI continues from it. The agent
     acts with OPI's confidence threshold, rule and projection (``min_block_area``).
+    ``checkpoint_path``: OPI's resumable checkpoint (see
+    :func:`~abstraction.opi.online_partition_iteration`).
     """
     opi = dataclasses.replace(opi, seed=seed)
-    result = online_partition_iteration(data, classifier, opi, fitted_on_rewards=fitted_on_rewards)
+    result = online_partition_iteration(data, classifier, opi, fitted_on_rewards=fitted_on_rewards,
+                                        checkpoint_path=checkpoint_path)
     agent = QuotientAgent.from_opi(result, data.rewards, gamma=gamma, confidence_threshold=opi.confidence_threshold,
                                    seed=seed, min_block_area=opi.min_block_area, confidence_rule=opi.confidence_rule,
                                    acting_rule=acting_rule)

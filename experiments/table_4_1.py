@@ -38,8 +38,8 @@ option places kept out of the DQN's replay, runs stopped at their first 80% wind
 LEDGER_FILE = "trials.jsonl"
 """The append-only ledger inside ``OUT``."""
 CHECKPOINT_DIR = "checkpoints"
-"""Inside ``OUT``: the running trials' checkpoints (replay included; not committed), so that a
-trial stopped with its session resumes where it was."""
+"""Inside ``OUT``: the running trials' checkpoints (replay included) and the running partitions'
+OPI checkpoints (not committed), so that a job stopped with its session resumes where it was."""
 
 METHOD_NAMES = {"options": "options", "dqn": "dqn", "dqn_shared_weights": "shared_weights",
                 "goal_option": "goal_option"}
@@ -328,8 +328,12 @@ def source_job(config: TableConfig, row_key: str) -> dict[str, Any]:
             "summary": {**summary, "wall_s": time.perf_counter() - t0}}
 
 
-def partition_job(config: TableConfig, row_key: str, seed: int, data: Any) -> dict[str, Any]:
-    """OPI on the source dataset with trial seed ``seed``: g, the quotient MDP and a summary."""
+def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path | None,
+                  data: Any) -> dict[str, Any]:
+    """OPI on the source dataset with trial seed ``seed``: g, the quotient MDP and a summary.
+
+    OPI checkpoints to ``checkpoint`` (None: not at all) after every fit and resumes there, so a
+    partition stopped with its session loses at most one fit."""
     from abstraction.compute import set_threads
     from experiments.pipeline import fit_partition, make_classifier, quotient_summary
     from sim.seeding import seed_everything
@@ -342,7 +346,8 @@ def partition_job(config: TableConfig, row_key: str, seed: int, data: Any) -> di
     seed_everything(seed)
     classifier = make_classifier(env, pc.train, pc.precision, kind=config.classifier)
     env.close()
-    result, agent = fit_partition(resolve(data), classifier, pc.opi, seed=seed, gamma=pc.gamma)
+    result, agent = fit_partition(resolve(data), classifier, pc.opi, seed=seed, gamma=pc.gamma,
+                                  checkpoint_path=checkpoint)
     return {"partition": {"classifier": result.classifier, "quotient": agent.quotient,
                           "summary": {**quotient_summary(result, agent), "wall_s": time.perf_counter() - t0}}}
 
@@ -418,8 +423,10 @@ def jobs(config: TableConfig, out: Path) -> list[Job]:
             made.add(source)
         if trial.method in OPTION_METHODS:
             if partition not in made:
-                path = src_dir / f"{row.source_key}_t{trial.seed}_{config.partition_fingerprint(row)}.pkl"
-                graph.append(Job(partition, partition_job, (config, trial.row, trial.seed),
+                stem = f"{row.source_key}_t{trial.seed}_{config.partition_fingerprint(row)}"
+                path = src_dir / f"{stem}.pkl"
+                opi_checkpoint = Path(out) / CHECKPOINT_DIR / f"partition_{stem}.opi"
+                graph.append(Job(partition, partition_job, (config, trial.row, trial.seed, opi_checkpoint),
                                  needs=(f"{source}:dataset",), outputs={"partition": Artifact(path)}))
                 made.add(partition)
             needs = (partition,)

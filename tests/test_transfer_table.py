@@ -42,6 +42,16 @@ def test_tiny_table_writes_the_schema_and_shares_the_source(two_rows):
     assert sum(n.endswith("_dqn.pt") for n in sources) == 1
     assert sum(n.endswith(".pkl") for n in sources) == 1  # one partition for (source, trial 0)
     assert (out / "table_4_1.png").stat().st_size > 1000
+    assert not list((out / "checkpoints").glob("*")), "finished jobs leave no checkpoint behind"
+
+
+def test_partition_jobs_checkpoint_opi_beside_the_trials(tmp_path):
+    from experiments.table_4_1 import CHECKPOINT_DIR, jobs, partition_job
+
+    graph = jobs(TableConfig.tiny(rows=("stack2-stack3",)), tmp_path)
+    [job] = [j for j in graph if j.fn is partition_job]
+    checkpoint = job.args[-1]
+    assert checkpoint.parent == tmp_path / CHECKPOINT_DIR and checkpoint.name.startswith("partition_stack2_t0_")
 
 
 def test_resume_does_nothing_new_and_a_fresh_pool_run_gives_the_same_values(two_rows, tmp_path):
