@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -181,6 +182,11 @@ class OPIResult:
     under ``"ours"``, where the uncounted ones have ``next_state_blocks == -1``)."""
     merges: int = 0
     """Merge steps that changed the partition (``merge_confused`` only)."""
+    earlier_core_seconds: float = 0.0
+    """CPU time [s] that the sessions before a resume from a checkpoint spent on this run (0 for
+    an uninterrupted one), so that a cost can count the whole run."""
+    earlier_wall_seconds: float = 0.0
+    """Wall-clock time [s] of those sessions, likewise."""
 
     @property
     def num_state_blocks(self) -> int:
@@ -474,8 +480,13 @@ def online_partition_iteration(
         classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
         return project_next_states()
 
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    earlier_core_s = earlier_wall_s = 0.0
+
     def save(state: OPIState) -> None:
         if checkpoint_path is not None:
+            state.core_seconds = earlier_core_s + time.process_time() - cpu0
+            state.wall_seconds = earlier_wall_s + time.perf_counter() - wall0
             save_opi_checkpoint(checkpoint_path, state, config, transitions)
 
     reward_labels = labels.copy()
@@ -485,6 +496,7 @@ def online_partition_iteration(
         # The caller's object becomes the saved g, so references to it stay valid.
         vars(classifier).update(vars(state.classifier))
         state.classifier = classifier
+        earlier_core_s, earlier_wall_s = state.core_seconds, state.wall_seconds
         log.info("OPI resumed from %s after %d iterations (%d blocks)", checkpoint_path,
                  state.iterations, state.num_blocks)
     else:
@@ -542,4 +554,6 @@ def online_partition_iteration(
         stop_reason=stop_reason,
         next_state_confident=proj.confident,
         merges=state.merges,
+        earlier_core_seconds=earlier_core_s,
+        earlier_wall_seconds=earlier_wall_s,
     )

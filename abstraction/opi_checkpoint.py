@@ -59,6 +59,10 @@ class OPIState:
     """Merge steps that changed the partition so far."""
     seen_after_merge: set[bytes] = field(default_factory=set)
     """Canonical partitions reached by a merge (for the ``"cycle"`` stop)."""
+    core_seconds: float = 0.0
+    """CPU time [s] this OPI run had spent when the state was saved, over all its sessions."""
+    wall_seconds: float = 0.0
+    """Wall-clock time [s] it had spent, likewise."""
 
 
 def transitions_signature(transitions: Transitions) -> str:

@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from envs.task_table import TaskSpec
-from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, fingerprint, jsonable, \
-    make_runner, resolve, run_jobs
+from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
+    jsonable, make_runner, resolve, run_jobs
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 
 EXPERIMENT_NAME = "figure_4_5"
@@ -226,9 +226,11 @@ def reference_job(config: SweepConfig, task: str, seed: int) -> dict[str, Any]:
     return row
 
 
-def cell_job(config: SweepConfig, cell: CellKey, data: Any, reward_fit: Any) -> dict[str, Any]:
+def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: Any,
+             reward_fit: Any) -> dict[str, Any]:
     """OPI with the cell's thresholds, continuing from g's reward fit, and the quotient policy's
-    evaluation: the cell's record."""
+    evaluation: the cell's record. OPI checkpoints to ``checkpoint`` (None: not at all) after every
+    fit and resumes there; ``core_s`` and ``wall_s`` then count the earlier sessions' OPI too."""
     from abstraction.compute import set_threads
     from abstraction.opi import OPIConfig
     from experiments.pipeline import PartitionConfig, partition
@@ -244,7 +246,7 @@ def cell_job(config: SweepConfig, cell: CellKey, data: Any, reward_fit: Any) -> 
                       merge_confused=config.merge_confused),
         train=config.train_config(), eval_episodes=config.eval_episodes, precision=config.precision,
         acting_rule=config.acting_rule)
-    res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit))
+    res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit), checkpoint_path=checkpoint)
     env.close()
     q = res.summary["quotient"]
     ev = res.evaluation
@@ -256,7 +258,8 @@ def cell_job(config: SweepConfig, cell: CellKey, data: Any, reward_fit: Any) -> 
             "num_transitions": len(data), "goal_transitions": int(np.asarray(data.dones).sum()),
             "g_balanced_accuracy": None if report is None else float(report.best_balanced_accuracy),
             "g_last_fit_core_s": _core_seconds(report),
-            "wall_s": time.perf_counter() - t0, "core_s": time.process_time() - cpu0}
+            "wall_s": time.perf_counter() - t0 + res.opi.earlier_wall_seconds,
+            "core_s": time.process_time() - cpu0 + res.opi.earlier_core_seconds}
 
 
 def _core_seconds(report: Any) -> float | None:
@@ -300,7 +303,8 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
             graph.append(Job(f"reference/{pair}", reference_job, (config, task, seed),
                              fingerprint=config.reference_fingerprint(task)))
             for cell in by_pair[(task, seed)]:
-                graph.append(Job(cell.key, cell_job, (config, cell), needs=(f"{dataset}:dataset", fit),
+                checkpoint = checkpoint_path(out, cell.key, config.cell_fingerprint(task), ".opi")
+                graph.append(Job(cell.key, cell_job, (config, cell, checkpoint), needs=(f"{dataset}:dataset", fit),
                                  fingerprint=config.cell_fingerprint(task)))
     return graph
 

@@ -343,9 +343,11 @@ def fit_partition(data: Transitions, classifier: StateActionClassifier, opi: OPI
 def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *, seed: int,
               hook: StepHook | None = None,
               progress: Callable[[], None] | None = None,
-              reward_fit: StateActionClassifier | None = None) -> PartitionResult:
+              reward_fit: StateActionClassifier | None = None,
+              checkpoint_path: str | os.PathLike[str] | None = None) -> PartitionResult:
     """OPI on ``data`` (which must match ``env``'s task / resolution), then evaluate the
     quotient policy in ``env`` for ``config.eval_episodes`` seeded episodes.
+    ``checkpoint_path``: OPI's resumable checkpoint (see :func:`fit_partition`).
 
     ``reward_fit``: g already fitted on ``data``'s reward partition with this ``seed``
     (:func:`abstraction.opi.fit_on_rewards`, shared by the cells of a grid); OPI continues from it
@@ -355,7 +357,8 @@ def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *,
     seed_everything(seed)
     classifier = make_classifier(env, config.train, config.precision) if reward_fit is None else reward_fit
     result, agent = fit_partition(data, classifier, config.opi, seed=seed, gamma=config.gamma,
-                                  fitted_on_rewards=reward_fit is not None, acting_rule=config.acting_rule)
+                                  fitted_on_rewards=reward_fit is not None, acting_rule=config.acting_rule,
+                                  checkpoint_path=checkpoint_path)
     evaluation = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=seed,
                                          hook=hook, progress=progress,
                                          lockstep_envs=lockstep_copies(env, config.eval_lockstep))

@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from agents.transfer import ALL_METHODS, OPTION_METHODS
-from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, fingerprint, jsonable, \
-    make_runner, resolve, run_jobs
+from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
+    jsonable, make_runner, resolve, run_jobs
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 
 EXPERIMENT_NAME = "table_4_1"
@@ -37,9 +37,6 @@ original's transfer protocol (redundant source puck, epsilon over 10k and beta o
 option places kept out of the DQN's replay, runs stopped at their first 80% window)."""
 LEDGER_FILE = "trials.jsonl"
 """The append-only ledger inside ``OUT``."""
-CHECKPOINT_DIR = "checkpoints"
-"""Inside ``OUT``: the running trials' checkpoints (replay included) and the running partitions'
-OPI checkpoints (not committed), so that a job stopped with its session resumes where it was."""
 
 METHOD_NAMES = {"options": "options", "dqn": "dqn", "dqn_shared_weights": "shared_weights",
                 "goal_option": "goal_option"}
@@ -425,14 +422,14 @@ def jobs(config: TableConfig, out: Path) -> list[Job]:
             if partition not in made:
                 stem = f"{row.source_key}_t{trial.seed}_{config.partition_fingerprint(row)}"
                 path = src_dir / f"{stem}.pkl"
-                opi_checkpoint = Path(out) / CHECKPOINT_DIR / f"partition_{stem}.opi"
+                opi_checkpoint = checkpoint_path(out, partition, config.partition_fingerprint(row), ".opi")
                 graph.append(Job(partition, partition_job, (config, trial.row, trial.seed, opi_checkpoint),
                                  needs=(f"{source}:dataset",), outputs={"partition": Artifact(path)}))
                 made.add(partition)
             needs = (partition,)
         elif trial.method == "dqn_shared_weights":
             needs = (f"{source}:weights",)
-        checkpoint = Path(out) / CHECKPOINT_DIR / f"{trial.key.replace('/', '_')}_{config.trial_fingerprint(trial)}.pt"
+        checkpoint = checkpoint_path(out, trial.key, config.trial_fingerprint(trial), ".pt")
         graph.append(Job(trial.key, method_job, (config, trial, checkpoint), needs=needs,
                          fingerprint=config.trial_fingerprint(trial)))
     return graph

@@ -302,3 +302,48 @@ def test_opi_trace_reruns_a_cell_against_the_world_states(tiny_run, tmp_path):
     with pytest.raises(opi_trace.TraceError, match="task 'stairs' is not one of"):
         opi_trace.main(["--task", "stairs", "--seed", "0", "--cell", "5", "0.0", "--", "--tiny",
                         "--out", str(out)])
+
+
+
+def test_a_cell_stopped_in_opi_resumes_from_its_checkpoint_to_the_same_record(tmp_path, monkeypatch):
+    """A cell whose session ended inside OPI continues from OPI's last checkpoint and writes the
+    record the uninterrupted campaign wrote; the finished cell leaves no checkpoint behind."""
+    from experiments.campaign import resolve
+    from experiments.figure_4_5 import cell_job, jobs
+
+    out = tmp_path / "grid"
+    steps = ["--collect-steps", "300", "--num-transitions", "300"]  # enough data for OPI to split
+    _run(out, *steps, "--size-thresholds", "0")
+    [whole] = _cells(out / "cells.jsonl")
+    assert whole["iterations"] >= 2, "the cell should refit g after its reward fit"
+    config = SweepConfig.tiny(collect_steps=300, num_transitions=300, size_thresholds=(0,))
+    graph = {job.key: job for job in jobs(config, out)}
+    [cell] = [job for job in graph.values() if job.fn is cell_job]
+    inputs = []
+    for need in cell.needs:
+        key, _, name = need.partition(":")
+        outputs = graph[key].outputs
+        inputs.append(outputs[name] if name else next(iter(outputs.values())))
+    config_arg, key_arg, checkpoint = cell.args
+
+    class SessionEnded(Exception):
+        pass
+
+    cls, fit, calls = type(resolve(inputs[1])), type(resolve(inputs[1]))._fit, []
+
+    def second_refit_ends_the_session(self, *a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise SessionEnded
+        return fit(self, *a, **k)
+
+    monkeypatch.setattr(cls, "_fit", second_refit_ends_the_session)
+    with pytest.raises(SessionEnded):
+        cell_job(config_arg, key_arg, checkpoint, *inputs)
+    assert checkpoint.is_file()
+    monkeypatch.setattr(cls, "_fit", fit)
+    resumed = cell_job(config_arg, key_arg, checkpoint, *inputs)
+    assert not checkpoint.exists()
+    for key, value in resumed.items():
+        if not key.endswith(("wall_s", "core_s")):  # timings differ run to run
+            assert whole[key] == jsonable(value), key

@@ -46,7 +46,8 @@ def test_tiny_table_writes_the_schema_and_shares_the_source(two_rows):
 
 
 def test_partition_jobs_checkpoint_opi_beside_the_trials(tmp_path):
-    from experiments.table_4_1 import CHECKPOINT_DIR, jobs, partition_job
+    from experiments.campaign import CHECKPOINT_DIR
+    from experiments.table_4_1 import jobs, partition_job
 
     graph = jobs(TableConfig.tiny(rows=("stack2-stack3",)), tmp_path)
     [job] = [j for j in graph if j.fn is partition_job]

@@ -12,16 +12,28 @@ from __future__ import annotations
 
 import contextlib
 import fnmatch
+import os
 import signal
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from experiments.campaign.artifacts import Artifact
 from experiments.campaign.config import CampaignError
 from experiments.campaign.ledger import Ledger
+
+CHECKPOINT_DIR = "checkpoints"
+"""Inside a campaign's ``OUT``: the running jobs' checkpoints (not committed), so that a job
+stopped with its session resumes where it was; a job removes its file when it finishes."""
+
+
+def checkpoint_path(out: str | os.PathLike[str], key: str, fingerprint: str, suffix: str) -> Path:
+    """Where the campaign in ``out`` keeps the checkpoint of job ``key`` (its ``/`` as ``_``) made
+    with settings ``fingerprint``; ``suffix`` names the format (``.pt``, ``.opi``)."""
+    return Path(out) / CHECKPOINT_DIR / f"{key.replace('/', '_')}_{fingerprint}{suffix}"
 
 
 @dataclass(frozen=True)
