@@ -27,6 +27,7 @@ from abstraction.classifiers.base import StateActionClassifier
 from abstraction.errors import AbstractionError
 from abstraction.transitions import Transitions
 from sim.atomic import atomic_path
+from sim.file_header import check_header
 
 if TYPE_CHECKING:
     from abstraction.opi import OPIConfig, Projection
@@ -112,11 +113,8 @@ def load_opi_checkpoint(path: str | os.PathLike[str], config: OPIConfig, transit
             payload = pickle.load(fh)
     except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
         raise OPICheckpointError(f"{path} is not a readable OPI checkpoint: {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("format") != OPI_CHECKPOINT_FORMAT:
-        raise OPICheckpointError(f"{path} is not an OPI checkpoint")
-    if payload.get("version") != OPI_CHECKPOINT_VERSION:
-        raise OPICheckpointError(f"{path} has OPI checkpoint version {payload.get('version')}, "
-                                 f"this code reads version {OPI_CHECKPOINT_VERSION}")
+    check_header(path, payload, OPI_CHECKPOINT_FORMAT, OPI_CHECKPOINT_VERSION, OPICheckpointError,
+                 "an OPI checkpoint")
     if payload["transitions"] != transitions_signature(transitions):
         raise OPICheckpointError(f"{path} was made for other transitions")
     saved, current = payload["config"], config_signature(config)

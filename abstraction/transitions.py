@@ -25,6 +25,7 @@ import numpy as np
 
 from abstraction.errors import AbstractionError
 from sim.atomic import atomic_path
+from sim.file_header import check_version
 
 FORMAT_VERSION = 1
 
@@ -213,11 +214,7 @@ class Transitions:
             raise DatasetFormatError(f"{path} is not a readable transitions .npz: {exc}") from exc
         if "__format__" not in files:
             raise DatasetFormatError(f"{path} has no '__format__' entry; not a transitions file")
-        version = int(files["__format__"])
-        if version != FORMAT_VERSION:
-            raise DatasetVersionError(
-                f"{path} has format version {version}, this code reads version {FORMAT_VERSION}"
-            )
+        check_version(path, int(files["__format__"]), FORMAT_VERSION, DatasetVersionError)
         for required in ("actions", "rewards", "dones", "__metadata__"):
             if required not in files:
                 raise DatasetFormatError(f"{path} lacks the required array {required!r}")

@@ -169,6 +169,13 @@ def test_incompatible_checkpoint_raises(tmp_path: Path) -> None:
         grid.load_checkpoint(bad)
     with pytest.raises(CheckpointError, match="does not exist"):
         grid.load_checkpoint(tmp_path / "missing.pt")
+    future = tmp_path / "future.pt"
+    torch.save({**torch.load(path, weights_only=True), "version": 99}, future)
+    with pytest.raises(CheckpointError, match="format version 99, this code reads version 1"):
+        grid.load_checkpoint(future)
+    torch.save({"format": "another"}, future)
+    with pytest.raises(CheckpointError, match="is not an FC-DQN checkpoint"):
+        grid.load_checkpoint(future)
 
 
 def test_copy_weights_keeps_counters(tmp_path: Path) -> None:

@@ -57,6 +57,14 @@ def count_fits(data, config) -> int:
     return len(calls)
 
 
+def stopped_after_one_fit(tmp_path):
+    """The transitions, config and checkpoint of a run that ended during its second fit."""
+    transitions, config, path = planted_data(3), OPIConfig(max_blocks=10_000), tmp_path / "opi.ckpt"
+    with pytest.raises(Interrupted):
+        run(transitions, config, path, fits_left=1)
+    return transitions, config, path
+
+
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), size_threshold=st.sampled_from([0, 1]), data=st.data())
 def test_an_interrupted_opi_resumes_to_the_uninterrupted_result(tmp_path_factory, seed, size_threshold, data) -> None:
@@ -93,22 +101,14 @@ def test_a_resumed_run_refits_nothing_it_had_finished(tmp_path) -> None:
 
 
 def test_checkpoint_of_another_config_is_refused_naming_the_field(tmp_path) -> None:
-    transitions = planted_data(3)
-    config = OPIConfig(max_blocks=10_000)
-    path = tmp_path / "opi.ckpt"
-    with pytest.raises(Interrupted):
-        run(transitions, config, path, fits_left=1)
+    transitions, config, path = stopped_after_one_fit(tmp_path)
     with pytest.raises(OPICheckpointError, match="size_threshold: 0 there, 4 here"):
         run(transitions, dataclasses.replace(config, size_threshold=4), path)
     assert path.exists(), "a refused checkpoint is left for the run it belongs to"
 
 
 def test_checkpoint_of_other_transitions_or_classifier_is_refused(tmp_path) -> None:
-    transitions = planted_data(3)
-    config = OPIConfig(max_blocks=10_000)
-    path = tmp_path / "opi.ckpt"
-    with pytest.raises(Interrupted):
-        run(transitions, config, path, fits_left=1)
+    transitions, config, path = stopped_after_one_fit(tmp_path)
     other = dataclasses.replace(transitions, rewards=transitions.rewards[::-1].copy())
     with pytest.raises(OPICheckpointError, match="other transitions"):
         run(other, config, path)
@@ -121,3 +121,16 @@ def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path) -> None:
     path.write_bytes(b"not a pickle")
     with pytest.raises(OPICheckpointError, match="not a readable OPI checkpoint"):
         run(planted_data(0), OPIConfig(), path)
+
+
+def test_a_checkpoint_of_another_version_is_refused_naming_both(tmp_path) -> None:
+    import pickle
+
+    transitions, config, path = stopped_after_one_fit(tmp_path)
+    payload = pickle.loads(path.read_bytes())
+    path.write_bytes(pickle.dumps({**payload, "version": 99}))
+    with pytest.raises(OPICheckpointError, match="format version 99, this code reads version 1"):
+        run(transitions, config, path)
+    path.write_bytes(pickle.dumps({"format": "something else"}))
+    with pytest.raises(OPICheckpointError, match="is not an OPI checkpoint"):
+        run(transitions, config, path)

@@ -24,6 +24,7 @@ from agents.dqn.config import CheckpointError, CheckpointMismatchError, DQNConfi
 from agents.dqn.network import ActionSpec
 from agents.episodes import EpisodeLog
 from sim.atomic import atomic_path
+from sim.file_header import check_header
 
 CHECKPOINT_FORMAT = "fcdqn-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -100,11 +101,7 @@ def read(path: str | os.PathLike[str]) -> dict[str, Any]:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for truncated or foreign files
         raise CheckpointError(f"checkpoint {path} could not be read: {exc}") from exc
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not an FC-DQN checkpoint")
-    if ckpt.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {ckpt.get('version')}, "
-                              f"this code reads version {CHECKPOINT_VERSION}")
+    check_header(path, ckpt, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, "an FC-DQN checkpoint")
     return ckpt
 
 
