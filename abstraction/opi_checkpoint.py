@@ -19,7 +19,7 @@ import pickle
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -28,9 +28,6 @@ from abstraction.errors import AbstractionError
 from abstraction.transitions import Transitions
 from sim.atomic import atomic_path
 from sim.file_header import check_header
-
-if TYPE_CHECKING:
-    from abstraction.opi import OPIConfig, Projection
 
 OPI_CHECKPOINT_FORMAT = "opi-checkpoint"
 OPI_CHECKPOINT_VERSION = 1
@@ -50,8 +47,10 @@ class OPIState:
     """State-action block of every transition, ``(N,)`` int."""
     num_blocks: int
     """Number of state-action blocks in ``labels``."""
-    projection: Projection
-    """The next states projected by ``classifier`` fitted on ``labels``."""
+    projection: Any
+    """The next states projected by ``classifier`` fitted on ``labels`` (an
+    :class:`abstraction.opi.Projection`; typed loosely because :mod:`abstraction.opi` imports this
+    module)."""
     classifier: StateActionClassifier
     """g, fitted on ``labels``."""
     iterations: int = 0
@@ -83,11 +82,12 @@ def transitions_signature(transitions: Transitions) -> str:
     return h.hexdigest()
 
 
-def config_signature(config: OPIConfig) -> dict[str, Any]:
+def config_signature(config: Any) -> dict[str, Any]:
+    """The fields of ``config`` (an :class:`abstraction.opi.OPIConfig`, or any dataclass)."""
     return dataclasses.asdict(config)
 
 
-def save_opi_checkpoint(path: str | os.PathLike[str], state: OPIState, config: OPIConfig,
+def save_opi_checkpoint(path: str | os.PathLike[str], state: OPIState, config: Any,
                         transitions: Transitions) -> Path:
     """Write ``state`` to ``path`` atomically; returns the path."""
     payload = {
@@ -104,7 +104,7 @@ def save_opi_checkpoint(path: str | os.PathLike[str], state: OPIState, config: O
     return Path(path)
 
 
-def load_opi_checkpoint(path: str | os.PathLike[str], config: OPIConfig, transitions: Transitions,
+def load_opi_checkpoint(path: str | os.PathLike[str], config: Any, transitions: Transitions,
                         classifier: StateActionClassifier) -> OPIState:
     """Read the state saved at ``path``, checking that it was made for these ``transitions``, this
     ``config`` and a classifier of ``classifier``'s type; raises :class:`OPICheckpointError`."""
