@@ -70,6 +70,7 @@ from typing import Callable
 import numpy as np
 
 from abstraction.classifiers.base import StateActionClassifier
+from abstraction.classifiers.fit_checkpoint import remove_fit_progress
 from abstraction.errors import AbstractionError
 from abstraction.merging import merge_confused_blocks
 from abstraction.opi_checkpoint import OPIState, load_opi_checkpoint, save_opi_checkpoint
@@ -452,8 +453,29 @@ def online_partition_iteration(
     (:mod:`abstraction.opi_checkpoint`), a run finding a checkpoint there continues from it (g
     then takes the saved weights; a checkpoint of other transitions, another config or another
     classifier type raises :class:`~abstraction.opi_checkpoint.OPICheckpointError`), and the file
-    is removed once OPI returns. A resumed run returns what the uninterrupted run would have.
+    is removed once OPI returns. g's fits save their progress beside it while they run
+    (:meth:`~abstraction.classifiers.base.StateActionClassifier.resumable_fits`, files
+    ``{checkpoint_path}.fit-<key>``), so an interruption loses at most a minute of a fit. A resumed
+    run returns what the uninterrupted run would have.
     """
+    if checkpoint_path is None:
+        return _iterate(transitions, classifier, config, action_mask_fn, fitted_on_rewards, None)
+    with classifier.resumable_fits(checkpoint_path):
+        result = _iterate(transitions, classifier, config, action_mask_fn, fitted_on_rewards,
+                          checkpoint_path)
+    remove_fit_progress(checkpoint_path)
+    return result
+
+
+def _iterate(
+    transitions: Transitions,
+    classifier: StateActionClassifier,
+    config: OPIConfig,
+    action_mask_fn: ActionMaskFn | None,
+    fitted_on_rewards: bool,
+    checkpoint_path: str | os.PathLike[str] | None,
+) -> OPIResult:
+    """The loop of :func:`online_partition_iteration`."""
     labels, k = _reward_labels(transitions, classifier, config)
     if fitted_on_rewards and classifier.num_classes != k:
         raise OPIError(

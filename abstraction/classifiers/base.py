@@ -16,6 +16,7 @@ the public methods validate inputs, record ``num_classes`` and raise :class:`Not
 from __future__ import annotations
 
 import contextlib
+import os
 from abc import ABC, abstractmethod
 from typing import Iterator, Mapping
 
@@ -95,6 +96,14 @@ class StateActionClassifier(ABC):
         ``"auto"``; None: unchanged). Classifiers without a numeric precision (tree, nearest
         neighbour) ignore it; the torch ones override it (:class:`~abstraction.classifiers.
         training.TorchClassifier`)."""
+        yield
+
+    @contextlib.contextmanager
+    def resumable_fits(self, stem: str | os.PathLike[str], every_seconds: float = 60.0) -> Iterator[None]:
+        """Inside the block, fits save their progress to files named ``{stem}.fit-<key>`` and a
+        fit that finds its own file resumes from it (:mod:`abstraction.classifiers.
+        fit_checkpoint`). Classifiers whose fits are quick (tree, nearest neighbour) ignore it;
+        the torch ones override it."""
         yield
 
     def predict(self, states: StateBatch, actions: np.ndarray) -> np.ndarray:

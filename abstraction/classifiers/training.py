@@ -25,9 +25,11 @@ from __future__ import annotations
 import contextlib
 import copy
 import hashlib
+import os
 import time
 from abc import abstractmethod
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 import numpy as np
@@ -38,6 +40,13 @@ from torch.nn import functional as F
 from abstraction.classifiers.augment import forward_in_frame
 from abstraction.classifiers.base import ClassifierError, StateActionClassifier
 from abstraction.classifiers.calibration import fit_temperature
+from abstraction.classifiers.fit_checkpoint import (
+    FitCheckpointing,
+    FitProgress,
+    fit_key,
+    load_fit_progress,
+    save_fit_progress,
+)
 from abstraction.compute import (
     ComputeError,
     autocast,
@@ -401,6 +410,7 @@ def train_pairs(
     config: TrainConfig,
     *,
     seed: int = 0,
+    checkpointing: FitCheckpointing | None = None,
 ) -> tuple[TrainReport, np.ndarray, np.ndarray]:
     """Train ``model`` in place on pairs ``(images[state_index[i]], actions[i]) -> labels[i]``.
 
@@ -436,7 +446,12 @@ def train_pairs(
                          weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, list(config.lr_milestones), config.lr_gamma)
 
+    key = progress_path = None
+    if checkpointing is not None:
+        key = fit_key(model, images, holding, state_index, actions, labels, config, seed)
+        progress_path = checkpointing.path(key)
     t0, cpu0 = time.perf_counter(), time.process_time()
+    earlier_s = earlier_core_s = 0.0
     st_all = torch.as_tensor(state_index, device=device)
     act_all = torch.as_tensor(actions, device=device)
     lab_all = torch.as_tensor(labels, device=device)
@@ -446,8 +461,20 @@ def train_pairs(
     order = rng.permutation(len(pool))
     cursor = 0
     step = 0
+    progress = load_fit_progress(progress_path, key) if progress_path is not None else None
+    if progress is not None:
+        model.load_state_dict(progress.model)
+        opt.load_state_dict(progress.optimizer)
+        sched.load_state_dict(progress.scheduler)
+        rng.bit_generator.state = progress.numpy_rng
+        torch.set_rng_state(progress.torch_rng)
+        order, cursor, step = progress.order, progress.cursor, progress.step
+        best_acc, best_step, best_state = progress.best_accuracy, progress.best_step, progress.best_state
+        history, losses = list(progress.history), list(progress.losses)
+        earlier_s, earlier_core_s = progress.seconds, progress.core_seconds
+    last_save = time.perf_counter()
     model.train()
-    for step in range(1, config.steps + 1):
+    for step in range(step + 1, config.steps + 1):
         if cursor + config.batch_size > len(order):  # new epoch over the balanced pool
             order = rng.permutation(len(pool))
             cursor = 0
@@ -473,6 +500,15 @@ def train_pairs(
                 best_state = copy.deepcopy(model.state_dict())
             elif config.patience is not None and step - best_step >= config.patience:
                 break
+        if checkpointing is not None and time.perf_counter() - last_save >= checkpointing.every_seconds:
+            save_fit_progress(progress_path, key, FitProgress(
+                step=step, model=model.state_dict(), optimizer=opt.state_dict(),
+                scheduler=sched.state_dict(), numpy_rng=rng.bit_generator.state,
+                torch_rng=torch.get_rng_state(), order=order, cursor=cursor, best_accuracy=best_acc,
+                best_step=best_step, best_state=best_state, history=history, losses=losses,
+                seconds=earlier_s + time.perf_counter() - t0,
+                core_seconds=earlier_core_s + time.process_time() - cpu0))
+            last_save = time.perf_counter()
     if best_state is not None:
         model.load_state_dict(best_state)
     else:
@@ -487,13 +523,15 @@ def train_pairs(
         steps_run=step,
         best_step=best_step,
         best_balanced_accuracy=float(best_acc) if best_acc >= 0 else float("nan"),
-        seconds=time.perf_counter() - t0,
+        seconds=earlier_s + time.perf_counter() - t0,
         num_train=len(train_idx),
         num_heldout=len(held_idx),
         history=history,
         num_duplicates=num_duplicates,
-        core_seconds=time.process_time() - cpu0,
+        core_seconds=earlier_core_s + time.process_time() - cpu0,
     )
+    if progress_path is not None:
+        progress_path.unlink(missing_ok=True)
     return report, z_held, labels[held_idx]
 
 
@@ -521,6 +559,7 @@ class TorchClassifier(StateActionClassifier):
         self.resolution: int | None = None
         self.temperature: float = 1.0
         self.train_report: TrainReport | None = None
+        self._fit_checkpointing: FitCheckpointing | None = None
         self.symmetry_votes: bool = False
         """Beyond the thesis: predictions average the (calibrated) probabilities of the table's
         eight symmetric images (:mod:`sim.symmetry`), read back in the state's frame; 8x the
@@ -562,6 +601,21 @@ class TorchClassifier(StateActionClassifier):
         finally:
             self.precision = before
 
+    @contextlib.contextmanager
+    def resumable_fits(self, stem: str | os.PathLike[str], every_seconds: float = 60.0) -> Iterator[None]:
+        before = getattr(self, "_fit_checkpointing", None)
+        self._fit_checkpointing = FitCheckpointing(Path(stem), every_seconds)
+        try:
+            yield
+        finally:
+            self._fit_checkpointing = before
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Where this process saves fit progress is not part of the fitted classifier.
+        state = self.__dict__.copy()
+        state.pop("_fit_checkpointing", None)
+        return state
+
     # -------------------------------------------------------------- tensors
     def _images(self, heightmaps_m: np.ndarray) -> torch.Tensor:
         x = torch.as_tensor(heightmaps_m, device=self.device).unsqueeze(1)
@@ -599,7 +653,8 @@ class TorchClassifier(StateActionClassifier):
             self.train_report = TrainReport(0, 0, 1.0, 0.0, len(labels), 0)
             return
         self.train_report, z_held, y_held = train_pairs(
-            self.model, images, holding, inverse, actions, labels, config, seed=seed
+            self.model, images, holding, inverse, actions, labels, config, seed=seed,
+            checkpointing=getattr(self, "_fit_checkpointing", None),
         )
         if self.config.calibrate and len(y_held) and num_classes > 1:
             self.temperature = fit_temperature(z_held, y_held)

@@ -1,0 +1,151 @@
+"""Resumable fits of the torch classifiers: the training loop's state saved while it runs.
+
+OPI's own checkpoint (:mod:`abstraction.opi_checkpoint`) is written between fits, so an
+interrupted run loses the fit in flight; at 112 px the first fit of a Table 4.1 source partition
+alone is about half an hour of one core. Inside a :meth:`~abstraction.classifiers.base.
+StateActionClassifier.resumable_fits` block, :func:`~abstraction.classifiers.training.
+train_pairs` writes its progress every ``every_seconds`` to a file named by the fit's key, and a
+fit that finds its own key's file continues from it, to the weights an uninterrupted fit ends
+with.
+
+The key (:func:`fit_key`) digests everything the fit's result depends on: the initial weights
+(which carry the seed, the architecture and a warm start), the pairs, the labels, the number of
+blocks, the seed and the training settings. A file is therefore only ever resumed by the very
+fit that wrote it; files of other fits are not read (and :func:`remove_fit_progress` clears them
+when the caller's run ends).
+
+A progress file is a pickled dict: ``format``, ``version``, ``key`` and :class:`FitProgress`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from abstraction.classifiers.base import ClassifierError
+from sim.atomic import atomic_path
+from sim.file_header import check_header
+
+FIT_PROGRESS_FORMAT = "fit-progress"
+FIT_PROGRESS_VERSION = 1
+
+
+class FitCheckpointError(ClassifierError):
+    """A progress file that cannot be resumed: unreadable, or another format version."""
+
+
+@dataclass(frozen=True)
+class FitCheckpointing:
+    """Where and how often a fit saves its progress."""
+
+    stem: Path
+    """Path prefix of the progress files: a fit with key ``k`` writes ``{stem}.fit-{k}``."""
+    every_seconds: float = 60.0
+    """Wall-clock seconds between two saves (0: after every step, for tests)."""
+
+    def __post_init__(self) -> None:
+        if not self.every_seconds >= 0:
+            raise ClassifierError(f"every_seconds must be >= 0, got {self.every_seconds}")
+
+    def path(self, key: str) -> Path:
+        """The progress file of the fit with ``key``."""
+        return self.stem.with_name(f"{self.stem.name}.fit-{key}")
+
+
+@dataclass
+class FitProgress:
+    """The training loop's state after ``step`` steps: everything the next step reads."""
+
+    step: int
+    model: dict[str, torch.Tensor]
+    optimizer: dict[str, Any]
+    scheduler: dict[str, Any]
+    numpy_rng: dict[str, Any]
+    """``bit_generator.state`` of the loop's generator (batches, symmetries)."""
+    torch_rng: torch.Tensor
+    order: np.ndarray
+    """The current epoch's permutation of the balanced pool."""
+    cursor: int
+    best_accuracy: float
+    best_step: int
+    best_state: dict[str, torch.Tensor] | None
+    history: list[tuple[int, float, float]] = field(default_factory=list)
+    losses: list[float] = field(default_factory=list)
+    """Training losses since the last evaluation."""
+    seconds: float = 0.0
+    """Wall-clock seconds the fit had run when saved, over all its sessions."""
+    core_seconds: float = 0.0
+    """CPU seconds likewise."""
+
+
+def _update_array(h: "hashlib._Hash", arr: np.ndarray) -> None:
+    arr = np.ascontiguousarray(arr)
+    h.update(str((arr.dtype.str, arr.shape)).encode())
+    h.update(arr.tobytes())
+
+
+def fit_key(model: torch.nn.Module, images: torch.Tensor, holding: torch.Tensor,
+            state_index: np.ndarray, actions: np.ndarray, labels: np.ndarray, config: Any,
+            seed: int) -> str:
+    """A 16-hex-digit digest of one fit's inputs (``config``: a dataclass, the training settings).
+
+    The images enter as a strided sample: the pairs' state indices already fix which image each
+    pair uses, and hashing every 112 x 112 image would cost seconds."""
+    h = hashlib.blake2b(digest_size=8)
+    for name, tensor in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        _update_array(h, tensor.detach().float().cpu().numpy())
+    step = max(1, len(images) // 64)
+    _update_array(h, images[::step].detach().float().cpu().numpy())
+    _update_array(h, holding.detach().cpu().numpy())
+    for arr in (state_index, actions, labels):
+        _update_array(h, np.asarray(arr, dtype=np.int64))
+    h.update(repr(sorted(asdict(config).items())).encode())
+    h.update(str(int(seed)).encode())
+    return h.hexdigest()
+
+
+def save_fit_progress(path: Path, key: str, progress: FitProgress) -> None:
+    """Write ``progress`` to ``path`` atomically."""
+    payload = {"format": FIT_PROGRESS_FORMAT, "version": FIT_PROGRESS_VERSION, "key": key,
+               "progress": progress}
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            torch.save(payload, fh, pickle_protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def load_fit_progress(path: Path, key: str) -> FitProgress | None:
+    """The progress saved at ``path`` for the fit with ``key``; None when there is no such file.
+
+    Raises :class:`FitCheckpointError` for a file that is not a progress file, of another
+    version, or of another key (a file name that lies)."""
+    if not path.exists():
+        return None
+    try:
+        with open(path, "rb") as fh:
+            payload = torch.load(fh, map_location="cpu", weights_only=False)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, RuntimeError) as exc:
+        raise FitCheckpointError(f"{path} is not a readable fit progress file: {exc}") from exc
+    check_header(path, payload, FIT_PROGRESS_FORMAT, FIT_PROGRESS_VERSION, FitCheckpointError,
+                 "a fit progress file")
+    if payload.get("key") != key:
+        raise FitCheckpointError(f"{path} holds the fit {payload.get('key')!r}, not {key!r}")
+    return payload["progress"]
+
+
+def remove_fit_progress(stem: str | os.PathLike[str]) -> int:
+    """Delete every progress file of ``stem`` (a run's leftovers); returns how many."""
+    stem = Path(stem)
+    removed = 0
+    if stem.parent.is_dir():
+        for path in stem.parent.glob(f"{stem.name}.fit-*"):
+            path.unlink(missing_ok=True)
+            removed += 1
+    return removed
