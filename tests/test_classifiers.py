@@ -328,5 +328,8 @@ def test_an_ensemble_averages_its_members_probabilities_and_fits_each_from_its_o
     assert seeds == [7, 8, 9]
     np.testing.assert_allclose(ensemble.predict_proba(states), 0.5)
     assert "drn_ensemble3" in classifier_kinds()
+    context3 = make_classifier("drn_context_ensemble3", gymnasium.make("pucks/Stack-v0", resolution=16))
+    assert isinstance(context3, EnsembleClassifier) and len(context3.members) == 3
+    assert all(m.coord_channels and m.global_context for m in context3.members)
     with pytest.raises(ClassifierError, match="at least one member"):
         EnsembleClassifier([])

@@ -251,6 +251,11 @@ register_classifier("drn_d4", torch_factory("abstraction.classifiers.drn:DRNClas
 register_classifier("drn_ensemble3", ensemble_factory(torch_factory("abstraction.classifiers.drn:DRNClassifier"), 3),
                     applies=has_pixel_actions,
                     description="three DRNs from three seeds, probabilities averaged (beyond the thesis)")
+register_classifier("drn_context_ensemble3",
+                    ensemble_factory(torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True,
+                                                   global_context=True), 3),
+                    applies=has_pixel_actions,
+                    description="three drn_context networks from three seeds, probabilities averaged (beyond the thesis)")
 register_classifier("tree", plain_factory(TreeClassifier),
                     description="decision tree, any discrete-action env")
 register_classifier("nearest", plain_factory(NearestNeighborClassifier),
