@@ -216,6 +216,8 @@ def campaign_main(experiment: Any, argv: list[str] | None, *, prog: str | None =
                        legacy_flags=dict(experiment.legacy_flags))
     config = req.config
     with cli_errors():
+        if getattr(config, "plan", False):
+            return print_plan(experiment, config, req.out)
         with record_progress(req, experiment.unit, experiment.total(config), experiment.finished(config, req.out),
                              experiment.describe) as on_record:
             stats = experiment.run(config, req.out, on_record)
@@ -223,6 +225,17 @@ def campaign_main(experiment: Any, argv: list[str] | None, *, prog: str | None =
         publish(req.stems, doc, plot)
         finish_campaign(req, lines, stats.new, stats.skipped, stats.wall_s, experiment.unit)
         return stats
+
+
+def print_plan(experiment: Any, config: Any, out: Path) -> Any:
+    """``--plan``: print what the campaign in ``out`` has left; returns the plan."""
+    from experiments.campaign import CampaignError
+
+    if experiment.plan is None:
+        raise CampaignError(f"the {experiment.name} driver has no --plan")
+    plan = experiment.plan(config, out)
+    print("\n".join(plan.lines()))
+    return plan
 
 
 def _expand(argv: list[str], legacy_flags: dict[str, str]) -> list[str]:

@@ -251,3 +251,41 @@ def test_a_job_ready_later_runs_before_lower_priority_jobs_ready_earlier(tmp_pat
     run_jobs(jobs, runner=make_runner(CampaignConfig(workers=1)), ledger=_ledger(tmp_path),
              on_record=lambda r: seen.append(r["key"]))
     assert seen[0] == "record/0" and sorted(seen[1:]) == [f"plain/{i}" for i in range(4)]
+
+
+# ------------------------------------------------------------------ the plan
+def _costly(x):
+    return {"x": x, "core_s": 100.0 * (x + 1)}
+
+
+def _costed_graph(out: Path) -> list[Job]:
+    jobs = [Job(f"cell/s{x}/ta{t}", _costly, (x,), fingerprint="v1") for x in range(3) for t in (10, 200)]
+    jobs.append(Job("square/0", _square, (0,), outputs={"value": Artifact(out / "sq0.pkl")}))
+    jobs.append(Job("record/0", _record_of, (0,), needs=("square/0",), fingerprint="v1"))
+    return jobs
+
+
+def test_the_plan_lists_what_a_run_would_make_and_estimates_it_from_finished_records_of_its_kind(tmp_path):
+    from experiments.campaign.plan import plan_jobs, record_kind
+
+    assert record_kind("cell/Stairs-v0/s100/ta100/tc0.5/area8") == "cell/Stairs-v0/s#/ta#/tc#/area#"
+    assert record_kind("trial/stack2-stairs3/t2/options") == "trial/stack2-stairs3/t#/options"
+    run_jobs(_costed_graph(tmp_path), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path),
+             only=("cell/s0/*", "cell/s1/*"))
+    before = read_records(tmp_path / "ledger.jsonl")
+    plan = plan_jobs(_costed_graph(tmp_path), _ledger(tmp_path))
+    assert (plan.total, plan.finished) == (7, 4)
+    assert plan.missing == ("cell/s2/ta10", "cell/s2/ta200", "record/0")  # in the order a run submits
+    assert plan.values == ("square/0",)
+    cells, record = plan.kinds
+    assert (cells.kind, cells.missing, cells.finished, cells.median_s) == ("cell/s#/ta#", 2, 4, 150.0)
+    assert record.median_s is None
+    text = "\n".join(plan.lines())
+    assert "4 of 7 records finished; 3 to make" in text
+    assert "median 150 core-s, so about 0.1 core-h" in text
+    assert "record/#: 1 missing; no finished record of this kind" in text
+    assert read_records(tmp_path / "ledger.jsonl") == before and not (tmp_path / "sq0.pkl").exists()  # ran nothing
+    narrowed = plan_jobs(_costed_graph(tmp_path), _ledger(tmp_path), only=("record/*",))
+    assert narrowed.missing == ("record/0",) and narrowed.values == ("square/0",)
+    with pytest.raises(CampaignError, match="'trial/\\*' matches no record job"):
+        plan_jobs(_costed_graph(tmp_path), _ledger(tmp_path), only=("trial/*",))

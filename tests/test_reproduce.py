@@ -160,3 +160,12 @@ def test_a_run_with_its_own_out_publishes_only_when_told(tmp_path, monkeypatch):
     assert not (tmp_path / "benchmarks").exists()  # the reported results are left alone
     reproduce.main([*run, "--publish", "table_4_1"])
     assert (tmp_path / "benchmarks" / "results" / "table_4_1.json").exists()
+
+
+def test_plan_prints_what_is_left_and_runs_nothing(tmp_path, capsys):
+    out = tmp_path / "g"
+    plan = reproduce.main(["figure-4-5", "--tiny", "--no-progress", "--out", str(out), "--plan"])
+    printed = capsys.readouterr().out
+    assert f"plan: 0 of {plan.total} records finished; {plan.total} to make" in printed
+    assert plan.values and "next: " in printed
+    assert not out.exists() or not any(out.rglob("*.jsonl"))  # no ledger, no dataset: nothing ran

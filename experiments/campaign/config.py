@@ -5,9 +5,10 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 from contextvars import ContextVar
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from experiments.pipeline import PipelineError
+from sim.config_fields import OMIT_AT_DEFAULT
 
 _checks_deferred: ContextVar[bool] = ContextVar("campaign_checks_deferred", default=False)
 
@@ -53,6 +54,9 @@ class CampaignConfig:
     only: tuple[str, ...] = ()
     """Record keys to run now, as shell-style patterns (``trial/stack2-stairs3/t1/*``), with the
     cached values they need; the campaign's other jobs wait for a run without it. Empty: all."""
+    plan: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
+    """Run no job: print what is left (the missing records in the order a run makes them, the
+    cached values they wait for, and an estimate from the finished records' cost) and exit."""
 
     def __post_init__(self) -> None:
         if not _checks_deferred.get():

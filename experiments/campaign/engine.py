@@ -117,6 +117,61 @@ def _split_need(need: str) -> tuple[str, str | None]:
     return key, (output if sep else None)
 
 
+def index_jobs(jobs: list[Job]) -> dict[str, Job]:
+    """The jobs by key; two jobs with one key are refused."""
+    by_key: dict[str, Job] = {}
+    for job in jobs:
+        if job.key in by_key:
+            raise CampaignError(f"two jobs share the key {job.key!r}")
+        by_key[job.key] = job
+    return by_key
+
+
+def _output_of(by_key: Mapping[str, Job], need: str) -> tuple[Job, str]:
+    key, output = _split_need(need)
+    if key not in by_key:
+        raise CampaignError(f"a job needs {need!r}, which no job of the campaign makes")
+    job = by_key[key]
+    if output is None:
+        if len(job.outputs) != 1:
+            raise CampaignError(f"{need!r} must name one of {sorted(job.outputs)}")
+        output = next(iter(job.outputs))
+    if output not in job.outputs:
+        raise CampaignError(f"{need!r}: job {key!r} has no output {output!r} (has {sorted(job.outputs)})")
+    return job, output
+
+
+def check_only(jobs: list[Job], only: tuple[str, ...]) -> None:
+    """Refuse, by name, an ``only`` pattern that matches no record job."""
+    for pattern in only:
+        if not any(j.is_record and fnmatch.fnmatchcase(j.key, pattern) for j in jobs):
+            examples = [j.key for j in jobs if j.is_record][:3]
+            raise CampaignError(f"only: {pattern!r} matches no record job of the campaign (keys look like {examples})")
+
+
+def work_needed(jobs: list[Job], records: Mapping[str, Any], only: tuple[str, ...] = ()) -> set[str]:
+    """Keys of the jobs a run must do: the record jobs missing from ``records`` that match
+    ``only`` (all when empty), and every cached job whose output one of them needs, directly or
+    not, and that is not on disk."""
+    by_key = index_jobs(jobs)
+    needed: set[str] = set()
+
+    def require(job: Job) -> None:
+        if job.key in needed:
+            return
+        needed.add(job.key)
+        for need in job.needs:
+            dep, output = _output_of(by_key, need)
+            if not dep.outputs[output].exists():
+                require(dep)
+
+    for job in jobs:
+        if job.is_record and job.key not in records and (
+                not only or any(fnmatch.fnmatchcase(job.key, p) for p in only)):
+            require(job)
+    return needed
+
+
 def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool = False,
              on_record: Callable[[dict[str, Any]], None] | None = None, run_nothing: bool = False,
              only: tuple[str, ...] = ()) -> CampaignRun:
@@ -140,48 +195,13 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     stopped) and the exception propagates; the ledger holds every record finished before.
     """
     t0 = time.perf_counter()
-    by_key: dict[str, Job] = {}
-    for job in jobs:
-        if job.key in by_key:
-            raise CampaignError(f"two jobs share the key {job.key!r}")
-        by_key[job.key] = job
+    by_key = index_jobs(jobs)
+    check_only(jobs, only)
+    records = ledger.finished({j.key: j.fingerprint for j in jobs if j.is_record})
+    needed = set() if run_nothing else work_needed(jobs, records, only)
 
     def output_of(need: str) -> tuple[Job, str]:
-        key, output = _split_need(need)
-        if key not in by_key:
-            raise CampaignError(f"a job needs {need!r}, which no job of the campaign makes")
-        job = by_key[key]
-        if output is None:
-            if len(job.outputs) != 1:
-                raise CampaignError(f"{need!r} must name one of {sorted(job.outputs)}")
-            output = next(iter(job.outputs))
-        if output not in job.outputs:
-            raise CampaignError(f"{need!r}: job {key!r} has no output {output!r} (has {sorted(job.outputs)})")
-        return job, output
-
-    for pattern in only:
-        if not any(j.is_record and fnmatch.fnmatchcase(j.key, pattern) for j in jobs):
-            examples = [j.key for j in jobs if j.is_record][:3]
-            raise CampaignError(f"only: {pattern!r} matches no record job of the campaign (keys look like {examples})")
-
-    def wanted(job: Job) -> bool:
-        return not only or any(fnmatch.fnmatchcase(job.key, p) for p in only)
-
-    records = ledger.finished({j.key: j.fingerprint for j in jobs if j.is_record})
-    needed: set[str] = set()
-
-    def require(job: Job) -> None:
-        if job.key in needed:
-            return
-        needed.add(job.key)
-        for need in job.needs:
-            dep, output = output_of(need)
-            if not dep.outputs[output].exists():
-                require(dep)
-
-    for job in jobs:
-        if job.is_record and job.key not in records and not run_nothing and wanted(job):
-            require(job)
+        return _output_of(by_key, need)
 
     shipped: dict[str, Any] = {}
     fresh: dict[str, Any] = {}  # values made by this call, shipped without a reload

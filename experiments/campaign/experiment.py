@@ -50,3 +50,6 @@ class Experiment:
     """A record's progress note (None: the record does not count)."""
     legacy_flags: Mapping[str, str] = field(default_factory=dict)
     """Flags of earlier versions -> the config's (``--trials`` -> ``--seeds``)."""
+    plan: Callable[[Any, Path], Any] | None = None
+    """``plan(config, out)``: what the campaign has left (a :class:`~experiments.campaign.plan.
+    CampaignPlan`, for ``--plan``); None: the driver offers no plan."""

@@ -1,0 +1,130 @@
+"""What a campaign has left to do, and about what it will cost, read from its ledger; runs nothing.
+
+``python -m scripts.reproduce NAME --plan [the campaign's flags]`` prints it: how many of the
+campaign's records are finished, which are missing in the order a run would make them (``--only``
+narrows it as it narrows a run), the cached values (datasets, partitions) they wait for, and an
+estimate per kind of record. Records of one kind are those whose keys differ only in numbers
+(:func:`record_kind`: ``cell/Stairs-v0/s100/ta100/tc0.5/area8`` is ``cell/Stairs-v0/s#/ta#/
+tc#/area#``); a missing record is estimated by the median cost of the finished ones of its kind
+(:func:`record_cost`: their ``core_s``, else their ``wall_s``), and a kind with none finished is
+said to be unknown rather than guessed.
+"""
+
+from __future__ import annotations
+
+import re
+import statistics
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from experiments.campaign.engine import Job, check_only, index_jobs, work_needed
+from experiments.campaign.ledger import Ledger
+
+SHOWN_KEYS = 8
+"""Missing record keys (and cached values) listed by name; the rest are counted."""
+
+
+_NUMBERED = re.compile(r"^([a-z]*)\d+(\.\d+)?$")
+
+
+def record_kind(key: str) -> str:
+    """``key`` with the number of every ``/``-segment that is a number, or a name and a number
+    (``s100``, ``t2``, ``ta200``, ``tc0.9``, ``area8``), as ``#``: the records that differ only in seeds, trial
+    numbers and thresholds are one kind, while ``Stack-v0`` or a row ``stack2-stairs3`` stay as
+    they are."""
+    return "/".join(_NUMBERED.sub(r"\1#", part) for part in key.split("/"))
+
+
+def record_cost(record: Mapping[str, Any]) -> tuple[float, str] | None:
+    """``(seconds, "core-s" or "wall-s")`` a finished record took, or None where it kept neither."""
+    for field, unit in (("core_s", "core-s"), ("wall_s", "wall-s")):
+        value = record.get(field)
+        if isinstance(value, (int, float)) and value == value:
+            return float(value), unit
+    return None
+
+
+@dataclass(frozen=True)
+class KindEstimate:
+    """The missing records of one kind and what the finished ones of that kind took."""
+
+    kind: str
+    missing: int
+    finished: int
+    median_s: float | None
+    """Median cost of the finished records of this kind [s]; None when none kept one."""
+    unit: str = "core-s"
+
+    def line(self) -> str:
+        if self.median_s is None:
+            return f"  {self.kind}: {self.missing} missing; no finished record of this kind to estimate from"
+        hours = self.missing * self.median_s / 3600
+        return (f"  {self.kind}: {self.missing} missing; the {self.finished} finished took a median "
+                f"{self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
+
+
+@dataclass(frozen=True)
+class CampaignPlan:
+    """A campaign's state against its job list."""
+
+    total: int
+    """Record jobs of the campaign."""
+    finished: int
+    """Of them, records the ledger holds (reused ones included)."""
+    missing: tuple[str, ...]
+    """Record keys a run would make (only those matching ``only``), in the order it submits them."""
+    values: tuple[str, ...]
+    """Cached jobs (datasets, fits, partitions) that must run first for them, in list order."""
+    kinds: tuple[KindEstimate, ...]
+    only: tuple[str, ...] = ()
+
+    def lines(self) -> list[str]:
+        """The plan as console lines."""
+        scope = f" matching {' '.join(self.only)}" if self.only else ""
+        out = [f"plan: {self.finished} of {self.total} records finished; {len(self.missing)} to make{scope}"]
+        if self.values:
+            out.append(f"  first {len(self.values)} cached values: {_listed(self.values)}")
+        out.extend(k.line() for k in self.kinds)
+        by_unit: dict[str, float] = {}
+        for k in self.kinds:
+            if k.median_s is not None:
+                by_unit[k.unit] = by_unit.get(k.unit, 0.0) + k.missing * k.median_s
+        unknown = sum(k.missing for k in self.kinds if k.median_s is None)
+        if by_unit:
+            known = ", ".join(f"{s / 3600:.1f} {unit[:-2]}-h" for unit, s in by_unit.items())
+            out.append(f"  estimate: {known} for the records of finished kinds"
+                       + (f", {unknown} record{'s' * (unknown != 1)} of unknown cost" if unknown else "")
+                       + "; cached values not included")
+        if self.missing:
+            out.append(f"  next: {_listed(self.missing)}")
+        return out
+
+
+def _listed(keys: tuple[str, ...]) -> str:
+    shown = ", ".join(keys[:SHOWN_KEYS])
+    return shown + (f" and {len(keys) - SHOWN_KEYS} more" if len(keys) > SHOWN_KEYS else "")
+
+
+def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = ()) -> CampaignPlan:
+    """The plan of the campaign ``jobs`` against ``ledger`` (see the module doc); runs nothing."""
+    index_jobs(jobs)
+    check_only(jobs, only)
+    record_jobs = [j for j in jobs if j.is_record]
+    records = ledger.finished({j.key: j.fingerprint for j in record_jobs})
+    needed = work_needed(jobs, records, only)
+    missing = tuple(j.key for j in record_jobs if j.key in needed)
+    values = tuple(j.key for j in jobs if not j.is_record and j.key in needed)
+    costs: dict[str, list[tuple[float, str]]] = {}
+    for key, record in records.items():
+        cost = record_cost(record)
+        if cost is not None:
+            costs.setdefault(record_kind(key), []).append(cost)
+    kinds: list[KindEstimate] = []
+    for kind in dict.fromkeys(record_kind(k) for k in missing):
+        n = sum(record_kind(k) == kind for k in missing)
+        finished = costs.get(kind, [])
+        units = [u for _, u in finished]
+        unit = "core-s" if "core-s" in units else "wall-s"
+        same = [s for s, u in finished if u == unit]
+        kinds.append(KindEstimate(kind, n, len(same), statistics.median(same) if same else None, unit))
+    return CampaignPlan(len(record_jobs), len(records), missing, values, tuple(kinds), tuple(only))
