@@ -285,6 +285,12 @@ def test_the_plan_lists_what_a_run_would_make_and_estimates_it_from_finished_rec
     assert "median 150 core-s, so about 0.1 core-h" in text
     assert "record/#: 1 missing; no finished record of this kind" in text
     assert read_records(tmp_path / "ledger.jsonl") == before and not (tmp_path / "sq0.pkl").exists()  # ran nothing
+    checkpoints = tmp_path / "checkpoints"
+    checkpoints.mkdir()
+    (checkpoints / "square_0_abc.opi").write_bytes(b"")  # a partition stopped with its session
+    (checkpoints / "cell_s0_ta10_abc.pt").write_bytes(b"")  # a finished job's leftover: not listed
+    resuming = plan_jobs(_costed_graph(tmp_path), _ledger(tmp_path), checkpoints=checkpoints)
+    assert resuming.resuming == ("square/0",) and "  resuming from checkpoints: square/0" in resuming.lines()
     narrowed = plan_jobs(_costed_graph(tmp_path), _ledger(tmp_path), only=("record/*",))
     assert narrowed.missing == ("record/0",) and narrowed.values == ("square/0",)
     with pytest.raises(CampaignError, match="'trial/\\*' matches no record job"):

@@ -12,9 +12,11 @@ said to be unknown rather than guessed.
 
 from __future__ import annotations
 
+import os
 import re
 import statistics
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
 
 from experiments.campaign.engine import Job, check_only, index_jobs, work_needed
@@ -77,6 +79,8 @@ class CampaignPlan:
     """Cached jobs (datasets, fits, partitions) that must run first for them, in list order."""
     kinds: tuple[KindEstimate, ...]
     only: tuple[str, ...] = ()
+    resuming: tuple[str, ...] = ()
+    """Of the jobs to make, those with a checkpoint on disk (they continue from it)."""
 
     def lines(self) -> list[str]:
         """The plan as console lines."""
@@ -84,6 +88,8 @@ class CampaignPlan:
         out = [f"plan: {self.finished} of {self.total} records finished; {len(self.missing)} to make{scope}"]
         if self.values:
             out.append(f"  first {len(self.values)} cached values: {_listed(self.values)}")
+        if self.resuming:
+            out.append(f"  resuming from checkpoints: {_listed(self.resuming)}")
         out.extend(k.line() for k in self.kinds)
         by_unit: dict[str, float] = {}
         for k in self.kinds:
@@ -105,8 +111,12 @@ def _listed(keys: tuple[str, ...]) -> str:
     return shown + (f" and {len(keys) - SHOWN_KEYS} more" if len(keys) > SHOWN_KEYS else "")
 
 
-def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = ()) -> CampaignPlan:
-    """The plan of the campaign ``jobs`` against ``ledger`` (see the module doc); runs nothing."""
+def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = (),
+              checkpoints: str | os.PathLike[str] | None = None) -> CampaignPlan:
+    """The plan of the campaign ``jobs`` against ``ledger`` (see the module doc); runs nothing.
+    ``checkpoints``: the campaign's checkpoint folder (:data:`~experiments.campaign.engine.
+    CHECKPOINT_DIR` in its ``OUT``), where a job to make that has a file named after its key
+    (:func:`~experiments.campaign.engine.checkpoint_path`) is listed as resuming."""
     index_jobs(jobs)
     check_only(jobs, only)
     record_jobs = [j for j in jobs if j.is_record]
@@ -127,4 +137,7 @@ def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = ()) -> Ca
         unit = "core-s" if "core-s" in units else "wall-s"
         same = [s for s, u in finished if u == unit]
         kinds.append(KindEstimate(kind, n, len(same), statistics.median(same) if same else None, unit))
-    return CampaignPlan(len(record_jobs), len(records), missing, values, tuple(kinds), tuple(only))
+    on_disk = [p.name for p in Path(checkpoints).iterdir()] if checkpoints and Path(checkpoints).is_dir() else []
+    resuming = tuple(j.key for j in jobs if j.key in needed
+                     and any(name.startswith(j.key.replace("/", "_") + "_") for name in on_disk))
+    return CampaignPlan(len(record_jobs), len(records), missing, values, tuple(kinds), tuple(only), resuming)

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.campaign.engine import CHECKPOINT_DIR
 from experiments.campaign.experiment import Experiment
 from experiments.campaign.plan import plan_jobs
 from experiments.report import Report, run_info
@@ -225,7 +226,8 @@ EXPERIMENT = Experiment(
     description="Thesis Table 4.1: options transfer against DQN from scratch and DQN with shared weights.",
     out_default="runs/table_4_1", output_name=lambda config: "figure_4_2" if config.is_grid else "table_4_1",
     unit="runs", describe=_describe,
-    plan=lambda config, out: plan_jobs(jobs(config, out), ledger(config, out), config.only),
+    plan=lambda config, out: plan_jobs(jobs(config, out), ledger(config, out), config.only,
+                                       Path(out) / CHECKPOINT_DIR),
     legacy_flags={"--trials": "--seeds", "--source-steps": "--collect-steps",
                   "--source-transitions": "--num-transitions",
                   "--source-exploration-steps": "--collect-exploration-steps"})
