@@ -4,6 +4,7 @@ reports the campaign."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from experiments.report import Report, run_info
 from experiments.table_4_1 import (EXPERIMENT_NAME, LEDGER_FILE, METHOD_NAMES, ROWS, TableConfig, TableStats,
                                    finished_trials, jobs, ledger, run_table)
 
+
 def welch_p(a: list[float], b: list[float]) -> float | None:
     """Two-sided Welch's t-test p-value of ``a`` against ``b`` (None with fewer than 2 values in
     either or no variance at all)."""
@@ -23,7 +25,11 @@ def welch_p(a: list[float], b: list[float]) -> float | None:
 
     if len(a) < 2 or len(b) < 2 or (np.var(a) == 0 and np.var(b) == 0):
         return None
-    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    with warnings.catch_warnings():
+        # One sample without variance ("never" on every run, counted as the budget) is a valid
+        # Welch test; scipy's moment check would still warn of precision loss on it.
+        warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
+        return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
 
 
 def runs_of(records: list[dict[str, Any]], row_key: str, method: str) -> list[dict[str, Any]]:
