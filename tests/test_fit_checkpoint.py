@@ -135,9 +135,9 @@ def test_a_pickled_classifier_does_not_carry_where_this_process_saves_fits(tmp_p
     clf = fit()
     with clf.resumable_fits(tmp_path / "stem"):
         copy = pickle.loads(pickle.dumps(clf))
-        assert clf._fit_checkpointing is not None
-    assert getattr(copy, "_fit_checkpointing", None) is None
-    assert clf._fit_checkpointing is None
+        assert clf.fit_progress is not None
+    assert copy.fit_progress is None
+    assert clf.fit_progress is None
 
 
 class RecordingNearestNeighbor(NearestNeighborClassifier):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import os
 from abc import ABC, abstractmethod
+from pathlib import Path
 from typing import Iterator, Mapping
 
 import numpy as np
@@ -100,11 +101,28 @@ class StateActionClassifier(ABC):
 
     @contextlib.contextmanager
     def resumable_fits(self, stem: str | os.PathLike[str], every_seconds: float = 60.0) -> Iterator[None]:
-        """Inside the block, fits save their progress to files named ``{stem}.fit-<key>`` and a
-        fit that finds its own file resumes from it (:mod:`abstraction.classifiers.
-        fit_checkpoint`). Classifiers whose fits are quick (tree, nearest neighbour) ignore it;
-        the torch ones override it."""
-        yield
+        """Inside the block, fits save their progress to files named ``{stem}.fit-<key>`` every
+        ``every_seconds`` and a fit that finds its own file resumes from it (:mod:`abstraction.
+        classifiers.fit_checkpoint`). The setting is :attr:`fit_progress`: the torch classifiers
+        and the ensemble read it; classifiers whose fits are quick (tree, nearest neighbour)
+        ignore it."""
+        before = self.fit_progress
+        self._fit_progress = (Path(stem), float(every_seconds))
+        try:
+            yield
+        finally:
+            self._fit_progress = before
+
+    @property
+    def fit_progress(self) -> tuple[Path, float] | None:
+        """``(stem, every_seconds)`` of the enclosing :meth:`resumable_fits` block; None outside."""
+        return getattr(self, "_fit_progress", None)
+
+    def __getstate__(self) -> dict[str, object]:
+        # Where this process saves fit progress is not part of the fitted classifier.
+        state = self.__dict__.copy()
+        state.pop("_fit_progress", None)
+        return state
 
     def predict(self, states: StateBatch, actions: np.ndarray) -> np.ndarray:
         """Most likely block of each given pair (convenience; scores all actions internally)."""

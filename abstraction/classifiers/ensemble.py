@@ -10,7 +10,6 @@ acting rules act on. The cost is ``len(members)`` fits and forward passes.
 from __future__ import annotations
 
 import contextlib
-import os
 from typing import Callable, Iterator, Sequence
 
 import numpy as np
@@ -31,7 +30,6 @@ class EnsembleClassifier(StateActionClassifier):
             raise ClassifierError(f"ensemble members score different action counts: {sorted(sizes)}")
         super().__init__(sizes.pop())
         self.members = members
-        self._fit_stem: tuple[str | os.PathLike[str], float] | None = None
 
     @classmethod
     def of(cls, build: Callable[[], StateActionClassifier], size: int) -> "EnsembleClassifier":
@@ -44,8 +42,8 @@ class EnsembleClassifier(StateActionClassifier):
              seed: int) -> None:
         for i, member in enumerate(self.members):
             # Members fit from their own seeds, so their fits have distinct keys and share a stem.
-            stem = getattr(self, "_fit_stem", None)
-            with member.resumable_fits(*stem) if stem is not None else contextlib.nullcontext():
+            progress = self.fit_progress
+            with member.resumable_fits(*progress) if progress is not None else contextlib.nullcontext():
                 member.fit(states, actions, labels, num_classes, seed=seed + i)
 
     def _predict_proba(self, states: StateBatch) -> np.ndarray:
@@ -53,20 +51,6 @@ class EnsembleClassifier(StateActionClassifier):
         for member in self.members[1:]:
             total += member.predict_proba(states)
         return (total / len(self.members)).astype(np.float32)
-
-    @contextlib.contextmanager
-    def resumable_fits(self, stem: str | os.PathLike[str], every_seconds: float = 60.0) -> Iterator[None]:
-        before = getattr(self, "_fit_stem", None)
-        self._fit_stem = (stem, every_seconds)
-        try:
-            yield
-        finally:
-            self._fit_stem = before
-
-    def __getstate__(self) -> dict[str, object]:
-        state = self.__dict__.copy()
-        state.pop("_fit_stem", None)
-        return state
 
     @contextlib.contextmanager
     def inference_precision(self, precision: str | None) -> Iterator[None]:

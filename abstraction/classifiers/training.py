@@ -25,11 +25,9 @@ from __future__ import annotations
 import contextlib
 import copy
 import hashlib
-import os
 import time
 from abc import abstractmethod
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 import numpy as np
@@ -559,7 +557,6 @@ class TorchClassifier(StateActionClassifier):
         self.resolution: int | None = None
         self.temperature: float = 1.0
         self.train_report: TrainReport | None = None
-        self._fit_checkpointing: FitCheckpointing | None = None
         self.symmetry_votes: bool = False
         """Beyond the thesis: predictions average the (calibrated) probabilities of the table's
         eight symmetric images (:mod:`sim.symmetry`), read back in the state's frame; 8x the
@@ -601,21 +598,6 @@ class TorchClassifier(StateActionClassifier):
         finally:
             self.precision = before
 
-    @contextlib.contextmanager
-    def resumable_fits(self, stem: str | os.PathLike[str], every_seconds: float = 60.0) -> Iterator[None]:
-        before = getattr(self, "_fit_checkpointing", None)
-        self._fit_checkpointing = FitCheckpointing(Path(stem), every_seconds)
-        try:
-            yield
-        finally:
-            self._fit_checkpointing = before
-
-    def __getstate__(self) -> dict[str, Any]:
-        # Where this process saves fit progress is not part of the fitted classifier.
-        state = self.__dict__.copy()
-        state.pop("_fit_checkpointing", None)
-        return state
-
     # -------------------------------------------------------------- tensors
     def _images(self, heightmaps_m: np.ndarray) -> torch.Tensor:
         x = torch.as_tensor(heightmaps_m, device=self.device).unsqueeze(1)
@@ -654,7 +636,7 @@ class TorchClassifier(StateActionClassifier):
             return
         self.train_report, z_held, y_held = train_pairs(
             self.model, images, holding, inverse, actions, labels, config, seed=seed,
-            checkpointing=getattr(self, "_fit_checkpointing", None),
+            checkpointing=None if self.fit_progress is None else FitCheckpointing(*self.fit_progress),
         )
         if self.config.calibrate and len(y_held) and num_classes > 1:
             self.temperature = fit_temperature(z_held, y_held)

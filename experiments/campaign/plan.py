@@ -17,9 +17,9 @@ import re
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
-from experiments.campaign.engine import Job, check_only, index_jobs, work_needed
+from experiments.campaign.engine import CHECKPOINT_DIR, Job, check_only, work_needed
 from experiments.campaign.ledger import Ledger
 
 SHOWN_KEYS = 8
@@ -111,13 +111,23 @@ def _listed(keys: tuple[str, ...]) -> str:
     return shown + (f" and {len(keys) - SHOWN_KEYS} more" if len(keys) > SHOWN_KEYS else "")
 
 
+def planner(make_jobs: Callable[[Any, Path], list[Job]],
+            make_ledger: Callable[[Any, Path], Ledger]) -> Callable[[Any, Path], CampaignPlan]:
+    """A driver's ``plan(config, out)`` (:attr:`~experiments.campaign.experiment.Experiment.plan`)
+    from its job list and ledger: :func:`plan_jobs` with the config's ``only`` and the checkpoints
+    in ``out``."""
+    def plan(config: Any, out: Path) -> CampaignPlan:
+        return plan_jobs(make_jobs(config, out), make_ledger(config, out), config.only,
+                         Path(out) / CHECKPOINT_DIR)
+    return plan
+
+
 def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = (),
               checkpoints: str | os.PathLike[str] | None = None) -> CampaignPlan:
     """The plan of the campaign ``jobs`` against ``ledger`` (see the module doc); runs nothing.
     ``checkpoints``: the campaign's checkpoint folder (:data:`~experiments.campaign.engine.
     CHECKPOINT_DIR` in its ``OUT``), where a job to make that has a file named after its key
     (:func:`~experiments.campaign.engine.checkpoint_path`) is listed as resuming."""
-    index_jobs(jobs)
     check_only(jobs, only)
     record_jobs = [j for j in jobs if j.is_record]
     records = ledger.finished({j.key: j.fingerprint for j in record_jobs})

@@ -9,9 +9,8 @@ from typing import Any
 import numpy as np
 
 from envs.task_table import TaskSpec
-from experiments.campaign.engine import CHECKPOINT_DIR
 from experiments.campaign.experiment import Experiment
-from experiments.campaign.plan import plan_jobs
+from experiments.campaign.plan import planner
 from experiments.figure_4_5 import (EXPERIMENT_NAME, LEDGER_FILE, SweepConfig, SweepStats, finished_cells, jobs, ledger,
                                     run_sweep)
 from experiments.report import Report, run_info
@@ -176,7 +175,6 @@ EXPERIMENT = Experiment(
     total=lambda config: len(config.cells()), finished=finished_cells, report=document,
     description="Grid search over OPI's block size threshold T_a and confidence threshold T_c (thesis Figure 4.5).",
     out_default="runs/grid_search", output_name=lambda config: "grid_search", unit="cells", describe=_describe,
-    plan=lambda config, out: plan_jobs(jobs(config, out), ledger(config, out), config.only,
-                                       Path(out) / CHECKPOINT_DIR),
+    plan=planner(jobs, ledger),
     legacy_flags={"--steps": "--collect-steps", "--transitions": "--num-transitions", "--episodes": "--eval-episodes"})
 """The Figure 4.5 driver (``python -m scripts.grid_search``, ``scripts.campaign figure_4_5``)."""

@@ -10,9 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from experiments.campaign.engine import CHECKPOINT_DIR
 from experiments.campaign.experiment import Experiment
-from experiments.campaign.plan import plan_jobs
+from experiments.campaign.plan import planner
 from experiments.report import Report, run_info
 from experiments.table_4_1 import (EXPERIMENT_NAME, LEDGER_FILE, METHOD_NAMES, ROWS, TableConfig, TableStats,
                                    finished_trials, jobs, ledger, run_table)
@@ -232,8 +231,7 @@ EXPERIMENT = Experiment(
     description="Thesis Table 4.1: options transfer against DQN from scratch and DQN with shared weights.",
     out_default="runs/table_4_1", output_name=lambda config: "figure_4_2" if config.is_grid else "table_4_1",
     unit="runs", describe=_describe,
-    plan=lambda config, out: plan_jobs(jobs(config, out), ledger(config, out), config.only,
-                                       Path(out) / CHECKPOINT_DIR),
+    plan=planner(jobs, ledger),
     legacy_flags={"--trials": "--seeds", "--source-steps": "--collect-steps",
                   "--source-transitions": "--num-transitions",
                   "--source-exploration-steps": "--collect-exploration-steps"})
