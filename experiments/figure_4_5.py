@@ -285,6 +285,10 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
     """The sweep's stage graph, seed-major (an interrupted campaign has every task at its first
     seeds; the selection seed first): per (task, seed) the dataset, g's reward fit, the references, then the cells."""
     out = Path(out)
+
+    def cached(path: Path, codec: str = "pickle") -> Artifact:
+        return Artifact.in_folder(out, path.relative_to(out), codec, config.reuse_from)
+
     by_pair: dict[tuple[str, int], list[CellKey]] = {}
     for cell in config.cells():
         by_pair.setdefault((cell.task, cell.seed), []).append(cell)
@@ -295,11 +299,10 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
             stem = dataset_stem(out, config, task, seed)
             dataset, fit = f"dataset/{pair}", f"reward_fit/{pair}"
             graph.append(Job(dataset, collect_job, (config, task, seed), outputs={
-                "dataset": Artifact(stem.with_suffix(".npz"), "transitions"),
-                "summary": Artifact(stem.with_suffix(".json"), "json")}))
-            fit_path = reward_fit_path(out, config, task, seed)
+                "dataset": cached(stem.with_suffix(".npz"), "transitions"),
+                "summary": cached(stem.with_suffix(".json"), "json")}))
             graph.append(Job(fit, reward_fit_job, (config, task, seed), needs=(f"{dataset}:dataset",),
-                             outputs={"reward_fit": Artifact(fit_path)}))
+                             outputs={"reward_fit": cached(reward_fit_path(out, config, task, seed))}))
             graph.append(Job(f"reference/{pair}", reference_job, (config, task, seed),
                              fingerprint=config.reference_fingerprint(task)))
             for cell in by_pair[(task, seed)]:

@@ -404,7 +404,9 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
 def jobs(config: TableConfig, out: Path) -> list[Job]:
     """The table's stage graph: the trials in priority order (trial-major), each source and
     partition just before the first trial that needs it."""
-    src_dir = Path(out) / "sources"
+    def cached(name: str, codec: str = "pickle") -> Artifact:
+        return Artifact.in_folder(out, f"sources/{name}", codec, config.reuse_from)
+
     graph: list[Job] = []
     made: set[str] = set()
     for trial in config.trials():
@@ -412,19 +414,17 @@ def jobs(config: TableConfig, out: Path) -> list[Job]:
         source, partition = f"source/{row.source_key}", f"partition/{row.source_key}/t{trial.seed}"
         needs: tuple[str, ...] = ()
         if trial.method != "dqn" and source not in made:
-            stem = src_dir / f"{row.source_key}_{config.source_fingerprint(row)}"
+            stem = f"{row.source_key}_{config.source_fingerprint(row)}"
             graph.append(Job(source, source_job, (config, trial.row), outputs={
-                "dataset": Artifact(stem.with_suffix(".npz"), "transitions"),
-                "weights": Artifact(stem.with_name(stem.name + "_dqn.pt"), "torch"),
-                "summary": Artifact(stem.with_suffix(".json"), "json")}))
+                "dataset": cached(f"{stem}.npz", "transitions"), "weights": cached(f"{stem}_dqn.pt", "torch"),
+                "summary": cached(f"{stem}.json", "json")}))
             made.add(source)
         if trial.method in OPTION_METHODS:
             if partition not in made:
                 stem = f"{row.source_key}_t{trial.seed}_{config.partition_fingerprint(row)}"
-                path = src_dir / f"{stem}.pkl"
                 opi_checkpoint = checkpoint_path(out, partition, config.partition_fingerprint(row), ".opi")
                 graph.append(Job(partition, partition_job, (config, trial.row, trial.seed, opi_checkpoint),
-                                 needs=(f"{source}:dataset",), outputs={"partition": Artifact(path)}))
+                                 needs=(f"{source}:dataset",), outputs={"partition": cached(f"{stem}.pkl")}))
                 made.add(partition)
             needs = (partition,)
         elif trial.method == "dqn_shared_weights":

@@ -143,6 +143,31 @@ def test_a_ledger_reuses_another_folders_records_of_the_same_settings_only(tmp_p
         other.finished({"plain": "v1"})  # a reused folder of another experiment is refused too
 
 
+def test_a_folder_reads_the_cached_values_of_its_reuse_from_folders_and_writes_only_its_own(tmp_path):
+    """Artifact.in_folder: a cached value missing here is read from the same file in a reused
+    folder (its job does not run again); one missing everywhere is made here, never there."""
+    main, column = tmp_path / "main", tmp_path / "column"
+    main.mkdir()
+    run_jobs(_graph(main), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(main))
+    (main / "sq2.pkl").unlink()
+    made_there = sorted(p.name for p in main.iterdir())
+    graph = [Job(j.key, j.fn, j.args, j.needs,
+                 {k: Artifact.in_folder(column, a.path.name, a.codec, (main,)) for k, a in j.outputs.items()},
+                 "v2" if j.is_record else "") for j in _graph(main)]  # new records, same cached values
+    run = run_jobs(graph, runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(column))
+    assert sorted(run.ran) == ["square/2"]
+    assert [run.records[f"record/{x}"]["square"] for x in range(3)] == [0, 1, 4]
+    assert sorted(p.name for p in column.iterdir()) == ["ledger.jsonl", "sq2.pkl"]
+    assert sorted(p.name for p in main.iterdir()) == made_there
+    lost = Artifact.in_folder(column, "nothing.pkl", reuse_from=(main,))
+    assert not lost.exists()
+    with pytest.raises(CampaignError, match=r"nothing\.pkl is missing \(and so are its copies .*main"):
+        lost.load()
+    for bad in ("../sq0.pkl", str(main / "sq0.pkl")):
+        with pytest.raises(CampaignError, match="inside its campaign folder"):
+            Artifact.in_folder(column, bad)
+
+
 def test_bad_graphs_are_refused_and_a_failing_job_keeps_the_finished_records(tmp_path):
     with pytest.raises(CampaignError, match="nosuch"):
         run_jobs([Job("a", _plain, (1,), needs=("nosuch",))], runner=make_runner(CampaignConfig(workers=0)),

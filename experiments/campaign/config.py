@@ -50,7 +50,8 @@ class CampaignConfig:
     """Run no job: report the records the ledger holds (a running campaign's results so far)."""
     reuse_from: tuple[str, ...] = ()
     """Other campaign folders of this experiment: a job whose record one of them holds with the
-    same settings (key and fingerprint) counts as finished here and is not run again."""
+    same settings (key and fingerprint) counts as finished here and is not run again, and a
+    cached value (a dataset, a source DQN, a partition) missing here is read from theirs."""
     only: tuple[str, ...] = ()
     """Record keys to run now, as shell-style patterns (``trial/stack2-stairs3/t1/*``), with the
     cached values they need; the campaign's other jobs wait for a run without it. Empty: all."""
