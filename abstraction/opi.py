@@ -188,6 +188,10 @@ class OPIResult:
     an uninterrupted one), so that a cost can count the whole run."""
     earlier_wall_seconds: float = 0.0
     """Wall-clock time [s] of those sessions, likewise."""
+    fits: int = 0
+    """Fits of g the run made (after the reward fit a caller passed in with ``fitted_on_rewards``)."""
+    reused_fits: int = 0
+    """Of those, the fits taken from the fit cache instead of trained (``fit_cache``)."""
 
     @property
     def num_state_blocks(self) -> int:
@@ -444,6 +448,7 @@ def online_partition_iteration(
     action_mask_fn: ActionMaskFn | None = None,
     fitted_on_rewards: bool = False,
     checkpoint_path: str | os.PathLike[str] | None = None,
+    fit_cache: str | os.PathLike[str] | None = None,
 ) -> OPIResult:
     """Run OPI (Algorithm 3); ``action_mask_fn(states) -> (N, A) bool`` gives admissible actions
     (default: all ``classifier.num_actions`` actions). With ``fitted_on_rewards`` the classifier
@@ -456,11 +461,14 @@ def online_partition_iteration(
     is removed once OPI returns. g's fits save their progress beside it while they run
     (:meth:`~abstraction.classifiers.base.StateActionClassifier.resumable_fits`, files
     ``{checkpoint_path}.fit-<key>``), so an interruption loses at most a minute of a fit. A resumed
-    run returns what the uninterrupted run would have.
+    run returns what the uninterrupted run would have. With ``fit_cache`` as well (a folder, which
+    runs on the same data may share) every finished fit of g is kept there and a fit another run
+    already made is taken instead of trained again, with the same result (the cache is only read
+    and written with ``checkpoint_path``).
     """
     if checkpoint_path is None:
         return _iterate(transitions, classifier, config, action_mask_fn, fitted_on_rewards, None)
-    with classifier.resumable_fits(checkpoint_path):
+    with classifier.resumable_fits(checkpoint_path, cache=fit_cache):
         result = _iterate(transitions, classifier, config, action_mask_fn, fitted_on_rewards,
                           checkpoint_path)
     remove_fit_progress(checkpoint_path)
@@ -498,8 +506,12 @@ def _iterate(
             precision=config.projection_precision,
         )
 
+    fits = [0, 0]  # made, of which reused: kept in the state so that a resumed run counts them all
+
     def fit_and_project(lab: np.ndarray, num: int) -> Projection:
         classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
+        fits[0] += 1
+        fits[1] += int(getattr(getattr(classifier, "train_report", None), "reused", False))
         return project_next_states()
 
     cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -509,6 +521,7 @@ def _iterate(
         if checkpoint_path is not None:
             state.core_seconds = earlier_core_s + time.process_time() - cpu0
             state.wall_seconds = earlier_wall_s + time.perf_counter() - wall0
+            state.fits, state.reused_fits = fits
             save_opi_checkpoint(checkpoint_path, state, config, transitions)
 
     reward_labels = labels.copy()
@@ -519,6 +532,7 @@ def _iterate(
         vars(classifier).update(vars(state.classifier))
         state.classifier = classifier
         earlier_core_s, earlier_wall_s = state.core_seconds, state.wall_seconds
+        fits[:] = [state.fits, state.reused_fits]
         log.info("OPI resumed from %s after %d iterations (%d blocks)", checkpoint_path,
                  state.iterations, state.num_blocks)
     else:
@@ -578,4 +592,6 @@ def _iterate(
         merges=state.merges,
         earlier_core_seconds=earlier_core_s,
         earlier_wall_seconds=earlier_wall_s,
+        fits=fits[0],
+        reused_fits=fits[1],
     )

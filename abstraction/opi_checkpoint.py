@@ -63,6 +63,10 @@ class OPIState:
     """CPU time [s] this OPI run had spent when the state was saved, over all its sessions."""
     wall_seconds: float = 0.0
     """Wall-clock time [s] it had spent, likewise."""
+    fits: int = 0
+    """Fits of g this run has made so far, over all its sessions (reused ones included)."""
+    reused_fits: int = 0
+    """Of those, the fits taken from a fit cache instead of trained."""
 
 
 def transitions_signature(transitions: Transitions) -> str:

@@ -28,6 +28,7 @@ import numpy as np
 
 from envs.task_table import TaskSpec
 from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
+    fit_cache_beside, \
     jsonable, make_runner, resolve, run_jobs
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 
@@ -230,7 +231,9 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
              reward_fit: Any) -> dict[str, Any]:
     """OPI with the cell's thresholds, continuing from g's reward fit, and the quotient policy's
     evaluation: the cell's record. OPI checkpoints to ``checkpoint`` (None: not at all) after every
-    fit and resumes there; ``core_s`` and ``wall_s`` then count the earlier sessions' OPI too."""
+    fit and resumes there; ``core_s`` and ``wall_s`` then count the earlier sessions' OPI too. A
+    fit of g another cell of the dataset already made comes from the campaign's fit cache
+    (:func:`~experiments.campaign.fit_cache_beside`); the record counts it in ``reused_fits``."""
     from abstraction.compute import set_threads
     from abstraction.opi import OPIConfig
     from experiments.pipeline import PartitionConfig, partition
@@ -246,7 +249,8 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
                       merge_confused=config.merge_confused),
         train=config.train_config(), eval_episodes=config.eval_episodes, precision=config.precision,
         acting_rule=config.acting_rule)
-    res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit), checkpoint_path=checkpoint)
+    res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit), checkpoint_path=checkpoint,
+                    fit_cache=fit_cache_beside(checkpoint))
     env.close()
     q = res.summary["quotient"]
     ev = res.evaluation
@@ -257,7 +261,7 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
             "iterations": q["iterations"], "stop_reason": q["stop_reason"],
             "num_transitions": len(data), "goal_transitions": int(np.asarray(data.dones).sum()),
             "g_balanced_accuracy": None if report is None else float(report.best_balanced_accuracy),
-            "g_last_fit_core_s": _core_seconds(report),
+            "g_last_fit_core_s": _core_seconds(report), "g_fits": res.opi.fits, "reused_fits": res.opi.reused_fits,
             "wall_s": time.perf_counter() - t0 + res.opi.earlier_wall_seconds,
             "core_s": time.process_time() - cpu0 + res.opi.earlier_core_seconds}
 

@@ -301,7 +301,8 @@ def quotient_summary(result: OPIResult, agent: QuotientAgent) -> dict[str, Any]:
                for k in range(q.num_blocks)]
     return {"num_states": q.num_states, "num_blocks": q.num_blocks, "states": states,
             "actions": actions, "iterations": result.iterations, "stop_reason": result.stop_reason,
-            "unreliable_next_states": int((result.next_state_blocks < 0).sum())}
+            "unreliable_next_states": int((result.next_state_blocks < 0).sum()),
+            "fits": result.fits, "reused_fits": result.reused_fits}
 
 
 def format_quotient(summary: dict[str, Any]) -> str:
@@ -321,19 +322,20 @@ def format_quotient(summary: dict[str, Any]) -> str:
 def fit_partition(data: Transitions, classifier: StateActionClassifier, opi: OPIConfig, *, seed: int,
                   gamma: float = 0.9, fitted_on_rewards: bool = False,
                   acting_rule: str = "proportional",
-                  checkpoint_path: str | os.PathLike[str] | None = None) -> tuple[OPIResult, QuotientAgent]:
+                  checkpoint_path: str | os.PathLike[str] | None = None,
+                  fit_cache: str | os.PathLike[str] | None = None) -> tuple[OPIResult, QuotientAgent]:
     """OPI on ``data`` with ``classifier`` as g, then the quotient MDP's agent: the one
     "partition, then plan" step of every experiment.
 
     ``fitted_on_rewards``: ``classifier`` was already fitted on ``data``'s reward partition with
     this ``seed`` (:func:`abstraction.opi.fit_on_rewards`); OPI continues from it. The agent
     acts with OPI's confidence threshold, rule and projection (``min_block_area``).
-    ``checkpoint_path``: OPI's resumable checkpoint (see
-    :func:`~abstraction.opi.online_partition_iteration`).
+    ``checkpoint_path``: OPI's resumable checkpoint; ``fit_cache``: a folder of g's finished fits
+    that runs on the same data share (both: see :func:`~abstraction.opi.online_partition_iteration`).
     """
     opi = dataclasses.replace(opi, seed=seed)
     result = online_partition_iteration(data, classifier, opi, fitted_on_rewards=fitted_on_rewards,
-                                        checkpoint_path=checkpoint_path)
+                                        checkpoint_path=checkpoint_path, fit_cache=fit_cache)
     agent = QuotientAgent.from_opi(result, data.rewards, gamma=gamma, confidence_threshold=opi.confidence_threshold,
                                    seed=seed, min_block_area=opi.min_block_area, confidence_rule=opi.confidence_rule,
                                    acting_rule=acting_rule)
@@ -344,10 +346,12 @@ def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *,
               hook: StepHook | None = None,
               progress: Callable[[], None] | None = None,
               reward_fit: StateActionClassifier | None = None,
-              checkpoint_path: str | os.PathLike[str] | None = None) -> PartitionResult:
+              checkpoint_path: str | os.PathLike[str] | None = None,
+              fit_cache: str | os.PathLike[str] | None = None) -> PartitionResult:
     """OPI on ``data`` (which must match ``env``'s task / resolution), then evaluate the
     quotient policy in ``env`` for ``config.eval_episodes`` seeded episodes.
-    ``checkpoint_path``: OPI's resumable checkpoint (see :func:`fit_partition`).
+    ``checkpoint_path``, ``fit_cache``: OPI's resumable checkpoint and g's fit cache (see
+    :func:`fit_partition`).
 
     ``reward_fit``: g already fitted on ``data``'s reward partition with this ``seed``
     (:func:`abstraction.opi.fit_on_rewards`, shared by the cells of a grid); OPI continues from it
@@ -358,7 +362,7 @@ def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *,
     classifier = make_classifier(env, config.train, config.precision) if reward_fit is None else reward_fit
     result, agent = fit_partition(data, classifier, config.opi, seed=seed, gamma=config.gamma,
                                   fitted_on_rewards=reward_fit is not None, acting_rule=config.acting_rule,
-                                  checkpoint_path=checkpoint_path)
+                                  checkpoint_path=checkpoint_path, fit_cache=fit_cache)
     evaluation = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=seed,
                                          hook=hook, progress=progress,
                                          lockstep_envs=lockstep_copies(env, config.eval_lockstep))

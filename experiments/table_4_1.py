@@ -27,6 +27,7 @@ from typing import Any
 
 from agents.transfer import ALL_METHODS, OPTION_METHODS
 from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
+    fit_cache_beside, \
     jsonable, make_runner, resolve, run_jobs
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 
@@ -330,7 +331,8 @@ def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path
     """OPI on the source dataset with trial seed ``seed``: g, the quotient MDP and a summary.
 
     OPI checkpoints to ``checkpoint`` (None: not at all) after every fit and resumes there, so a
-    partition stopped with its session loses at most one fit."""
+    partition stopped with its session loses at most a minute of a fit; a fit another partition of
+    the same data already made (the source at other thresholds) comes from the campaign's fit cache."""
     from abstraction.compute import set_threads
     from experiments.pipeline import fit_partition, make_classifier, quotient_summary
     from sim.seeding import seed_everything
@@ -344,7 +346,7 @@ def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path
     classifier = make_classifier(env, pc.train, pc.precision, kind=config.classifier)
     env.close()
     result, agent = fit_partition(resolve(data), classifier, pc.opi, seed=seed, gamma=pc.gamma,
-                                  checkpoint_path=checkpoint)
+                                  checkpoint_path=checkpoint, fit_cache=fit_cache_beside(checkpoint))
     return {"partition": {"classifier": result.classifier, "quotient": agent.quotient,
                           "summary": {**quotient_summary(result, agent), "wall_s": time.perf_counter() - t0}}}
 

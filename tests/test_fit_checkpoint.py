@@ -1,4 +1,5 @@
-"""Resumable fits of g: a fit interrupted at any save resumes to the uninterrupted fit's weights."""
+"""Resumable fits of g: a fit interrupted at any save resumes to the uninterrupted fit's weights;
+a fit found in the fit cache leaves what training would have."""
 
 from __future__ import annotations
 
@@ -14,11 +15,15 @@ from hypothesis import strategies as st
 import abstraction.classifiers.training as training
 from abstraction.classifiers import NearestNeighborClassifier
 from abstraction.classifiers.drn import DRNClassifier
+from abstraction.classifiers.cnn import CNNClassifier
 from abstraction.classifiers.fit_checkpoint import (
+    FinishedFit,
     FitCheckpointError,
     FitCheckpointing,
     fit_key,
+    load_finished_fit,
     load_fit_progress,
+    save_finished_fit,
     save_fit_progress,
 )
 from abstraction.classifiers.training import TrainConfig
@@ -45,7 +50,7 @@ def pixel_pairs(seed: int = 0, states: int = 6, pairs: int = 60):
     return batch, actions, labels
 
 
-def fit(stem=None, interrupt_after: int | None = None, monkeypatch=None) -> DRNClassifier:
+def fit(stem=None, interrupt_after: int | None = None, monkeypatch=None, cache=None) -> DRNClassifier:
     clf = DRNClassifier(R * R, CONFIG)
     states, actions, labels = pixel_pairs()
     if interrupt_after is not None:
@@ -63,7 +68,7 @@ def fit(stem=None, interrupt_after: int | None = None, monkeypatch=None) -> DRNC
         if stem is None:
             clf.fit(states, actions, labels, 4, seed=3)
         else:
-            with clf.resumable_fits(stem, every_seconds=0.0):
+            with clf.resumable_fits(stem, every_seconds=0.0, cache=cache):
                 clf.fit(states, actions, labels, 4, seed=3)
     finally:
         if monkeypatch is not None:
@@ -146,10 +151,10 @@ class RecordingNearestNeighbor(NearestNeighborClassifier):
 
     stems: list = []
 
-    def resumable_fits(self, stem, every_seconds=60.0):
+    def resumable_fits(self, stem, every_seconds=60.0, cache=None):
         type(self).stems.append(stem)
         stem.with_name(f"{stem.name}.fit-stale").write_bytes(b"")
-        return super().resumable_fits(stem, every_seconds)
+        return super().resumable_fits(stem, every_seconds, cache)
 
 
 def test_opi_gives_g_its_checkpoint_as_the_stem_and_clears_leftover_fit_files(tmp_path):
@@ -162,3 +167,76 @@ def test_opi_gives_g_its_checkpoint_as_the_stem_and_clears_leftover_fit_files(tm
     assert RecordingNearestNeighbor.stems == [path]
     assert not list(tmp_path.iterdir())
     assert np.array_equal(got.sa_labels, expected.sa_labels)
+
+
+def assert_same_fit(got, expected) -> None:
+    for name, tensor in expected.model.state_dict().items():
+        torch.testing.assert_close(got.model.state_dict()[name], tensor, rtol=0, atol=0)
+    assert got.temperature == expected.temperature
+    assert got.train_report.history == expected.train_report.history
+
+
+def test_a_fit_from_the_cache_leaves_the_classifier_and_the_rng_as_training_does(tmp_path):
+    expected = fit()
+    rng_after_training = torch.get_rng_state()
+    first = fit(tmp_path / "a.opi", cache=tmp_path / "fits")
+    assert not first.train_report.reused
+    assert len(list((tmp_path / "fits").iterdir())) == 1
+    torch.manual_seed(12345)  # the process's RNG elsewhere: the reused fit must set it as training does
+    again = fit(tmp_path / "b.opi", cache=tmp_path / "fits")
+    assert again.train_report.reused
+    assert torch.equal(torch.get_rng_state(), rng_after_training)
+    assert_same_fit(first, expected)
+    assert_same_fit(again, expected)
+    assert not list(tmp_path.glob("*.fit-*"))  # no progress file is left either way
+
+
+def test_a_finished_fit_of_another_key_or_not_one_at_all_is_refused(tmp_path):
+    clf = fit()
+    path = tmp_path / "0123.fit"
+    save_finished_fit(path, "0123", FinishedFit(clf.model.state_dict(), torch.get_rng_state(), clf.train_report,
+                                                np.zeros((0, 4), np.float32), np.zeros(0, np.int64)))
+    assert load_finished_fit(path, "0123").report == clf.train_report
+    with pytest.raises(FitCheckpointError, match="holds the fit '0123', not 'abcd'"):
+        load_finished_fit(path, "abcd")
+    (tmp_path / "abcd.fit").write_bytes(b"not a fit")
+    with pytest.raises(FitCheckpointError, match="abcd.fit is not a readable finished-fit file"):
+        load_finished_fit(tmp_path / "abcd.fit", "abcd")
+    assert load_finished_fit(tmp_path / "missing.fit", "abcd") is None
+    assert load_finished_fit(None, "abcd") is None
+
+
+def _grid_opi(data, size_threshold, tmp_path=None, name="run", cache=None):
+    from abstraction.classifiers.training import TrainConfig
+
+    clf = CNNClassifier(4, TrainConfig(steps=12, batch_size=16, eval_every=4, precision="fp32"))
+    config = OPIConfig(max_blocks=6, size_threshold=size_threshold, confidence_threshold=0.0, seed=1)
+    path = None if tmp_path is None else tmp_path / f"{name}.opi"
+    return online_partition_iteration(data, clf, config, checkpoint_path=path, fit_cache=cache)
+
+
+def test_opi_runs_sharing_a_fit_cache_train_each_fit_once_and_end_as_without_it(tmp_path):
+    """A run repeating another's fits takes them all from the cache; a run at another threshold
+    takes the fits the two share (at least the first, on the reward partition) and trains the
+    rest; each ends where it ends without a cache."""
+    import gymnasium
+
+    import envs  # noqa: F401
+    from experiments.pipeline import random_transitions
+
+    env = gymnasium.make("pucks/GridStack-v0", grid_size=2, num_pucks=2)
+    data = random_transitions(env, 240, seed=0)
+    env.close()
+    cache = tmp_path / "fits"
+    first = _grid_opi(data, 40, tmp_path, "first", cache)
+    assert first.fits >= 2 and first.reused_fits == 0
+    again = _grid_opi(data, 40, tmp_path, "again", cache)
+    assert again.fits == again.reused_fits == first.fits
+    assert np.array_equal(again.sa_labels, first.sa_labels)
+    for name, tensor in first.classifier.model.state_dict().items():
+        torch.testing.assert_close(again.classifier.model.state_dict()[name], tensor, rtol=0, atol=0)
+    other = _grid_opi(data, 5, tmp_path, "other", cache)  # splits further: new fits after the shared ones
+    alone = _grid_opi(data, 5)
+    assert 1 <= other.reused_fits < other.fits
+    assert np.array_equal(other.sa_labels, alone.sa_labels)
+    assert other.num_sa_blocks == alone.num_sa_blocks and other.stop_reason == alone.stop_reason

@@ -344,6 +344,7 @@ def test_a_cell_stopped_in_opi_resumes_from_its_checkpoint_to_the_same_record(tm
     monkeypatch.setattr(cls, "_fit", fit)
     resumed = cell_job(config_arg, key_arg, checkpoint, *inputs)
     assert not checkpoint.exists()
+    assert whole["reused_fits"] == 0 and resumed["reused_fits"] >= 1  # the campaign's fit cache at work
     for key, value in resumed.items():
-        if not key.endswith(("wall_s", "core_s")):  # timings differ run to run
+        if not key.endswith(("wall_s", "core_s", "reused_fits")):  # how it was computed differs run to run
             assert whole[key] == jsonable(value), key

@@ -42,7 +42,9 @@ def test_tiny_table_writes_the_schema_and_shares_the_source(two_rows):
     assert sum(n.endswith("_dqn.pt") for n in sources) == 1
     assert sum(n.endswith(".pkl") for n in sources) == 1  # one partition for (source, trial 0)
     assert (out / "table_4_1.png").stat().st_size > 1000
-    assert not list((out / "checkpoints").glob("*")), "finished jobs leave no checkpoint behind"
+    left = {p.name for p in (out / "checkpoints").iterdir()}
+    assert left == {"fits"}, "finished jobs leave no checkpoint behind, only g's fit cache"
+    assert list((out / "checkpoints" / "fits").glob("*.fit")), "the partition's fits are kept for reuse"
 
 
 def test_partition_jobs_checkpoint_opi_beside_the_trials(tmp_path):

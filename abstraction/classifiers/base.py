@@ -100,22 +100,25 @@ class StateActionClassifier(ABC):
         yield
 
     @contextlib.contextmanager
-    def resumable_fits(self, stem: str | os.PathLike[str], every_seconds: float = 60.0) -> Iterator[None]:
+    def resumable_fits(self, stem: str | os.PathLike[str], every_seconds: float = 60.0,
+                       cache: str | os.PathLike[str] | None = None) -> Iterator[None]:
         """Inside the block, fits save their progress to files named ``{stem}.fit-<key>`` every
-        ``every_seconds`` and a fit that finds its own file resumes from it (:mod:`abstraction.
-        classifiers.fit_checkpoint`). The setting is :attr:`fit_progress`: the torch classifiers
-        and the ensemble read it; classifiers whose fits are quick (tree, nearest neighbour)
-        ignore it."""
+        ``every_seconds`` and a fit that finds its own file resumes from it; with ``cache`` (a
+        folder) finished fits are kept there and a fit with the key of one kept takes it instead
+        of training (:mod:`abstraction.classifiers.fit_checkpoint`). The setting is
+        :attr:`fit_progress`: the torch classifiers and the ensemble read it; classifiers whose
+        fits are quick (tree, nearest neighbour) ignore it."""
         before = self.fit_progress
-        self._fit_progress = (Path(stem), float(every_seconds))
+        self._fit_progress = (Path(stem), float(every_seconds), None if cache is None else Path(cache))
         try:
             yield
         finally:
             self._fit_progress = before
 
     @property
-    def fit_progress(self) -> tuple[Path, float] | None:
-        """``(stem, every_seconds)`` of the enclosing :meth:`resumable_fits` block; None outside."""
+    def fit_progress(self) -> tuple[Path, float, Path | None] | None:
+        """``(stem, every_seconds, cache)`` of the enclosing :meth:`resumable_fits` block (the
+        fields of :class:`~abstraction.classifiers.fit_checkpoint.FitCheckpointing`); None outside."""
         return getattr(self, "_fit_progress", None)
 
     def __getstate__(self) -> dict[str, object]:

@@ -15,6 +15,14 @@ fit that wrote it; files of other fits are not read (and :func:`remove_fit_progr
 when the caller's run ends).
 
 A progress file is a pickled dict: ``format``, ``version``, ``key`` and :class:`FitProgress`.
+
+With a ``cache`` folder (:class:`FitCheckpointing`), a finished fit is also kept there as
+:class:`FinishedFit` under its key, and a later fit with the same key (another OPI run on the same
+data whose partition is the same so far: a neighbouring cell of a grid search, a source's
+partition at other thresholds) takes it instead of training again. Because the key digests every
+input, every image included, and the loop's torch RNG state after the fit is kept too, a reused
+fit leaves the classifier and the process exactly as training would have (on the same machine,
+torch version and thread count, which the key also holds).
 """
 
 from __future__ import annotations
@@ -35,6 +43,8 @@ from sim.file_header import check_header
 
 FIT_PROGRESS_FORMAT = "fit-progress"
 FIT_PROGRESS_VERSION = 1
+FINISHED_FIT_FORMAT = "finished-fit"
+FINISHED_FIT_VERSION = 1
 
 
 class FitCheckpointError(ClassifierError):
@@ -49,14 +59,23 @@ class FitCheckpointing:
     """Path prefix of the progress files: a fit with key ``k`` writes ``{stem}.fit-{k}``."""
     every_seconds: float = 60.0
     """Wall-clock seconds between two saves (0: after every step, for tests)."""
+    cache: Path | None = None
+    """Folder of finished fits, shared by every run that may repeat one (None: none kept)."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "stem", Path(self.stem))
+        if self.cache is not None:
+            object.__setattr__(self, "cache", Path(self.cache))
         if not self.every_seconds >= 0:
             raise ClassifierError(f"every_seconds must be >= 0, got {self.every_seconds}")
 
     def path(self, key: str) -> Path:
         """The progress file of the fit with ``key``."""
         return self.stem.with_name(f"{self.stem.name}.fit-{key}")
+
+    def finished_path(self, key: str) -> Path | None:
+        """The cache's file of the finished fit with ``key`` (None without a cache)."""
+        return None if self.cache is None else self.cache / f"{key}.fit"
 
 
 @dataclass
@@ -85,6 +104,20 @@ class FitProgress:
     """CPU seconds likewise."""
 
 
+@dataclass
+class FinishedFit:
+    """What a finished fit leaves: the kept weights, the loop's torch RNG state, and the values
+    :func:`~abstraction.classifiers.training.train_pairs` returns."""
+
+    model: dict[str, torch.Tensor]
+    torch_rng: torch.Tensor
+    report: Any
+    """The fit's :class:`~abstraction.classifiers.training.TrainReport` (its seconds: the
+    original fit's)."""
+    held_logits: np.ndarray
+    held_labels: np.ndarray
+
+
 def _update_array(h: "hashlib._Hash", arr: np.ndarray) -> None:
     arr = np.ascontiguousarray(arr)
     h.update(str((arr.dtype.str, arr.shape)).encode())
@@ -94,21 +127,22 @@ def _update_array(h: "hashlib._Hash", arr: np.ndarray) -> None:
 def fit_key(model: torch.nn.Module, images: torch.Tensor, holding: torch.Tensor,
             state_index: np.ndarray, actions: np.ndarray, labels: np.ndarray, config: Any,
             seed: int) -> str:
-    """A 16-hex-digit digest of one fit's inputs (``config``: a dataclass, the training settings).
-
-    The images enter as a strided sample: the pairs' state indices already fix which image each
-    pair uses, and hashing every 112 x 112 image would cost seconds."""
+    """A 16-hex-digit digest of one fit's inputs (``config``: a dataclass, the training settings):
+    the initial weights, every image's bytes (hashing 9,000 states took 0.2 s at 56 px and 0.9 s
+    at 112 px on one core, against minutes for the fit), the pairs, the seed, and the torch
+    version and thread count the numbers depend on."""
     h = hashlib.blake2b(digest_size=8)
     for name, tensor in sorted(model.state_dict().items()):
         h.update(name.encode())
         _update_array(h, tensor.detach().float().cpu().numpy())
-    step = max(1, len(images) // 64)
-    _update_array(h, images[::step].detach().float().cpu().numpy())
+    flat = images.detach().cpu().contiguous()
+    h.update(str((str(flat.dtype), tuple(flat.shape))).encode())
+    h.update(flat.reshape(-1).view(torch.uint8).numpy())
     _update_array(h, holding.detach().cpu().numpy())
     for arr in (state_index, actions, labels):
         _update_array(h, np.asarray(arr, dtype=np.int64))
     h.update(repr(sorted(asdict(config).items())).encode())
-    h.update(str(int(seed)).encode())
+    h.update(str((int(seed), torch.__version__, torch.get_num_threads())).encode())
     return h.hexdigest()
 
 
@@ -138,6 +172,34 @@ def load_fit_progress(path: Path, key: str) -> FitProgress | None:
     if payload.get("key") != key:
         raise FitCheckpointError(f"{path} holds the fit {payload.get('key')!r}, not {key!r}")
     return payload["progress"]
+
+
+def save_finished_fit(path: Path, key: str, fit: FinishedFit) -> None:
+    """Write ``fit`` to the cache file ``path`` atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": FINISHED_FIT_FORMAT, "version": FINISHED_FIT_VERSION, "key": key, "fit": fit}
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            torch.save(payload, fh, pickle_protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def load_finished_fit(path: Path | None, key: str) -> FinishedFit | None:
+    """The finished fit with ``key`` cached at ``path``; None when there is none.
+
+    Raises :class:`FitCheckpointError` for a file that is not a finished fit, of another
+    version, or of another key."""
+    if path is None or not path.exists():
+        return None
+    try:
+        with open(path, "rb") as fh:
+            payload = torch.load(fh, map_location="cpu", weights_only=False)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, RuntimeError) as exc:
+        raise FitCheckpointError(f"{path} is not a readable finished-fit file: {exc}") from exc
+    check_header(path, payload, FINISHED_FIT_FORMAT, FINISHED_FIT_VERSION, FitCheckpointError,
+                 "a finished-fit file")
+    if payload.get("key") != key:
+        raise FitCheckpointError(f"{path} holds the fit {payload.get('key')!r}, not {key!r}")
+    return payload["fit"]
 
 
 def remove_fit_progress(stem: str | os.PathLike[str]) -> int:

@@ -39,10 +39,13 @@ from abstraction.classifiers.augment import forward_in_frame
 from abstraction.classifiers.base import ClassifierError, StateActionClassifier
 from abstraction.classifiers.calibration import fit_temperature
 from abstraction.classifiers.fit_checkpoint import (
+    FinishedFit,
     FitCheckpointing,
     FitProgress,
     fit_key,
+    load_finished_fit,
     load_fit_progress,
+    save_finished_fit,
     save_fit_progress,
 )
 from abstraction.compute import (
@@ -338,6 +341,9 @@ class TrainReport:
     core_seconds: float = float("nan")
     """CPU time of the fit [s], all of the process's threads (``time.process_time``; NaN in a
     report pickled before it was kept)."""
+    reused: bool = False
+    """The fit was not run: its result came from a cache of finished fits (seconds and
+    core_seconds are then the original fit's; :mod:`abstraction.classifiers.fit_checkpoint`)."""
 
 
 def pair_logits(
@@ -444,10 +450,16 @@ def train_pairs(
                          weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, list(config.lr_milestones), config.lr_gamma)
 
-    key = progress_path = None
+    key = progress_path = finished_path = None
     if checkpointing is not None:
         key = fit_key(model, images, holding, state_index, actions, labels, config, seed)
-        progress_path = checkpointing.path(key)
+        progress_path, finished_path = checkpointing.path(key), checkpointing.finished_path(key)
+        finished = load_finished_fit(finished_path, key)
+        if finished is not None:  # this very fit ran before: leave what it left
+            model.load_state_dict(finished.model)
+            torch.set_rng_state(finished.torch_rng)
+            model.eval()
+            return replace(finished.report, reused=True), finished.held_logits, finished.held_labels
     t0, cpu0 = time.perf_counter(), time.process_time()
     earlier_s = earlier_core_s = 0.0
     st_all = torch.as_tensor(state_index, device=device)
@@ -528,6 +540,10 @@ def train_pairs(
         num_duplicates=num_duplicates,
         core_seconds=earlier_core_s + time.process_time() - cpu0,
     )
+    if finished_path is not None:
+        save_finished_fit(finished_path, key, FinishedFit(model=model.state_dict(), torch_rng=torch.get_rng_state(),
+                                                          report=report, held_logits=z_held,
+                                                          held_labels=labels[held_idx]))
     if progress_path is not None:
         progress_path.unlink(missing_ok=True)
     return report, z_held, labels[held_idx]

@@ -30,6 +30,18 @@ CHECKPOINT_DIR = "checkpoints"
 stopped with its session resumes where it was; a job removes its file when it finishes."""
 
 
+FIT_CACHE_DIR = "fits"
+"""Inside a campaign's checkpoint folder: g's finished fits, keyed by everything each depends on
+and shared by the campaign's OPI runs (cells of one dataset, a source's partitions), so a fit two
+runs both reach is trained once (:mod:`abstraction.classifiers.fit_checkpoint`). Not committed;
+deleting it costs only time."""
+
+
+def fit_cache_beside(checkpoint: str | os.PathLike[str] | None) -> Path | None:
+    """The fit cache of the campaign whose job checkpoints to ``checkpoint`` (None: none)."""
+    return None if checkpoint is None else Path(checkpoint).parent / FIT_CACHE_DIR
+
+
 def checkpoint_path(out: str | os.PathLike[str], key: str, fingerprint: str, suffix: str) -> Path:
     """Where the campaign in ``out`` keeps the checkpoint of job ``key`` (its ``/`` as ``_``) made
     with settings ``fingerprint``; ``suffix`` names the format (``.pt``, ``.opi``)."""
