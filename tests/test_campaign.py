@@ -157,7 +157,7 @@ def test_a_folder_reads_the_cached_values_of_its_reuse_from_folders_and_writes_o
     run = run_jobs(graph, runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(column))
     assert sorted(run.ran) == ["square/2"]
     assert [run.records[f"record/{x}"]["square"] for x in range(3)] == [0, 1, 4]
-    assert sorted(p.name for p in column.iterdir()) == ["ledger.jsonl", "sq2.pkl"]
+    assert sorted(p.name for p in column.iterdir()) == ["ledger.costs.jsonl", "ledger.jsonl", "sq2.pkl"]
     assert sorted(p.name for p in main.iterdir()) == made_there
     lost = Artifact.in_folder(column, "nothing.pkl", reuse_from=(main,))
     assert not lost.exists()
@@ -302,13 +302,29 @@ def test_the_plan_lists_what_a_run_would_make_and_estimates_it_from_finished_rec
     assert (plan.total, plan.finished) == (7, 4)
     assert plan.missing == ("cell/s2/ta10", "cell/s2/ta200", "record/0")  # in the order a run submits
     assert plan.values == ("square/0",)
-    cells, record = plan.kinds
+    cells, record, square = plan.kinds
     assert (cells.kind, cells.missing, cells.finished, cells.median_s) == ("cell/s#/ta#", 2, 4, 150.0)
     assert record.median_s is None
+    assert (square.kind, square.cached, square.median_s) == ("square/#", True, None)  # none made yet
     text = "\n".join(plan.lines())
     assert "4 of 7 records finished; 3 to make" in text
     assert "median 150 core-s, so about 0.1 core-h" in text
     assert "record/#: 1 missing; no finished record of this kind" in text
+    assert "cached square/#: 1 missing; no finished cached of this kind" in text
+    assert "1 record of unknown cost, 1 cached value of unknown cost" in text
+    # the engine logs what each cached value took where it ran; a folder reusing that one estimates from it
+    other = tmp_path / "other"
+    other.mkdir()
+    other_settings = [Job(j.key, j.fn, j.args, j.needs, j.outputs, "v9" if j.is_record else "") for j in _graph(other)]
+    run_jobs(other_settings, runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(other))
+    logged = read_records(other / "ledger.costs.jsonl")
+    assert [r["key"] for r in logged] == ["square/0", "square/1", "square/2"]
+    assert all(r["core_s"] >= 0 and r["wall_s"] >= 0 and r["machine"] for r in logged)
+    assert not (other / "ledger.jsonl").read_text().count("square/")  # not records
+    reusing = plan_jobs(_costed_graph(tmp_path), _ledger(tmp_path, reuse_from=(other / "ledger.jsonl",)))
+    estimated = reusing.kinds[-1]
+    assert (estimated.kind, estimated.finished) == ("square/#", 3)
+    assert estimated.median_s == sorted(r["core_s"] for r in logged)[1]
     assert read_records(tmp_path / "ledger.jsonl") == before and not (tmp_path / "sq0.pkl").exists()  # ran nothing
     checkpoints = tmp_path / "checkpoints"
     checkpoints.mkdir()

@@ -124,6 +124,17 @@ def run_record_job(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, A
     return value if "machine" in value else {**value, "machine": machine_description()}
 
 
+def run_cached_job(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
+    """Run a cached job's ``fn`` where the runner puts it and return ``{"value": its value,
+    "cost": {"wall_s", "core_s", "machine"}}``: the time it took there, for the ledger's cost log."""
+    from abstraction.compute import machine_description
+
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    value = fn(*args)
+    return {"value": value, "cost": {"wall_s": time.perf_counter() - t0, "core_s": time.process_time() - cpu0,
+                                     "machine": machine_description()}}
+
+
 def _split_need(need: str) -> tuple[str, str | None]:
     key, sep, output = need.partition(":")
     return key, (output if sep else None)
@@ -246,7 +257,7 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
             if job.key in needed and job.key not in submitted and ready(job):
                 submitted.add(job.key)
                 args = (*job.args, *(ship(n) for n in job.needs))
-                fut = runner.submit(run_record_job, job.fn, *args) if job.is_record else runner.submit(job.fn, *args)
+                fut = runner.submit(run_record_job if job.is_record else run_cached_job, job.fn, *args)
                 pending[fut] = job
 
     new_keys: list[str] = []
@@ -267,6 +278,7 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                             on_record(record)
                         submit_ready()
                         continue
+                    value, cost = value["value"], value["cost"]
                     missing = sorted(set(job.outputs) - set(value))
                     if missing:
                         raise CampaignError(f"job {job.key!r} returned no {missing}")
@@ -274,6 +286,7 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                         artifact.save(value[name])
                         if ship_values:
                             fresh[f"{job.key}:{name}"] = value[name]
+                    ledger.append_cost(job.key, cost)
                     ran.append(job.key)
                     submit_ready()
             unfinished = sorted(needed - submitted)

@@ -13,6 +13,11 @@ A ledger may also *reuse* the records of other campaign folders of the same expe
 the same key and fingerprint (e.g. a column that changes only g reuses the DQN-from-scratch runs
 of the main campaign, whose fingerprints do not depend on g). Reused records are read, never
 copied, and carry ``reused_from``; records there with other fingerprints are simply not reused.
+
+Beside it, ``{ledger}.costs.jsonl`` (:attr:`Ledger.costs_path`) logs what each cached value (a
+dataset, a partition) took to make: one line per finished cached job with its ``key``,
+``wall_s``, ``core_s`` and ``machine``. It is read only by ``--plan``, to estimate the cached
+values a campaign still needs (:mod:`experiments.campaign.plan`); nothing else depends on it.
 """
 
 from __future__ import annotations
@@ -145,6 +150,24 @@ class Ledger:
                 if key in fingerprints and key not in done and record.get("fingerprint") == fingerprints[key]:
                     done[key] = {**record, "reused_from": str(other)}
         return done
+
+    @property
+    def costs_path(self) -> Path:
+        """The log of what this campaign's cached values took to make (see the module doc)."""
+        return self.path.with_name(f"{self.path.stem}.costs.jsonl")
+
+    def append_cost(self, key: str, cost: dict[str, Any]) -> None:
+        """Log what the cached job ``key`` took (``wall_s``, ``core_s``, ``machine``)."""
+        append_jsonl(self.costs_path, {"key": key, "experiment": self.experiment, "commit": self.commit, **cost})
+
+    def cached_costs(self) -> list[dict[str, Any]]:
+        """The cost lines of this ledger's log and of its ``reuse_from`` folders' logs (where
+        they have one): estimates, so other settings' costs count too."""
+        lines: list[dict[str, Any]] = []
+        for ledger_path in (self.path, *self.reuse_from):
+            path = ledger_path.with_name(f"{ledger_path.stem}.costs.jsonl")
+            lines.extend(r for r in read_records(path) if r.get("experiment") == self.experiment)
+        return lines
 
     def append(self, key: str, fingerprint: str, value: dict[str, Any]) -> dict[str, Any]:
         """Append one finished job's ``value`` with the engine's fields; returns the record."""

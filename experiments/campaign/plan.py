@@ -7,7 +7,9 @@ estimate per kind of record. Records of one kind are those whose keys differ onl
 (:func:`record_kind`: ``cell/Stairs-v0/s100/ta100/tc0.5/area8`` is ``cell/Stairs-v0/s#/ta#/
 tc#/area#``); a missing record is estimated by the median cost of the finished ones of its kind
 (:func:`record_cost`: their ``core_s``, else their ``wall_s``), and a kind with none finished is
-said to be unknown rather than guessed.
+said to be unknown rather than guessed. Cached values are estimated the same way from the
+ledger's cost log (:attr:`~experiments.campaign.ledger.Ledger.costs_path`, its ``reuse_from``
+folders' logs included), where it has lines of their kind.
 """
 
 from __future__ import annotations
@@ -56,12 +58,15 @@ class KindEstimate:
     median_s: float | None
     """Median cost of the finished records of this kind [s]; None when none kept one."""
     unit: str = "core-s"
+    cached: bool = False
+    """A kind of cached value (estimated from the cost log), not of record."""
 
     def line(self) -> str:
+        what = "cached " if self.cached else ""
         if self.median_s is None:
-            return f"  {self.kind}: {self.missing} missing; no finished record of this kind to estimate from"
+            return f"  {what}{self.kind}: {self.missing} missing; no finished {what or 'record '}of this kind to estimate from"
         hours = self.missing * self.median_s / 3600
-        return (f"  {self.kind}: {self.missing} missing; the {self.finished} finished took a median "
+        return (f"  {what}{self.kind}: {self.missing} missing; the {self.finished} finished took a median "
                 f"{self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
 
 
@@ -95,15 +100,35 @@ class CampaignPlan:
         for k in self.kinds:
             if k.median_s is not None:
                 by_unit[k.unit] = by_unit.get(k.unit, 0.0) + k.missing * k.median_s
-        unknown = sum(k.missing for k in self.kinds if k.median_s is None)
+        unknown = sum(k.missing for k in self.kinds if k.median_s is None and not k.cached)
+        unknown_values = sum(k.missing for k in self.kinds if k.median_s is None and k.cached)
         if by_unit:
             known = ", ".join(f"{s / 3600:.1f} {unit[:-2]}-h" for unit, s in by_unit.items())
-            out.append(f"  estimate: {known} for the records of finished kinds"
+            out.append(f"  estimate: {known} for the jobs of finished kinds"
                        + (f", {unknown} record{'s' * (unknown != 1)} of unknown cost" if unknown else "")
-                       + "; cached values not included")
+                       + (f", {unknown_values} cached value{'s' * (unknown_values != 1)} of unknown cost"
+                          if unknown_values else ""))
         if self.missing:
             out.append(f"  next: {_listed(self.missing)}")
         return out
+
+
+def _estimates(keys: tuple[str, ...], finished: Any, cached: bool = False) -> list[KindEstimate]:
+    """Per kind of ``keys`` (in their order), the median cost of the ``finished`` records or cost
+    lines of that kind."""
+    costs: dict[str, list[tuple[float, str]]] = {}
+    for row in finished:
+        cost = record_cost(row)
+        if cost is not None:
+            costs.setdefault(record_kind(str(row.get("key"))), []).append(cost)
+    out: list[KindEstimate] = []
+    for kind in dict.fromkeys(record_kind(k) for k in keys):
+        n = sum(record_kind(k) == kind for k in keys)
+        done = costs.get(kind, [])
+        unit = "core-s" if any(u == "core-s" for _, u in done) else "wall-s"
+        same = [s for s, u in done if u == unit]
+        out.append(KindEstimate(kind, n, len(same), statistics.median(same) if same else None, unit, cached))
+    return out
 
 
 def _listed(keys: tuple[str, ...]) -> str:
@@ -134,19 +159,7 @@ def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = (),
     needed = work_needed(jobs, records, only)
     missing = tuple(j.key for j in record_jobs if j.key in needed)
     values = tuple(j.key for j in jobs if not j.is_record and j.key in needed)
-    costs: dict[str, list[tuple[float, str]]] = {}
-    for key, record in records.items():
-        cost = record_cost(record)
-        if cost is not None:
-            costs.setdefault(record_kind(key), []).append(cost)
-    kinds: list[KindEstimate] = []
-    for kind in dict.fromkeys(record_kind(k) for k in missing):
-        n = sum(record_kind(k) == kind for k in missing)
-        finished = costs.get(kind, [])
-        units = [u for _, u in finished]
-        unit = "core-s" if "core-s" in units else "wall-s"
-        same = [s for s, u in finished if u == unit]
-        kinds.append(KindEstimate(kind, n, len(same), statistics.median(same) if same else None, unit))
+    kinds = [*_estimates(missing, records.values()), *_estimates(values, ledger.cached_costs(), cached=True)]
     on_disk = [p.name for p in Path(checkpoints).iterdir()] if checkpoints and Path(checkpoints).is_dir() else []
     resuming = tuple(j.key for j in jobs if j.key in needed
                      and any(name.startswith(j.key.replace("/", "_") + "_") for name in on_disk))
