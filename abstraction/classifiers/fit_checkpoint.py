@@ -128,9 +128,9 @@ def fit_key(model: torch.nn.Module, images: torch.Tensor, holding: torch.Tensor,
             state_index: np.ndarray, actions: np.ndarray, labels: np.ndarray, config: Any,
             seed: int) -> str:
     """A 16-hex-digit digest of one fit's inputs (``config``: a dataclass, the training settings):
-    the initial weights, every image's bytes (hashing 9,000 states took 0.2 s at 56 px and 0.9 s
-    at 112 px on one core, against minutes for the fit), the pairs, the seed, and the torch
-    version and thread count the numbers depend on."""
+    the initial weights, every image's bytes (under 1% of even a 50-step fit: ``benchmarks/
+    fit_cache.py``), the pairs, the seed, and the torch version and thread count the numbers
+    depend on."""
     h = hashlib.blake2b(digest_size=8)
     for name, tensor in sorted(model.state_dict().items()):
         h.update(name.encode())
