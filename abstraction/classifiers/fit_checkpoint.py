@@ -14,7 +14,8 @@ blocks, the seed and the training settings. A file is therefore only ever resume
 fit that wrote it; files of other fits are not read (and :func:`remove_fit_progress` clears them
 when the caller's run ends).
 
-A progress file is a pickled dict: ``format``, ``version``, ``key`` and :class:`FitProgress`.
+A progress file is a pickled dict: ``format``, ``version``, ``key`` and ``progress``, a
+:class:`FitProgress` (a cache file likewise, with ``fit``, a :class:`FinishedFit`).
 
 With a ``cache`` folder (:class:`FitCheckpointing`), a finished fit is also kept there as
 :class:`FinishedFit` under its key, and a later fit with the same key (another OPI run on the same
@@ -146,60 +147,50 @@ def fit_key(model: torch.nn.Module, images: torch.Tensor, holding: torch.Tensor,
     return h.hexdigest()
 
 
-def save_fit_progress(path: Path, key: str, progress: FitProgress) -> None:
-    """Write ``progress`` to ``path`` atomically."""
-    payload = {"format": FIT_PROGRESS_FORMAT, "version": FIT_PROGRESS_VERSION, "key": key,
-               "progress": progress}
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            torch.save(payload, fh, pickle_protocol=pickle.HIGHEST_PROTOCOL)
-
-
-def load_fit_progress(path: Path, key: str) -> FitProgress | None:
-    """The progress saved at ``path`` for the fit with ``key``; None when there is no such file.
-
-    Raises :class:`FitCheckpointError` for a file that is not a progress file, of another
-    version, or of another key (a file name that lies)."""
-    if not path.exists():
-        return None
-    try:
-        with open(path, "rb") as fh:
-            payload = torch.load(fh, map_location="cpu", weights_only=False)
-    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, RuntimeError) as exc:
-        raise FitCheckpointError(f"{path} is not a readable fit progress file: {exc}") from exc
-    check_header(path, payload, FIT_PROGRESS_FORMAT, FIT_PROGRESS_VERSION, FitCheckpointError,
-                 "a fit progress file")
-    if payload.get("key") != key:
-        raise FitCheckpointError(f"{path} holds the fit {payload.get('key')!r}, not {key!r}")
-    return payload["progress"]
-
-
-def save_finished_fit(path: Path, key: str, fit: FinishedFit) -> None:
-    """Write ``fit`` to the cache file ``path`` atomically."""
+def _save(path: Path, key: str, format_name: str, version: int, field_name: str, value: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FINISHED_FIT_FORMAT, "version": FINISHED_FIT_VERSION, "key": key, "fit": fit}
+    payload = {"format": format_name, "version": version, "key": key, field_name: value}
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             torch.save(payload, fh, pickle_protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def load_finished_fit(path: Path | None, key: str) -> FinishedFit | None:
-    """The finished fit with ``key`` cached at ``path``; None when there is none.
-
-    Raises :class:`FitCheckpointError` for a file that is not a finished fit, of another
-    version, or of another key."""
+def _load(path: Path | None, key: str, format_name: str, version: int, field_name: str, what: str) -> Any:
+    """The ``field_name`` saved at ``path`` under ``key``, None without a file; :class:`FitCheckpointError`
+    for a file that is not ``what``, of another version, or of another key (a name that lies)."""
     if path is None or not path.exists():
         return None
     try:
         with open(path, "rb") as fh:
             payload = torch.load(fh, map_location="cpu", weights_only=False)
     except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, RuntimeError) as exc:
-        raise FitCheckpointError(f"{path} is not a readable finished-fit file: {exc}") from exc
-    check_header(path, payload, FINISHED_FIT_FORMAT, FINISHED_FIT_VERSION, FitCheckpointError,
-                 "a finished-fit file")
+        raise FitCheckpointError(f"{path} is not a readable {what}: {exc}") from exc
+    check_header(path, payload, format_name, version, FitCheckpointError, f"a {what}")
     if payload.get("key") != key:
         raise FitCheckpointError(f"{path} holds the fit {payload.get('key')!r}, not {key!r}")
-    return payload["fit"]
+    return payload[field_name]
+
+
+def save_fit_progress(path: Path, key: str, progress: FitProgress) -> None:
+    """Write ``progress`` to ``path`` atomically."""
+    _save(path, key, FIT_PROGRESS_FORMAT, FIT_PROGRESS_VERSION, "progress", progress)
+
+
+def load_fit_progress(path: Path, key: str) -> FitProgress | None:
+    """The progress saved at ``path`` for the fit with ``key``; None when there is no such file
+    (:class:`FitCheckpointError` for a file that is not one, of another version or key)."""
+    return _load(path, key, FIT_PROGRESS_FORMAT, FIT_PROGRESS_VERSION, "progress", "fit progress file")
+
+
+def save_finished_fit(path: Path, key: str, fit: FinishedFit) -> None:
+    """Write ``fit`` to the cache file ``path`` atomically."""
+    _save(path, key, FINISHED_FIT_FORMAT, FINISHED_FIT_VERSION, "fit", fit)
+
+
+def load_finished_fit(path: Path | None, key: str) -> FinishedFit | None:
+    """The finished fit with ``key`` cached at ``path``; None when there is none
+    (:class:`FitCheckpointError` for a file that is not one, of another version or key)."""
+    return _load(path, key, FINISHED_FIT_FORMAT, FINISHED_FIT_VERSION, "fit", "finished-fit file")
 
 
 def remove_fit_progress(stem: str | os.PathLike[str]) -> int:
