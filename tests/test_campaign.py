@@ -310,7 +310,7 @@ def test_the_plan_lists_what_a_run_would_make_and_estimates_it_from_finished_rec
     assert "4 of 7 records finished; 3 to make" in text
     assert "median 150 core-s, so about 0.1 core-h" in text
     assert "record/#: 1 missing; no finished record of this kind" in text
-    assert "cached square/#: 1 missing; no finished cached of this kind" in text
+    assert "cached square/#: 1 missing; no finished cached value of this kind" in text
     assert "1 record of unknown cost, 1 cached value of unknown cost" in text
     # the engine logs what each cached value took where it ran; a folder reusing that one estimates from it
     other = tmp_path / "other"

@@ -64,7 +64,8 @@ class KindEstimate:
     def line(self) -> str:
         what = "cached " if self.cached else ""
         if self.median_s is None:
-            return f"  {what}{self.kind}: {self.missing} missing; no finished {what or 'record '}of this kind to estimate from"
+            noun = "cached value" if self.cached else "record"
+            return f"  {what}{self.kind}: {self.missing} missing; no finished {noun} of this kind to estimate from"
         hours = self.missing * self.median_s / 3600
         return (f"  {what}{self.kind}: {self.missing} missing; the {self.finished} finished took a median "
                 f"{self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
