@@ -47,6 +47,20 @@ def test_tiny_table_writes_the_schema_and_shares_the_source(two_rows):
     assert list((out / "checkpoints" / "fits").glob("*.fit")), "the partition's fits are kept for reuse"
 
 
+def test_a_folder_at_other_thresholds_reads_the_main_folders_source_and_records(two_rows, tmp_path):
+    """--reuse-from: a column that changes only the source partition's T_a collects nothing and
+    trains no source DQN again (it reads the main folder's files), reuses the runs that do not
+    depend on the partition, and makes only its partition and its options run."""
+    main_out, _ = two_rows
+    column = tmp_path / "column"
+    stats = _run(column, "--rows", "stack2-stack3", "--size-threshold", "3", "--reuse-from", str(main_out))
+    assert stats.new == 1  # the options run; the DQN and shared-weights runs are the main folder's
+    assert [p.suffix for p in (column / "sources").iterdir()] == [".pkl"]  # its own partition only
+    assert [r["key"] for r in read_records(column / "trials.costs.jsonl")] == ["partition/stack2/t0"]
+    [options] = [r for r in read_records(column / LEDGER_FILE)]
+    assert options["method"] == "options" and options["source_quotient"]["num_states"] >= 1
+
+
 def test_partition_jobs_checkpoint_opi_beside_the_trials(tmp_path):
     from experiments.campaign import CHECKPOINT_DIR
     from experiments.table_4_1 import jobs, partition_job
