@@ -76,6 +76,11 @@ def project_commit() -> str:
     return head + ("-dirty" if dirty else "")
 
 
+def _costs_path(ledger_path: Path) -> Path:
+    """The cost log beside the ledger file ``ledger_path`` (``trials.jsonl`` -> ``trials.costs.jsonl``)."""
+    return ledger_path.with_name(f"{ledger_path.stem}.costs.jsonl")
+
+
 class Ledger:
     """The append-only record file of one experiment's campaign.
 
@@ -154,7 +159,7 @@ class Ledger:
     @property
     def costs_path(self) -> Path:
         """The log of what this campaign's cached values took to make (see the module doc)."""
-        return self.path.with_name(f"{self.path.stem}.costs.jsonl")
+        return _costs_path(self.path)
 
     def append_cost(self, key: str, cost: dict[str, Any]) -> None:
         """Log what the cached job ``key`` took (``wall_s``, ``core_s``, ``machine``)."""
@@ -165,8 +170,7 @@ class Ledger:
         they have one): estimates, so other settings' costs count too."""
         lines: list[dict[str, Any]] = []
         for ledger_path in (self.path, *self.reuse_from):
-            path = ledger_path.with_name(f"{ledger_path.stem}.costs.jsonl")
-            lines.extend(r for r in read_records(path) if r.get("experiment") == self.experiment)
+            lines.extend(r for r in read_records(_costs_path(ledger_path)) if r.get("experiment") == self.experiment)
         return lines
 
     def append(self, key: str, fingerprint: str, value: dict[str, Any]) -> dict[str, Any]:
