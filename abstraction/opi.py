@@ -56,6 +56,11 @@ Decisions (thesis 3.3, as the project applies them):
   (:mod:`abstraction.merging`). A split that hits ``max_blocks`` then stops the iteration only
   when no merge follows it, and a merge that brings back an earlier partition stops it with
   ``stop_reason = "cycle"``.
+- Beyond the thesis, ``prior_correction`` reads g's probabilities under the block frequencies of
+  its fit's labels instead of the class-balanced training's
+  (:func:`~abstraction.classifiers.base.correct_for_prior`): a rare block (the goal) is then no
+  longer predicted wherever a pixel is ambiguous. It sets the classifier's
+  ``prior_correction``, so the quotient policy and the options acting through the same g use it.
 """
 
 from __future__ import annotations
@@ -69,7 +74,7 @@ from typing import Callable
 
 import numpy as np
 
-from abstraction.classifiers.base import StateActionClassifier
+from abstraction.classifiers.base import StateActionClassifier, label_prior
 from abstraction.classifiers.fit_checkpoint import remove_fit_progress
 from abstraction.errors import AbstractionError
 from abstraction.merging import merge_confused_blocks
@@ -118,6 +123,7 @@ class OPIConfig:
     merge_confused: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
     merge_sample: int = field(default=256, metadata={OMIT_AT_DEFAULT: True})
     merge_below: float = field(default=0.75, metadata={OMIT_AT_DEFAULT: True})
+    prior_correction: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
 
     def __post_init__(self) -> None:
         if self.size_threshold < 0:
@@ -490,6 +496,9 @@ def _iterate(
             f"fitted_on_rewards: the classifier has {classifier.num_classes} classes but the "
             f"transitions have {k} distinct rewards; fit it with fit_on_rewards on the same data"
         )
+    classifier.prior_correction = config.prior_correction
+    if fitted_on_rewards and getattr(classifier, "class_prior", None) is None:  # a fit pickled before priors were kept
+        classifier.class_prior = label_prior(labels, k)
     terminal = transitions.dones.astype(bool)
 
     def project_next_states() -> Projection:
@@ -531,6 +540,7 @@ def _iterate(
         # The caller's object becomes the saved g, so references to it stay valid.
         vars(classifier).update(vars(state.classifier))
         state.classifier = classifier
+        classifier.prior_correction = config.prior_correction
         earlier_core_s, earlier_wall_s = state.core_seconds, state.wall_seconds
         fits[:] = [state.fits, state.reused_fits]
         log.info("OPI resumed from %s after %d iterations (%d blocks)", checkpoint_path,

@@ -141,7 +141,8 @@ class SweepConfig(PuckCampaignConfig):
         return fingerprint({"reward_fit": self.reward_fit_fingerprint(task), "max_blocks": self.max_blocks,
                             "max_iterations": self.max_iterations, "eval_episodes": self.eval_episodes,
                             "confidence_rule": self.confidence_rule, "acting_rule": self.acting_rule,
-                            **({"merge_confused": True} if self.merge_confused else {})})
+                            **({"merge_confused": True} if self.merge_confused else {}),
+                            **({"prior_correction": True} if self.prior_correction else {})})
 
     def scale(self) -> dict[str, Any]:
         """The scale a result was produced at (reported beside every number)."""
@@ -246,7 +247,7 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
         opi=OPIConfig(size_threshold=cell.size_threshold, confidence_threshold=cell.confidence_threshold,
                       max_blocks=config.max_blocks, max_iterations=config.max_iterations,
                       min_block_area=cell.min_block_area, confidence_rule=config.confidence_rule,
-                      merge_confused=config.merge_confused),
+                      merge_confused=config.merge_confused, prior_correction=config.prior_correction),
         train=config.train_config(), eval_episodes=config.eval_episodes, precision=config.precision,
         acting_rule=config.acting_rule)
     res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit), checkpoint_path=checkpoint,

@@ -89,6 +89,10 @@ class PuckCampaignConfig(CampaignConfig):
     merge_confused: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
     """Beyond the thesis: after each OPI split, merge the same-reward blocks g cannot tell apart
     (:mod:`abstraction.merging`); False: OPI only splits, the thesis."""
+    prior_correction: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis: read g under its fit's block frequencies instead of the balanced
+    training's (:func:`abstraction.classifiers.base.correct_for_prior`), in OPI's projection, the
+    quotient policy and the options; False: the thesis's balanced g."""
 
     def check(self) -> None:
         """Raise :class:`CampaignError` naming the first bad shared setting."""
@@ -199,7 +203,8 @@ class PuckCampaignConfig(CampaignConfig):
                 "max_blocks": self.max_blocks, "max_iterations": self.max_iterations,
                 "confidence_rule": self.confidence_rule, "deduplicate": self.deduplicate,
                 "selection": self.selection, "warm_steps": self.warm_steps, "acting_rule": self.acting_rule,
-                "augment": self.augment, **({"merge_confused": True} if self.merge_confused else {})}
+                "augment": self.augment, **({"merge_confused": True} if self.merge_confused else {}),
+                **({"prior_correction": True} if self.prior_correction else {})}
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -216,7 +216,8 @@ class TableConfig(PuckCampaignConfig):
         return PartitionConfig(
             opi=OPIConfig(size_threshold=self.size_threshold, confidence_threshold=self.confidence_threshold,
                           max_blocks=self.max_blocks, max_iterations=self.max_iterations,
-                          confidence_rule=self.confidence_rule, merge_confused=self.merge_confused),
+                          confidence_rule=self.confidence_rule, merge_confused=self.merge_confused,
+                          prior_correction=self.prior_correction),
             train=self.train_config(), precision=self.precision)
 
     def source_spec(self, row: TransferRow) -> Any:

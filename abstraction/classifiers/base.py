@@ -49,11 +49,39 @@ def state_features(states: StateBatch) -> np.ndarray:
     return arr.reshape(len(arr), -1).astype(np.float32, copy=False)
 
 
+def label_prior(labels: np.ndarray, num_classes: int) -> np.ndarray:
+    """``(num_classes,)`` float64 frequencies of ``labels`` (each class's share of the pairs)."""
+    counts = np.bincount(np.asarray(labels, dtype=np.int64), minlength=num_classes).astype(np.float64)
+    return counts / max(counts.sum(), 1.0)
+
+
+def correct_for_prior(proba: np.ndarray, prior: np.ndarray) -> np.ndarray:
+    """Probabilities of a classifier trained on class-balanced batches, moved to the class
+    frequencies ``prior`` of its data: ``p'(k) = p(k) prior(k) / sum_j p(j) prior(j)``.
+
+    Balanced batches make the network estimate ``p(k | x) / prior(k)`` up to a constant (every
+    class drawn equally often), so a rare block is predicted wherever a pixel is ambiguous; this
+    undoes that (Saerens et al. 2002, "Adjusting the outputs of a classifier to new a priori
+    probabilities"). A uniform prior leaves ``proba`` as it is; a class of prior 0 gets 0.
+    Computed in float64, returned as ``proba``'s dtype."""
+    p = np.asarray(proba, dtype=np.float64) * np.asarray(prior, dtype=np.float64)
+    total = p.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(total > 0, p / np.where(total > 0, total, 1.0), np.asarray(proba, np.float64))
+    return out.astype(np.asarray(proba).dtype, copy=False)
+
+
 class StateActionClassifier(ABC):
     """Classifier g over (state, action) pairs into ``num_classes`` state-action blocks."""
 
     num_actions: int
     num_classes: int | None
+    class_prior: np.ndarray | None = None
+    """Block frequencies of the last fit's labels (:func:`label_prior`); None before a fit."""
+    prior_correction: bool = False
+    """Beyond the thesis: :meth:`predict_proba` returns probabilities under ``class_prior``
+    (:func:`correct_for_prior`) instead of the balanced training's; one rule for OPI's projection,
+    the quotient policy and the options, since all of them read g through ``predict_proba``."""
 
     def __init__(self, num_actions: int) -> None:
         if int(num_actions) < 1:
@@ -81,6 +109,7 @@ class StateActionClassifier(ABC):
         actions, labels = self.check_fit_inputs(states, actions, labels, num_classes)
         self._fit(states, actions, labels, int(num_classes), seed=seed)
         self.num_classes = int(num_classes)
+        self.class_prior = label_prior(labels, int(num_classes))
 
     def predict_proba(self, states: StateBatch) -> np.ndarray:
         """``(N, num_actions, num_classes)`` probabilities; each ``[i, a, :]`` sums to 1."""
@@ -89,7 +118,17 @@ class StateActionClassifier(ABC):
                 f"{type(self).__name__}.predict_proba called before fit; train it first"
             )
         num_states(states)
-        return self._predict_proba(states)
+        proba = self._predict_proba(states)
+        if not self.prior_correction:
+            return proba
+        prior = getattr(self, "class_prior", None)
+        if prior is None or len(prior) != self.num_classes:
+            raise ClassifierError(
+                f"{type(self).__name__} has prior_correction on but no class prior for its "
+                f"{self.num_classes} classes (fitted before priors were kept); set class_prior "
+                f"with label_prior(labels, num_classes) of its fit's labels"
+            )
+        return correct_for_prior(proba, prior)
 
     @contextlib.contextmanager
     def inference_precision(self, precision: str | None) -> Iterator[None]:
