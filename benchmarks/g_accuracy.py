@@ -167,6 +167,11 @@ class GBenchConfig:
     policy_block_areas: tuple[int, ...] | None = None
     """``min_block_area`` values of the policy runs, each one a run (None: ``min_block_area`` alone);
     the policy needs no refit to try another, so one g is scored under several."""
+    prior_corrected: bool = False
+    """Score every g a second time read under its fit's block frequencies (``prior_correction``,
+    :func:`abstraction.classifiers.base.correct_for_prior`; beyond the thesis), in
+    ``prior_corrected`` (a warm variant's reward fit too, in ``reward_fit_prior_corrected``): one
+    fit, both readings."""
     refine_holding: bool = True
     """Key holding states also by the descriptors their placements reach (:class:`Descriptors`)."""
     oracle: bool = True
@@ -659,6 +664,13 @@ def policy_runs(config: GBenchConfig) -> list[tuple[str, float, str, int]]:
             for a in config.acting_rules]
 
 
+def corrected(clf: StateActionClassifier) -> StateActionClassifier:
+    """A copy of ``clf`` read under its fit's block frequencies (``prior_correction`` on)."""
+    out = copy.copy(clf)
+    out.prior_correction = True
+    return out
+
+
 def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Dataset, config: GBenchConfig,
           oracle: OracleClassifier | None = None) -> dict[str, Any]:
     held = {str(p): score_heldout(clf, data, reference.num_blocks, config.thresholds, config.confidence_rules,
@@ -787,20 +799,32 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
             for variant, steps in itertools.product(config.variants, config.steps):
                 clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed, warm_fits)
                 scores = score(clf, env, reference, data, config)
+                if config.prior_corrected:
+                    scores["prior_corrected"] = score(corrected(clf), env, reference, data, config)
                 if variant.warm_from is not None:
                     if variant not in reward_scores:
-                        reward_scores[variant] = score_reward_fit(warm_fits[variant][0], reference, data, config)
-                    scores["reward_fit"] = reward_scores[variant]
+                        first = warm_fits[variant][0]
+                        reward_scores[variant] = {"reward_fit": score_reward_fit(first, reference, data, config)}
+                        if config.prior_corrected:
+                            reward_scores[variant]["reward_fit_prior_corrected"] = score_reward_fit(
+                                corrected(first), reference, data, config)
+                    scores.update(reward_scores[variant])
                 h = scores["heldout"][str(config.eval_precisions[0])]
                 last = h["by_threshold"][-1]
                 progress(f"  {variant.name} {steps} steps: bacc {h['balanced_accuracy']:.3f}, "
                          f"conf-wrong@{last['T_c']} {last['confident_wrong_rate']:.4f}, "
                          f"{train_info['core_seconds']:.1f} core-s, success "
                          f"{[p['success_rate'] for p in scores['policy']]}")
-                if "reward_fit" in scores:
-                    fit = scores["reward_fit"]["by_threshold"][-1]
-                    progress(f"    its reward fit: bacc {scores['reward_fit']['balanced_accuracy']:.3f}, "
-                             f"states it cannot split @{fit['T_c']} {fit['block_set_error']}")
+                if "prior_corrected" in scores:
+                    pc = scores["prior_corrected"]["heldout"][str(config.eval_precisions[0])]
+                    progress(f"    prior-corrected: bacc {pc['balanced_accuracy']:.3f}, conf-wrong@"
+                             f"{pc['by_threshold'][-1]['T_c']} {pc['by_threshold'][-1]['confident_wrong_rate']:.4f}, "
+                             f"success {[p['success_rate'] for p in scores['prior_corrected']['policy']]}")
+                for name in ("reward_fit", "reward_fit_prior_corrected"):
+                    if name in scores:
+                        fit = scores[name]["by_threshold"][-1]
+                        progress(f"    its {name.replace('_', ' ')}: bacc {scores[name]['balanced_accuracy']:.3f}, "
+                                 f"states it cannot split @{fit['T_c']} {fit['block_set_error']}")
                 results.append({"task": task, "resolution": res, "steps": steps,
                                 "variant": dataclasses.asdict(variant), "variant_name": variant.name,
                                 "train": train_info, **scores})
@@ -956,6 +980,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--min-block-area", type=int, help="robust projection of the held-out scoring (default 1)")
     p.add_argument("--policy-block-areas", type=_ints,
                    help="min_block_area values of the policy runs, each a run (default: --min-block-area)")
+    p.add_argument("--prior-corrected", action="store_true",
+                   help="also score every g read under its fit's block frequencies (beyond the thesis)")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle g")
     p.add_argument("--threads", type=int, help="torch threads (default 1)")
     p.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
@@ -979,6 +1005,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
         p.error(str(exc))
     if a.no_oracle:
         config = dataclasses.replace(config, oracle=False)
+    if a.prior_corrected:
+        config = dataclasses.replace(config, prior_corrected=True)
     for rule in config.confidence_rules:
         if rule not in CONFIDENCE_RULES:
             p.error(f"unknown confidence rule {rule!r}; expected one of {CONFIDENCE_RULES}")

@@ -62,7 +62,7 @@ def test_descriptor_ignores_puck_order() -> None:
 def tiny() -> dict:
     config = GBenchConfig(tasks=("stack",), resolutions=(RES,), steps=(3,), train_states=16, heldout_states=4,
                           pairs_per_state=4, episodes=2, batch_size=8, thresholds=(0.5, 0.9),
-                          confidence_rules=("ours", "original"), policy_block_areas=(1, 8),
+                          confidence_rules=("ours", "original"), policy_block_areas=(1, 8), prior_corrected=True,
                           variants=(Variant(),
                                     Variant(deduplicate=False, selection="original", max_eval_pairs=None),
                                     Variant(classifier="drn_ensemble3"),
@@ -121,6 +121,12 @@ def test_a_trained_g_has_numbers_in_range(tiny) -> None:
     assert 0.0 <= fit["balanced_accuracy"] <= 1.0
     assert all(0.0 <= v <= 1.0 for row in fit["by_threshold"] for v in row["block_set_error"].values())
     assert dedup_off["train"]["num_duplicates_dropped"] == 0
+    for r in results:  # the same g read under its fit's block frequencies: the same pixels, its own numbers
+        pc = r["prior_corrected"]["heldout"]["None"]
+        assert pc["pixels"] == held["pixels"] and 0.0 <= pc["balanced_accuracy"] <= 1.0
+        assert len(r["prior_corrected"]["policy"]) == len(r["policy"])
+    assert set(warm["reward_fit_prior_corrected"]["per_block_recall"]) <= {0, 1}
+    assert "reward_fit_prior_corrected" not in dedup_on
     ref = tiny["references"][0]
     assert ref["repeated_pairs"] > 0  # every added repeat is dropped, besides natural ones
     assert dedup_on["train"]["num_duplicates_dropped"] >= ref["repeated_pairs"]
@@ -141,7 +147,8 @@ def test_cli_flags_select_the_switches() -> None:
                               "--episodes", "1", "--seed", "4", "--deduplicate", "on,off",
                               "--selection", "original", "--max-eval-pairs", "none",
                               "--confidence-rules", "ours,original_exclude", "--eval-precisions", "none,fp32",
-                              "--out", "/tmp/x.json"])
+                              "--prior-corrected", "--out", "/tmp/x.json"])
+    assert config.prior_corrected and not parse_args(["--quick"])[0].prior_corrected
     assert config.tasks == ("stack", "stairs") and config.steps == (3, 6) and config.resolutions == (32,)
     assert config.episodes == 1 and config.seed == 4 and str(out) == "/tmp/x.json"
     assert [(v.deduplicate, v.selection, v.max_eval_pairs) for v in config.variants] == \
