@@ -206,9 +206,11 @@ def test_a_selection_seed_chooses_the_cell_and_is_kept_out_of_the_reported_means
              "stop_reason": "converged", "num_state_blocks": 3, "wall_s": 1.0} for (s, ta), r in reward.items()]
     refs = [{"env_id": "pucks/Stack-v0", "seed": s, "random": {"mean_reward": float(s)},
              "scripted": {"mean_reward": 10.0}} for s in (100, 0, 1)]
-    task = summarise(config, rows, refs)["tasks"]["stack"]
+    summary = summarise(config, rows, refs)
+    task = summary["tasks"]["stack"]
     by_ta = {c["size_threshold"]: c for c in task["cells"]}
     assert by_ta[0]["seeds"] == [0, 1] and by_ta[0]["mean_reward"] == 7.0 and by_ta[0]["selection_reward"] == 2.0
+    assert by_ta[0]["std_reward"] == 1.0 and "ddof 0" in summary["spread"]  # the spread the report declares
     assert task["best_cell"]["1"]["size_threshold"] == 0  # by the reported seeds themselves
     chosen = task["chosen_cell"]["1"]
     assert chosen["size_threshold"] == 5 and chosen["mean_reward"] == 3.0 and chosen["selection_reward"] == 9.0

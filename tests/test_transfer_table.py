@@ -36,6 +36,7 @@ def test_tiny_table_writes_the_schema_and_shares_the_source(two_rows):
         assert len(runs) == 1 and (runs[0] is None or runs[0] > 0)
     assert set(first["p_values"]) == {"options_vs_dqn", "options_vs_shared_weights"}
     assert first["thesis"]["dqn"] == {"mean": 5335, "std": 1540} and first["status"] == "complete"
+    assert "ddof 1" in doc["spread"]  # the sample std, where Figure 4.5 declares the population one
     assert first["scale"]["resolution"] == 32 and first["scale"]["trials"] == 1
     sources = sorted(p.name for p in (out / "sources").iterdir())
     assert sum(n.endswith(".npz") for n in sources) == 1  # one dataset for the shared source task

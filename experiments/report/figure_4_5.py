@@ -84,6 +84,7 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "stopped_by_iteration_cap": sum(r == "max_iterations" for c in grid for r in c["stop_reasons"]),
                     "references": reference, "collection": collection}
     return {"metric": "mean reward per episode of the quotient-MDP policy (goal = 10, max 10)",
+            "spread": "std_reward: the population standard deviation (ddof 0) over the reported seeds",
             "scale": config.scale(), "tasks": tasks}
 
 

@@ -105,6 +105,7 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
                                  for q in src_seed_quotients],
             "curves": curves})
     return {"metric": "env steps until the goal is reached in >= 80% of a 50-episode window (null: never)",
+            "spread": "stats.std: the sample standard deviation (ddof 1) over the trials that reached 80%",
             "p_value_test": "Welch's two-sided t-test of options against each baseline: p_values on the trials "
                             "that reached 80%, p_values_never_as_budget with a 'never' counted as the budget "
                             "(a conservative bound); bold: p < 0.1 and options faster, as the thesis",
