@@ -93,6 +93,9 @@ class PuckCampaignConfig(CampaignConfig):
     """Beyond the thesis: read g under its fit's block frequencies instead of the balanced
     training's (:func:`abstraction.classifiers.base.correct_for_prior`), in OPI's projection, the
     quotient policy and the options; False: the thesis's balanced g."""
+    fused_adam: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
+    """The DQNs' Adam (the grid world's) on torch's fused kernel: the same rule, about 1.3x the
+    grid DQN's updates/s, last-bit differences from the loop (``DQNConfig.fused_adam``)."""
 
     def check(self) -> None:
         """Raise :class:`CampaignError` naming the first bad shared setting."""
@@ -173,7 +176,7 @@ class PuckCampaignConfig(CampaignConfig):
                                     exploration_steps=self.collect_exploration_steps,
                                     episodes=self.collect_episodes, scripted_epsilon=self.scripted_epsilon,
                                     device="cpu",
-                                    precision=self.precision)
+                                    precision=self.precision, fused_adam=self.fused_adam)
 
     def train_config(self) -> Any:
         """g's training per OPI iteration: the thesis DRN schedule at ``train_steps`` (None in a

@@ -196,13 +196,14 @@ class TableConfig(PuckCampaignConfig):
         bound them), epsilon 1 -> 0.1 over 5000 steps, the newest 10k transitions as OPI's
         dataset, pure DQN experience, T_a = T_c = 0, no redundant puck; whole runs (cumulative
         reward), not stopped at 80%. Panel (b)'s source ran 1500 episodes in the thesis; here
-        both sources run 1000 (``collect_episodes``)."""
+        both sources run 1000 (``collect_episodes``). The grid DQNs' Adam runs on torch's fused
+        kernel (``fused_adam``: the same rule, about 1.2x the updates per core-second)."""
         base = cls(grid_size=4, rows=("stack2-stack3", "stack3-two_stacks4"), seeds=20,
                    methods=("options", "goal_option", "dqn", "dqn_shared_weights"), target_steps=20_000,
                    target_episodes=1000, collect_steps=20_000, collect_episodes=1000, collect_exploration_steps=5000,
                    num_transitions=10_000, scripted_fraction=0.0, size_threshold=0,
                    confidence_threshold=0.0, target_exploration_steps=5000, source_extra_pucks=0,
-                   stop_at_threshold=False)
+                   stop_at_threshold=False, fused_adam=True)
         return dataclasses.replace(base, **overrides)
 
     # ---------------------------------------------------------------- derived
@@ -235,7 +236,8 @@ class TableConfig(PuckCampaignConfig):
                                        option_place_steps=self.option_place_steps,
                                        stop_at_threshold=self.stop_at_threshold, option_kind=self.option_kind,
                                        episodes=self.target_episodes)
-        return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, device="cpu", precision=self.precision))
+        return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, device="cpu", precision=self.precision,
+                                                                 fused_adam=self.fused_adam))
 
     def source_fingerprint(self, row: TransferRow) -> str:
         return fingerprint({"source": self.source_spec(row).to_dict(), "seed": self.seed,

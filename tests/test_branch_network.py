@@ -92,5 +92,6 @@ def test_a_field_added_at_its_default_leaves_fingerprints_alone() -> None:
     # the pixel DQN's config reads as it did before grid_network existed; a grid preset does not
     assert "grid_network" not in jsonable(DQNConfig.thesis_pixel())
     assert jsonable(DQNConfig.thesis_grid())["grid_network"] == "branch"
-    plain = {k: v for k, v in dataclasses.asdict(DQNConfig.thesis_pixel()).items() if k != "grid_network"}
+    later = ("grid_network", "fused_adam")  # fields added since, omitted at their defaults
+    plain = {k: v for k, v in dataclasses.asdict(DQNConfig.thesis_pixel()).items() if k not in later}
     assert jsonable(DQNConfig.thesis_pixel()) == plain

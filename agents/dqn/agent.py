@@ -66,7 +66,8 @@ class DQNAgent:
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = make_optimizer(self.online.parameters(), config.optimizer, config.learning_rate,
-                                        momentum=config.momentum, weight_decay=config.weight_decay)
+                                        momentum=config.momentum, weight_decay=config.weight_decay,
+                                        fused_adam=config.fused_adam)
         self.replay = PrioritizedReplay(
             config.replay_capacity, spec.resolution, alpha=config.priority_alpha,
             frames_per_transition=config.frames_per_transition, priority_eps=config.priority_eps,

@@ -59,6 +59,10 @@ class DQNConfig:
     """'sgd' (with ``momentum``: the thesis's 'Momentum optimizer') or 'adam' (abstraction.optim)."""
     momentum: float = 0.9
     """Momentum of 'sgd' (ignored by Adam)."""
+    fused_adam: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
+    """Adam on torch's fused kernel (about 5x faster optimiser steps, 1.2x the grid DQN's
+    updates; last-bit differences from the per-tensor loop, so a run drifts from the loop's);
+    ignored by SGD (abstraction.optim, benchmarks/optimizer_kernels.py)."""
     weight_decay: float = 0.0
     """L2 weight decay of the optimiser."""
     max_grad_norm: float | None = 10.0
