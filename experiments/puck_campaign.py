@@ -93,6 +93,9 @@ class PuckCampaignConfig(CampaignConfig):
     """Beyond the thesis: read g under its fit's block frequencies instead of the balanced
     training's (:func:`abstraction.classifiers.base.correct_for_prior`), in OPI's projection, the
     quotient policy and the options; False: the thesis's balanced g."""
+    replay_capacity: int | None = field(default=None, metadata={OMIT_AT_DEFAULT: True})
+    """Transitions the DQNs' replays hold (thesis 4.1: 10k); None: the presets' max(10k, steps)
+    for collection (and min(100k, max(10k, steps)) on a Table 4.1 target task)."""
     fused_adam: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
     """The DQNs' Adam (the grid world's) on torch's fused kernel: the same rule, about 1.3x the
     grid DQN's updates/s, last-bit differences from the loop (``DQNConfig.fused_adam``)."""
@@ -107,6 +110,9 @@ class PuckCampaignConfig(CampaignConfig):
         if self.train_steps < 3:
             raise CampaignError(f"train_steps must be >= 3 (the schedule divides it in thirds), "
                                 f"got {self.train_steps!r}")
+        if self.replay_capacity is not None and not 1 <= self.num_transitions <= self.replay_capacity:
+            raise CampaignError(f"replay_capacity must be None or hold num_transitions={self.num_transitions}, "
+                                f"got {self.replay_capacity!r}")
         if self.collect_episodes is not None and self.collect_episodes < 1:
             raise CampaignError(f"collect_episodes must be >= 1 or None, got {self.collect_episodes!r}")
         if self.num_transitions > self.collect_steps:
@@ -167,16 +173,18 @@ class PuckCampaignConfig(CampaignConfig):
             return TaskSpec(task, num_pucks=num_pucks, grid_size=self.grid_size)
         return TaskSpec(task, num_pucks=num_pucks, resolution=self.resolution)
 
-    def collect_config(self) -> Any:
-        """Algorithm 2's collection: the thesis DQN with this campaign's schedule and scripted share."""
+    def collect_config(self, episodes: int | None = None) -> Any:
+        """Algorithm 2's collection: the thesis DQN with this campaign's schedule and scripted
+        share; ``episodes`` (None: ``collect_episodes``) is its episode budget."""
         from experiments.pipeline import CollectConfig
 
+        replay = {} if self.replay_capacity is None else {"replay_capacity": self.replay_capacity}
         return CollectConfig.thesis(self.is_grid, self.collect_steps, num_transitions=self.num_transitions,
                                     scripted_fraction=self.scripted_fraction,
                                     exploration_steps=self.collect_exploration_steps,
-                                    episodes=self.collect_episodes, scripted_epsilon=self.scripted_epsilon,
-                                    device="cpu",
-                                    precision=self.precision, fused_adam=self.fused_adam)
+                                    episodes=self.collect_episodes if episodes is None else episodes,
+                                    scripted_epsilon=self.scripted_epsilon, device="cpu",
+                                    precision=self.precision, fused_adam=self.fused_adam, **replay)
 
     def train_config(self) -> Any:
         """g's training per OPI iteration: the thesis DRN schedule at ``train_steps`` (None in a
@@ -200,6 +208,7 @@ class PuckCampaignConfig(CampaignConfig):
             "pixel_m": DEFAULT_WORKSPACE_SIZE / self.resolution}
         return {**world, "seeds": self.seeds, "collect_steps": self.collect_steps,
                 "collect_episodes": self.collect_episodes,
+                **({"replay_capacity": self.replay_capacity} if self.replay_capacity is not None else {}),
                 "transitions": self.num_transitions, "scripted_fraction": self.scripted_fraction,
                 "scripted_epsilon": self.scripted_epsilon, "classifier": self.classifier,
                 "drn_steps": self.train_steps, "drn_batch": self.train_batch,

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledg
     fit_cache_beside, \
     jsonable, make_runner, resolve, run_jobs
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
+from sim.config_fields import OMIT_AT_DEFAULT
 
 EXPERIMENT_NAME = "table_4_1"
 PROTOCOL = 3
@@ -132,6 +133,9 @@ class TableConfig(PuckCampaignConfig):
     option picks only) or learn (as ordinary actions)."""
     stop_at_threshold: bool = True
     """Stop each run at its first 80% window (the metric); False runs the whole budget."""
+    source_collect_episodes: tuple[tuple[str, int], ...] = field(default=(), metadata={OMIT_AT_DEFAULT: True})
+    """Episode budgets of particular sources, as (source key, episodes) pairs such as
+    ``(("stack3", 1500),)`` (thesis Figure 4.2b); other sources keep ``collect_episodes``."""
     option_kind: str = "state"
     """Options: state (one per abstract state, reaching it within 10 steps: the thesis's text) or
     block (one per state-action block, planning toward its next state and ending once it is
@@ -156,6 +160,11 @@ class TableConfig(PuckCampaignConfig):
             raise CampaignError(f"source_extra_pucks must be >= 0, got {self.source_extra_pucks!r}")
         if self.option_place_steps not in ("skip", "learn"):
             raise CampaignError(f"option_place_steps must be skip or learn, got {self.option_place_steps!r}")
+        sources = {r.source_key for r in TABLE_4_1}
+        for entry in self.source_collect_episodes:
+            if len(entry) != 2 or entry[0] not in sources or int(entry[1]) != entry[1] or entry[1] < 1:
+                raise CampaignError(f"source_collect_episodes entries must be (source key of {', '.join(sorted(sources))}, "
+                                    f"episodes >= 1), got {entry!r}")
         if self.option_kind not in ("state", "block"):
             raise CampaignError(f"option_kind must be state or block, got {self.option_kind!r}")
         self.check_thresholds((self.size_threshold,), (self.confidence_threshold,))
@@ -192,15 +201,16 @@ class TableConfig(PuckCampaignConfig):
     def figure_4_2(cls, **overrides: Any) -> TableConfig:
         """Thesis Figure 4.2 in the 4 x 4 grid world: (a) 2 -> 3 stack, (b) 3 stack -> 2 + 2
         stacks; 20 runs of options, the goal option alone, DQN and shared weights. As the
-        thesis's 4.1: every task runs for 1000 episodes (at most 20 steps each, so 20k steps
-        bound them), epsilon 1 -> 0.1 over 5000 steps, the newest 10k transitions as OPI's
+        thesis's 4.1: every task runs for 1000 episodes (at most 20 steps each), epsilon 1 -> 0.1 over 5000 steps, the newest 10k transitions as OPI's
         dataset, pure DQN experience, T_a = T_c = 0, no redundant puck; whole runs (cumulative
-        reward), not stopped at 80%. Panel (b)'s source ran 1500 episodes in the thesis; here
-        both sources run 1000 (``collect_episodes``). The grid DQNs' Adam runs on torch's fused
-        kernel (``fused_adam``: the same rule, about 1.2x the updates per core-second)."""
+        reward), not stopped at 80%; panel (b)'s source, the 3-stack, runs 1500 episodes (its
+        caption), so 30k steps bound the sources (20k the target runs); the DQNs' replays hold 10k transitions (the
+        thesis's 4.1). The grid DQNs' Adam runs on torch's fused kernel (``fused_adam``: the same
+        rule, about 1.2x the updates per core-second)."""
         base = cls(grid_size=4, rows=("stack2-stack3", "stack3-two_stacks4"), seeds=20,
                    methods=("options", "goal_option", "dqn", "dqn_shared_weights"), target_steps=20_000,
-                   target_episodes=1000, collect_steps=20_000, collect_episodes=1000, collect_exploration_steps=5000,
+                   target_episodes=1000, collect_steps=30_000, collect_episodes=1000, collect_exploration_steps=5000,
+                   source_collect_episodes=(("stack3", 1500),), replay_capacity=10_000,
                    num_transitions=10_000, scripted_fraction=0.0, size_threshold=0,
                    confidence_threshold=0.0, target_exploration_steps=5000, source_extra_pucks=0,
                    stop_at_threshold=False, fused_adam=True)
@@ -236,12 +246,18 @@ class TableConfig(PuckCampaignConfig):
                                        option_place_steps=self.option_place_steps,
                                        stop_at_threshold=self.stop_at_threshold, option_kind=self.option_kind,
                                        episodes=self.target_episodes)
+        replay = {} if self.replay_capacity is None else {"replay_capacity": self.replay_capacity}
         return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, device="cpu", precision=self.precision,
-                                                                 fused_adam=self.fused_adam))
+                                                                 fused_adam=self.fused_adam, **replay))
+
+    def source_collect_config(self, row: TransferRow) -> Any:
+        """The collection of ``row``'s source: :meth:`collect_config` with the source's episode
+        budget where ``source_collect_episodes`` names it."""
+        return self.collect_config(dict(self.source_collect_episodes).get(row.source_key))
 
     def source_fingerprint(self, row: TransferRow) -> str:
         return fingerprint({"source": self.source_spec(row).to_dict(), "seed": self.seed,
-                            "collect": jsonable(self.collect_config()), "threads": self.threads,
+                            "collect": jsonable(self.source_collect_config(row)), "threads": self.threads,
                             "protocol": PROTOCOL})
 
     def partition_fingerprint(self, row: TransferRow) -> str:
@@ -285,6 +301,8 @@ class TableConfig(PuckCampaignConfig):
                 "target_beta_anneal_steps": self.target_beta_anneal_steps,
                 "source_extra_pucks": self.source_extra_pucks, "option_place_steps": self.option_place_steps,
                 "stop_at_threshold": self.stop_at_threshold, "option_kind": self.option_kind,
+                **({"source_collect_episodes": dict(self.source_collect_episodes)}
+                   if self.source_collect_episodes else {}),
                 "window": 50, "threshold": 0.8}
 
 
@@ -322,7 +340,7 @@ def source_job(config: TableConfig, row_key: str) -> dict[str, Any]:
     set_threads(config.threads)
     row = config.row(row_key)
     env = config.source_spec(row).make()
-    res = collect(env, config.collect_config(), seed=config.seed)
+    res = collect(env, config.source_collect_config(row), seed=config.seed)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
     return {"dataset": res.transitions, "weights": res.agent.weights_state(),

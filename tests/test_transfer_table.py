@@ -10,7 +10,7 @@ import pytest
 
 from experiments.campaign import CampaignError, jsonable, read_records
 from experiments.report.table_4_1 import success_curve, welch_p
-from experiments.table_4_1 import LEDGER_FILE, TABLE_4_1, TableConfig
+from experiments.table_4_1 import LEDGER_FILE, ROWS, TABLE_4_1, TableConfig
 from scripts import transfer_table
 
 
@@ -237,3 +237,22 @@ def test_the_figure_4_2_preset_runs_the_thesis_episode_budgets():
         TableConfig(target_episodes=0)
     with pytest.raises(CampaignError, match="collect_episodes must be >= 1"):
         TableConfig(collect_episodes=0)
+
+
+def test_the_figure_4_2_preset_gives_panel_b_its_1500_source_episodes_and_10k_replays():
+    config = TableConfig.figure_4_2()
+    panel_a, panel_b = (config.source_collect_config(ROWS[k]) for k in config.rows)
+    assert (panel_a.episodes, panel_b.episodes) == (1000, 1500)
+    assert panel_b.steps >= 1500 * 20  # the step bound does not cut the 1500 episodes short
+    assert {panel_a.dqn.replay_capacity, panel_b.dqn.replay_capacity, config.transfer_config().dqn.replay_capacity} \
+        == {10_000}
+    assert config.source_fingerprint(ROWS["stack2-stack3"]) != config.source_fingerprint(ROWS["stack3-two_stacks4"])
+    assert config.scale()["source_collect_episodes"] == {"stack3": 1500}
+    # unset (every Table 4.1 preset), neither field reaches a fingerprint
+    table = TableConfig()
+    assert table.source_collect_config(ROWS["stack3-stairs3"]) == table.collect_config()
+    assert not {"source_collect_episodes", "replay_capacity"} & set(jsonable(table))
+    with pytest.raises(CampaignError, match="source_collect_episodes entries"):
+        TableConfig(source_collect_episodes=(("stack4", 1500),))
+    with pytest.raises(CampaignError, match="replay_capacity must be None or hold num_transitions=10000"):
+        TableConfig(replay_capacity=5_000)
