@@ -97,8 +97,8 @@ class PuckCampaignConfig(CampaignConfig):
     """Transitions the DQNs' replays hold (thesis 4.1: 10k); None: the presets' max(10k, steps)
     for collection (and min(100k, max(10k, steps)) on a Table 4.1 target task)."""
     fused_adam: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
-    """The DQNs' Adam (the grid world's) on torch's fused kernel: the same rule, about 1.3x the
-    grid DQN's updates/s, last-bit differences from the loop (``DQNConfig.fused_adam``)."""
+    """The DQNs' Adam (the grid world's) on torch's fused kernel: the same rule, about 1.2x the
+    grid DQN's updates per core-second, last-bit differences from the loop (``DQNConfig.fused_adam``)."""
 
     def check(self) -> None:
         """Raise :class:`CampaignError` naming the first bad shared setting."""

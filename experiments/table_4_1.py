@@ -201,12 +201,13 @@ class TableConfig(PuckCampaignConfig):
     def figure_4_2(cls, **overrides: Any) -> TableConfig:
         """Thesis Figure 4.2 in the 4 x 4 grid world: (a) 2 -> 3 stack, (b) 3 stack -> 2 + 2
         stacks; 20 runs of options, the goal option alone, DQN and shared weights. As the
-        thesis's 4.1: every task runs for 1000 episodes (at most 20 steps each), epsilon 1 -> 0.1 over 5000 steps, the newest 10k transitions as OPI's
-        dataset, pure DQN experience, T_a = T_c = 0, no redundant puck; whole runs (cumulative
-        reward), not stopped at 80%; panel (b)'s source, the 3-stack, runs 1500 episodes (its
-        caption), so 30k steps bound the sources (20k the target runs); the DQNs' replays hold 10k transitions (the
-        thesis's 4.1). The grid DQNs' Adam runs on torch's fused kernel (``fused_adam``: the same
-        rule, about 1.2x the updates per core-second)."""
+        thesis's 4.1: every task runs for 1000 episodes (at most 20 steps each), epsilon 1 -> 0.1
+        over 5000 steps, the newest 10k transitions as OPI's dataset, pure DQN experience, T_a =
+        T_c = 0, no redundant puck; whole runs (cumulative reward), not stopped at 80%. Panel
+        (b)'s source, the 3-stack, runs its caption's 1500 episodes, so 30k steps bound the
+        sources (20k the target runs); the DQNs' replays hold the thesis's 10k transitions. The
+        grid DQNs' Adam runs on torch's fused kernel (``fused_adam``: the same rule, about 1.2x
+        the updates per core-second)."""
         base = cls(grid_size=4, rows=("stack2-stack3", "stack3-two_stacks4"), seeds=20,
                    methods=("options", "goal_option", "dqn", "dqn_shared_weights"), target_steps=20_000,
                    target_episodes=1000, collect_steps=30_000, collect_episodes=1000, collect_exploration_steps=5000,
