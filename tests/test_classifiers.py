@@ -269,6 +269,39 @@ def test_drn_global_context_labels_every_pixel_by_a_far_away_puck() -> None:
         torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
 
 
+def test_drn_input_pool_scores_every_pixel_from_a_pooled_map() -> None:
+    """Beyond the thesis (kind ``drn_context_pool2``): the network sees the height map averaged
+    over 2 x 2 pixels yet scores all R*R pixel actions, and still learns a layout-dependent label;
+    the pooled map is all it sees (two maps with one pooled image get the same logits)."""
+    r = 16
+    maps = np.zeros((4, r, r), np.float32)
+    maps[0, :4, :4] = maps[2, :4, :4] = 0.02  # a puck in the top-left corner
+    maps[1, -4:, -4:] = maps[3, -4:, -4:] = 0.02  # ... in the bottom-right one
+    states = {"heightmap": maps, "holding": np.zeros(4, np.int64)}
+    acts = np.tile(np.arange(r * r), 4)
+    s_idx = np.repeat(np.arange(4), r * r)
+    labels = (s_idx % 2).astype(np.int64)
+    config = TrainConfig(steps=60, batch_size=64, optimizer="adam", learning_rate=3e-3, eval_every=30,
+                         eval_batch_states=4, precision="fp32", deduplicate=False, balance=False)
+    clf = make_classifier("drn_context_pool2", gymnasium.make("pucks/Stack-v0", resolution=r), config)
+    assert clf.input_pool == 2 and clf.coord_channels and clf.global_context
+    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
+    proba = clf.predict_proba(take(states, [0, 1]))
+    assert proba.shape == (2, r * r, 2)
+    pred = proba.argmax(-1)
+    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
+    same_pool = np.zeros((2, 1, r, r), np.float32)
+    same_pool[0, 0, 0, 0] = 0.04  # one pixel of 0.04 and four of 0.01 average to the same 2 x 2 cell
+    same_pool[1, 0, :2, :2] = 0.01
+    with torch.no_grad():
+        logits = clf.model.eval()(torch.from_numpy(same_pool), torch.zeros(2, dtype=torch.long))
+    torch.testing.assert_close(logits[0], logits[1])
+    with pytest.raises(ClassifierError, match="divisible by 8"):
+        DRNClassifier(12 * 12, config, input_pool=2).check_resolution(12)
+    with pytest.raises(ClassifierError, match="input_pool must be an integer >= 1"):
+        DRNClassifier(r * r, config, input_pool=0)
+
+
 def test_a_drn_pickled_before_its_options_existed_still_runs() -> None:
     """A cached partition's g, pickled by code without ``coord_channels`` / ``global_context``,
     unpickles without those attributes; the forward pass must not need them."""
@@ -276,7 +309,7 @@ def test_a_drn_pickled_before_its_options_existed_still_runs() -> None:
     images, holding = torch.rand(2, 1, 16, 16), torch.tensor([0, 1])
     with torch.no_grad():
         expected = model(images, holding)
-        del model.coord_channels, model.global_context  # as unpickled from the older code
+        del model.coord_channels, model.global_context, model.input_pool  # as unpickled from the older code
         torch.testing.assert_close(model(images, holding), expected)
 
 

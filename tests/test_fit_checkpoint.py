@@ -113,8 +113,16 @@ def test_the_fit_key_changes_with_every_input_the_result_depends_on():
         fit_key(model, images, holding, s_idx, actions, labels, replace(CONFIG, steps=STEPS + 1), 0),
         fit_key(model, images, holding, s_idx, actions, labels, CONFIG, 1),
     ]
+    # the pooled DRN has the same weights as the plain one, so its key must say so itself
+    pooled = DRNClassifier(R * R, CONFIG, input_pool=2).build_model(R, 4)
+    pooled.load_state_dict(model.state_dict())
+    variants.append(fit_key(pooled, images, holding, s_idx, actions, labels, CONFIG, 0))
     assert base == fit_key(model, images, holding, s_idx, actions, labels, CONFIG, 0)
     assert len(set(variants) | {base}) == len(variants) + 1
+    # the plain DRN keys as before the option existed, also when unpickled without the attribute
+    del model.input_pool  # falls back to the class default, 1: no options
+    assert model.fit_key_options() == {}
+    assert base == fit_key(model, images, holding, s_idx, actions, labels, CONFIG, 0)
 
 
 def test_a_progress_file_of_another_fit_or_not_one_at_all_is_refused(tmp_path):

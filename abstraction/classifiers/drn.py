@@ -31,6 +31,11 @@ column channels this makes a scene's moments available at every pixel: with thre
 pucks a pick at ``p_a`` leaves is ``|p_b - p_c|^2 = 2 (S2 - |p_a|^2) - |S1 - p_a|^2``, a
 quadratic function of local and global features, which component's reference partition needs
 (whether the pucks left can be joined by one placement) and a local conv stack finds hard.
+
+Beyond the thesis, ``input_pool`` averages the height map over ``p x p`` pixels before the stem
+and upsamples the logits from ``R/(4p)`` straight back to ``R``: every pixel action is still
+scored, for about ``1/p^2`` of the compute. It is for worlds rendered finer than g needs (Table
+4.1's 112 px, where the same 1500 steps buy g less accuracy than at 56 px; REPRODUCTION.md).
 """
 
 from __future__ import annotations
@@ -90,12 +95,16 @@ class DRN(nn.Module):
     # unpickles without the instance attribute and must run as it was trained.
     coord_channels: bool = False
     global_context: bool = False
+    input_pool: int = 1
 
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
-                 coord_channels: bool = False, global_context: bool = False) -> None:
+                 coord_channels: bool = False, global_context: bool = False, input_pool: int = 1) -> None:
         super().__init__()
+        if int(input_pool) != input_pool or input_pool < 1:
+            raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
         self.coord_channels = coord_channels
         self.global_context = global_context
+        self.input_pool = int(input_pool)
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
         if num_classes < 1:
@@ -119,12 +128,16 @@ class DRN(nn.Module):
     def score_maps(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         """``(B, K, R, R)`` logit maps of the state's hand state."""
         b, _, r, w = images.shape
-        if r % 4 or w % 4:
-            raise ClassifierError(f"DRN input side must be divisible by 4, got {r}x{w}")
+        side = 4 * self.input_pool
+        if r % side or w % side:
+            raise ClassifierError(f"DRN input side must be divisible by {side} (4 x input_pool), got {r}x{w}")
+        if self.input_pool > 1:
+            images = F.avg_pool2d(images, self.input_pool)
         if self.coord_channels:  # where a pixel is, for goals that depend on where pucks lie (Liu et al. 2018)
-            ys = torch.linspace(-1.0, 1.0, r, device=images.device, dtype=images.dtype)
-            xs = torch.linspace(-1.0, 1.0, w, device=images.device, dtype=images.dtype)
-            grid = torch.stack(torch.meshgrid(ys, xs, indexing="ij")).expand(b, 2, r, w)
+            pr, pw = images.shape[-2:]
+            ys = torch.linspace(-1.0, 1.0, pr, device=images.device, dtype=images.dtype)
+            xs = torch.linspace(-1.0, 1.0, pw, device=images.device, dtype=images.dtype)
+            grid = torch.stack(torch.meshgrid(ys, xs, indexing="ij")).expand(b, 2, pr, pw)
             images = torch.cat([images, grid], dim=1)
         x = self.stem(images)
         for level in (self.level1, self.level2, self.level3, self.level4,
@@ -135,6 +148,11 @@ class DRN(nn.Module):
         z = self.head(x).view(b, 2, self.num_classes, x.shape[-2], x.shape[-1])
         z = z[torch.arange(b, device=z.device), holding.long()]  # (B, K, R/4, R/4)
         return F.interpolate(z, size=(r, w), mode="bilinear", align_corners=False)
+
+    def fit_key_options(self) -> dict[str, int]:
+        """What the fit cache's key needs beyond the weights: ``input_pool`` changes the function
+        without changing a parameter (empty at the default, so earlier keys stand)."""
+        return {"input_pool": self.input_pool} if self.input_pool != 1 else {}
 
     def forward(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         z = self.score_maps(images, holding)
@@ -175,11 +193,14 @@ class DRNClassifier(TorchClassifier):
         symmetric: use the table's symmetries twice (beyond the thesis; the kind ``drn_d4``):
             train on D4-augmented pairs (``TrainConfig.augment="d4"``, whatever ``config`` says)
             and predict by the vote of the eight symmetric images (``symmetry_votes``).
+        input_pool: average the height map over ``input_pool x input_pool`` pixels before the
+            network (beyond the thesis; with ``drn_context``'s options the kind
+            ``drn_context_pool2``); R must be divisible by ``4 * input_pool``.
     """
 
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
                  channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
-                 global_context: bool = False, symmetric: bool = False) -> None:
+                 global_context: bool = False, symmetric: bool = False, input_pool: int = 1) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
         if symmetric:
@@ -189,8 +210,11 @@ class DRNClassifier(TorchClassifier):
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"channels must be in [1, {MAX_CHANNELS}], got {channels}")
         self.channels = channels
+        if int(input_pool) != input_pool or input_pool < 1:
+            raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
         self.coord_channels = coord_channels
         self.global_context = global_context
+        self.input_pool = int(input_pool)
 
     @classmethod
     def default_config(cls) -> TrainConfig:
@@ -205,8 +229,9 @@ class DRNClassifier(TorchClassifier):
                 f"DRNClassifier with {self.num_actions} actions needs R*R = {self.num_actions}, "
                 f"got {resolution} x {resolution} height maps"
             )
-        if resolution % 4:
-            raise ClassifierError(f"height map side must be divisible by 4, got {resolution}")
+        side = 4 * self.__dict__.get("input_pool", 1)
+        if resolution % side:
+            raise ClassifierError(f"height map side must be divisible by {side} (4 x input_pool), got {resolution}")
 
     def inference_model(self) -> nn.Module:
         """The fitted DRN with its batch norms folded into the convs (cached until the next fit)."""
@@ -219,4 +244,5 @@ class DRNClassifier(TorchClassifier):
     def build_model(self, resolution: int, num_classes: int) -> nn.Module:
         # .get: classifiers pickled before an option existed load with it off
         return DRN(num_classes, channels=self.channels, coord_channels=self.__dict__.get("coord_channels", False),
-                   global_context=self.__dict__.get("global_context", False))
+                   global_context=self.__dict__.get("global_context", False),
+                   input_pool=self.__dict__.get("input_pool", 1))

@@ -131,11 +131,15 @@ def fit_key(model: torch.nn.Module, images: torch.Tensor, holding: torch.Tensor,
     """A 16-hex-digit digest of one fit's inputs (``config``: a dataclass, the training settings):
     the initial weights, every image's bytes (under 1% of even a 50-step fit: ``benchmarks/
     fit_cache.py``), the pairs, the seed, and the torch version and thread count the numbers
-    depend on."""
+    depend on; and any structure the weights do not show (a model's ``fit_key_options()``, e.g.
+    the DRN's ``input_pool``; none at the defaults, so earlier keys stand)."""
     h = hashlib.blake2b(digest_size=8)
     for name, tensor in sorted(model.state_dict().items()):
         h.update(name.encode())
         _update_array(h, tensor.detach().float().cpu().numpy())
+    options = model.fit_key_options() if hasattr(model, "fit_key_options") else {}
+    if options:
+        h.update(repr(sorted(options.items())).encode())
     flat = images.detach().cpu().contiguous()
     h.update(str((str(flat.dtype), tuple(flat.shape))).encode())
     h.update(flat.reshape(-1).view(torch.uint8).numpy())

@@ -245,6 +245,12 @@ register_classifier("drn_context", torch_factory("abstraction.classifiers.drn:DR
                                                   global_context=True),
                     applies=has_pixel_actions,
                     description="the DRN with row / column channels and scene-mean features before its head (beyond the thesis)")
+register_classifier("drn_context_pool2",
+                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
+                                  input_pool=2),
+                    applies=has_pixel_actions,
+                    description="drn_context on the height map averaged over 2 x 2 pixels, its logits upsampled "
+                                "back to every pixel: a quarter of the compute (beyond the thesis)")
 register_classifier("drn_d4", torch_factory("abstraction.classifiers.drn:DRNClassifier", symmetric=True),
                     applies=has_pixel_actions,
                     description="the DRN trained on D4-augmented pairs, voting over the 8 symmetric images (beyond the thesis)")
