@@ -244,19 +244,27 @@ def test_drn_coord_channels_see_where_a_pixel_is() -> None:
     assert (pred == labels[: r * r]).mean() >= 0.95
 
 
+def _corner_puck_task(r: int, puck: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray,
+                                                  np.ndarray, TrainConfig]:
+    """Four R x R tables, a ``puck`` x ``puck`` puck top-left on the even ones and bottom-right on
+    the odd ones; every pixel of a table is labelled by its corner: (states, actions, state index, labels)
+    and a short fp32 training config."""
+    maps = np.zeros((4, r, r), np.float32)
+    maps[0, :puck, :puck] = maps[2, :puck, :puck] = 0.02
+    maps[1, -puck:, -puck:] = maps[3, -puck:, -puck:] = 0.02
+    s_idx = np.repeat(np.arange(4), r * r)
+    config = TrainConfig(steps=60, batch_size=64, optimizer="adam", learning_rate=3e-3, eval_every=30,
+                         eval_batch_states=4, precision="fp32", deduplicate=False, balance=False)
+    states = {"heightmap": maps, "holding": np.zeros(4, np.int64)}
+    return states, np.tile(np.arange(r * r), 4), s_idx, (s_idx % 2).astype(np.int64), config
+
+
 def test_drn_global_context_labels_every_pixel_by_a_far_away_puck() -> None:
     """Beyond the thesis (kind ``drn_context``): every pixel's label is which corner holds the one
     puck, so a pixel must see the whole table; the folded inference copy is the same function."""
     r = 16
-    maps = np.zeros((4, r, r), np.float32)
-    maps[0, :3, :3] = maps[2, :3, :3] = 0.02  # a puck in the top-left corner
-    maps[1, -3:, -3:] = maps[3, -3:, -3:] = 0.02  # ... in the bottom-right one
-    states = {"heightmap": maps, "holding": np.zeros(4, np.int64)}
-    acts = np.tile(np.arange(r * r), 4)
-    s_idx = np.repeat(np.arange(4), r * r)
-    labels = (s_idx % 2).astype(np.int64)
-    config = TrainConfig(steps=60, batch_size=64, optimizer="adam", learning_rate=3e-3, eval_every=30,
-                         eval_batch_states=4, precision="fp32", deduplicate=False, balance=False)
+    states, acts, s_idx, labels, config = _corner_puck_task(r, 3)
+    maps = states["heightmap"]
     clf = make_classifier("drn_context", gymnasium.make("pucks/Stack-v0", resolution=r), config)
     assert clf.coord_channels and clf.global_context
     clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
@@ -274,15 +282,7 @@ def test_drn_input_pool_scores_every_pixel_from_a_pooled_map() -> None:
     over 2 x 2 pixels yet scores all R*R pixel actions, and still learns a layout-dependent label;
     the pooled map is all it sees (two maps with one pooled image get the same logits)."""
     r = 16
-    maps = np.zeros((4, r, r), np.float32)
-    maps[0, :4, :4] = maps[2, :4, :4] = 0.02  # a puck in the top-left corner
-    maps[1, -4:, -4:] = maps[3, -4:, -4:] = 0.02  # ... in the bottom-right one
-    states = {"heightmap": maps, "holding": np.zeros(4, np.int64)}
-    acts = np.tile(np.arange(r * r), 4)
-    s_idx = np.repeat(np.arange(4), r * r)
-    labels = (s_idx % 2).astype(np.int64)
-    config = TrainConfig(steps=60, batch_size=64, optimizer="adam", learning_rate=3e-3, eval_every=30,
-                         eval_batch_states=4, precision="fp32", deduplicate=False, balance=False)
+    states, acts, s_idx, labels, config = _corner_puck_task(r, 4)
     clf = make_classifier("drn_context_pool2", gymnasium.make("pucks/Stack-v0", resolution=r), config)
     assert clf.input_pool == 2 and clf.coord_channels and clf.global_context
     clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
