@@ -178,13 +178,16 @@ class PuckCampaignConfig(CampaignConfig):
         share; ``episodes`` (None: ``collect_episodes``) is its episode budget."""
         from experiments.pipeline import CollectConfig
 
-        replay = {} if self.replay_capacity is None else {"replay_capacity": self.replay_capacity}
         return CollectConfig.thesis(self.is_grid, self.collect_steps, num_transitions=self.num_transitions,
                                     scripted_fraction=self.scripted_fraction,
                                     exploration_steps=self.collect_exploration_steps,
                                     episodes=self.collect_episodes if episodes is None else episodes,
-                                    scripted_epsilon=self.scripted_epsilon, device="cpu",
-                                    precision=self.precision, fused_adam=self.fused_adam, **replay)
+                                    scripted_epsilon=self.scripted_epsilon, **self.dqn_overrides())
+
+    def dqn_overrides(self) -> dict[str, Any]:
+        """The DQNConfig fields this campaign sets on every DQN it trains (collection and target)."""
+        replay = {} if self.replay_capacity is None else {"replay_capacity": self.replay_capacity}
+        return {"device": "cpu", "precision": self.precision, "fused_adam": self.fused_adam, **replay}
 
     def train_config(self) -> Any:
         """g's training per OPI iteration: the thesis DRN schedule at ``train_steps`` (None in a

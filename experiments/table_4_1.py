@@ -247,9 +247,7 @@ class TableConfig(PuckCampaignConfig):
                                        option_place_steps=self.option_place_steps,
                                        stop_at_threshold=self.stop_at_threshold, option_kind=self.option_kind,
                                        episodes=self.target_episodes)
-        replay = {} if self.replay_capacity is None else {"replay_capacity": self.replay_capacity}
-        return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, device="cpu", precision=self.precision,
-                                                                 fused_adam=self.fused_adam, **replay))
+        return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, **self.dqn_overrides()))
 
     def source_collect_config(self, row: TransferRow) -> Any:
         """The collection of ``row``'s source: :meth:`collect_config` with the source's episode
