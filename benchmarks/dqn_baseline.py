@@ -41,6 +41,7 @@ import numpy as np
 
 from benchmarks.dqn_learning import (WINDOW, campaign_parser, curve, first_window_at, read_runs, run_pool,
                                      style_success_axes)
+from experiments.report.stats import sample_std
 
 EXPLORATION_STEPS = 10_000
 """The original transfer runs' epsilon schedule: ``--exploration-fraction 0.025`` of 400k steps."""
@@ -106,7 +107,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "change": VARIANTS[variant], "seeds": [r["seed"] for r in sel], "budget": sel[0]["budget"],
             "first_80": [r["first_80"] for r in sel], "reached": f"{len(reached)}/{len(sel)}",
             "first_80_mean": float(np.mean(reached)) if reached else None,
-            "first_80_std": float(np.std(reached)) if reached else None,
+            "first_80_std": sample_std(reached),
             "goals": [r["goals"] for r in sel], "episodes": [r["episodes"] for r in sel],
             "wall_s": [round(r["wall_s"], 1) for r in sel], "precision": [r["precision"] for r in sel],
         }

@@ -40,7 +40,7 @@ def test_tiny_end_to_end_writes_json_png_and_cells(tiny_run):
     assert [(c["size_threshold"], c["confidence_threshold"]) for c in cells] == [(0, 0.0), (5, 0.0)]
     for c in cells:
         assert c["n"] == 1 and len(c["rewards"]) == 1
-        assert 0.0 <= c["mean_reward"] <= 10.0 and c["std_reward"] == 0.0
+        assert 0.0 <= c["mean_reward"] <= 10.0 and c["std_reward"] is None  # one seed: no spread
     assert doc["config"]["tasks"] == ["stack"] and doc["run"]["wall_s"] > 0
     assert (out / "grid_search.png").stat().st_size > 1000
     assert len(_cells(out / LEDGER_FILE)) == 2
@@ -210,7 +210,8 @@ def test_a_selection_seed_chooses_the_cell_and_is_kept_out_of_the_reported_means
     task = summary["tasks"]["stack"]
     by_ta = {c["size_threshold"]: c for c in task["cells"]}
     assert by_ta[0]["seeds"] == [0, 1] and by_ta[0]["mean_reward"] == 7.0 and by_ta[0]["selection_reward"] == 2.0
-    assert by_ta[0]["std_reward"] == 1.0 and "ddof 0" in summary["spread"]  # the spread the report declares
+    # the sample std (ddof 1) of 8 and 6, as the report declares
+    assert by_ta[0]["std_reward"] == pytest.approx(2 ** 0.5) and "ddof 1" in summary["spread"]
     assert task["best_cell"]["1"]["size_threshold"] == 0  # by the reported seeds themselves
     chosen = task["chosen_cell"]["1"]
     assert chosen["size_threshold"] == 5 and chosen["mean_reward"] == 3.0 and chosen["selection_reward"] == 9.0

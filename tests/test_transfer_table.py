@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from experiments.campaign import CampaignError, jsonable, read_records
-from experiments.report.table_4_1 import success_curve, welch_p
+from experiments.report.stats import welch_p
+from experiments.report.table_4_1 import success_curve
 from experiments.table_4_1 import LEDGER_FILE, ROWS, TABLE_4_1, TableConfig
 from scripts import transfer_table
 

@@ -14,6 +14,7 @@ from experiments.campaign.plan import planner
 from experiments.figure_4_5 import (EXPERIMENT_NAME, LEDGER_FILE, SweepConfig, SweepStats, finished_cells, jobs, ledger,
                                     run_sweep)
 from experiments.report import Report, run_info
+from experiments.report.stats import SPREAD, plus_minus, sample_std
 
 def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[dict[str, Any]] = (),
               collect_summaries: dict[tuple[str, int], dict[str, Any]] | None = None) -> dict[str, Any]:
@@ -51,7 +52,7 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "size_threshold": int(ta), "confidence_threshold": float(tc), "min_block_area": int(area),
                     "projection": "thesis" if area == 1 else f"robust (blocks on >= {area} actions)", "n": len(sel),
                     "mean_reward": float(np.mean(rewards)) if rewards else None,
-                    "std_reward": float(np.std(rewards)) if rewards else None,
+                    "std_reward": sample_std(rewards),
                     "mean_success_rate": float(np.mean([r["success_rate"] for r in sel])) if sel else None,
                     "seeds": [int(r["seed"]) for r in sel], "rewards": rewards,
                     "success_rates": [float(r["success_rate"]) for r in sel],
@@ -84,7 +85,7 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "stopped_by_iteration_cap": sum(r == "max_iterations" for c in grid for r in c["stop_reasons"]),
                     "references": reference, "collection": collection}
     return {"metric": "mean reward per episode of the quotient-MDP policy (goal = 10, max 10)",
-            "spread": "std_reward: the population standard deviation (ddof 0) over the reported seeds",
+            "spread": f"std_reward: {SPREAD} over the reported seeds (null with one)",
             "scale": config.scale(), "tasks": tasks}
 
 
@@ -137,15 +138,15 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
     for task, entry in doc["tasks"].items():
         cells = ", ".join(f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g}"
                           f"{'' if c['min_block_area'] == 1 else ' area>=' + str(c['min_block_area'])}: "
-                          f"{c['mean_reward']:.2f}+-{c['std_reward']:.2f}" for c in entry["cells"] if c["n"])
+                          f"{plus_minus(c['mean_reward'], c['std_reward'])}" for c in entry["cells"] if c["n"])
         refs = entry["references"]
         floor_ceiling = "" if refs["random"]["mean_reward"] is None else (
             f" (random {refs['random']['mean_reward']:.2f}, scripted {refs['scripted']['mean_reward']:.2f})")
         chosen = "".join(
             f"; chosen on seed {entry['selection_seed']}{'' if area == '1' else ' (area>=' + area + ')'}: "
-            f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g} -> {c['mean_reward']:.2f}"
-            f"+-{c['std_reward']:.2f} on the others" for area, c in entry.get("chosen_cell", {}).items()
-            if c is not None and c["mean_reward"] is not None)
+            f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g} -> "
+            f"{plus_minus(c['mean_reward'], c['std_reward'])} on the others"
+            for area, c in entry.get("chosen_cell", {}).items() if c is not None and c["mean_reward"] is not None)
         lines.append(f"{task}: {cells}{floor_ceiling}{chosen}")
     return lines
 

@@ -4,7 +4,6 @@ reports the campaign."""
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -13,22 +12,9 @@ import numpy as np
 from experiments.campaign.experiment import Experiment
 from experiments.campaign.plan import planner
 from experiments.report import Report, run_info
+from experiments.report.stats import SPREAD, plus_minus, sample_std, welch_p
 from experiments.table_4_1 import (EXPERIMENT_NAME, LEDGER_FILE, METHOD_NAMES, ROWS, TableConfig, TableStats,
                                    finished_trials, jobs, ledger, run_table)
-
-
-def welch_p(a: list[float], b: list[float]) -> float | None:
-    """Two-sided Welch's t-test p-value of ``a`` against ``b`` (None with fewer than 2 values in
-    either or no variance at all)."""
-    from scipy import stats
-
-    if len(a) < 2 or len(b) < 2 or (np.var(a) == 0 and np.var(b) == 0):
-        return None
-    with warnings.catch_warnings():
-        # One sample without variance ("never" on every run, counted as the budget) is a valid
-        # Welch test; scipy's moment check would still warn of precision loss on it.
-        warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
-        return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
 
 
 def runs_of(records: list[dict[str, Any]], row_key: str, method: str) -> list[dict[str, Any]]:
@@ -76,7 +62,7 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
             reached = [float(v) for v in vals if v is not None]
             stats[col] = {"n": len(vals), "never": sum(v is None for v in vals),
                           "mean": float(np.mean(reached)) if reached else None,
-                          "std": float(np.std(reached, ddof=1)) if len(reached) > 1 else None}
+                          "std": sample_std(reached)}
         p_values: dict[str, float | None] = {}
         p_never_as_budget: dict[str, float | None] = {}
         if "options" in trials:
@@ -105,7 +91,7 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
                                  for q in src_seed_quotients],
             "curves": curves})
     return {"metric": "env steps until the goal is reached in >= 80% of a 50-episode window (null: never)",
-            "spread": "stats.std: the sample standard deviation (ddof 1) over the trials that reached 80%",
+            "spread": f"stats.std: {SPREAD} over the trials that reached 80%",
             "p_value_test": "Welch's two-sided t-test of options against each baseline: p_values on the trials "
                             "that reached 80%, p_values_never_as_budget with a 'never' counted as the budget "
                             "(a conservative bound); bold: p < 0.1 and options faster, as the thesis",
@@ -191,9 +177,8 @@ def plot_cumulative_reward(path: Path, config: TableConfig, rows: list[dict[str,
 def _fmt(stat: dict[str, Any]) -> str:
     if stat["mean"] is None:
         return f"never ({stat['never']}/{stat['n']})" if stat["n"] else "-"
-    std = "" if stat["std"] is None else f" +- {stat['std']:.0f}"
     never = f", {stat['never']} never" if stat["never"] else ""
-    return f"{stat['mean']:.0f}{std} (n={stat['n']}{never})"
+    return f"{plus_minus(stat['mean'], stat['std'], digits=0)} (n={stat['n']}{never})"
 
 
 def text_lines(doc: dict[str, Any]) -> list[str]:

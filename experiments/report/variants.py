@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.campaign import CampaignError
+from experiments.report.stats import plus_minus
 
 CELL_FIELDS = ("size_threshold", "confidence_threshold", "mean_reward", "std_reward", "n", "seeds",
                "rewards", "selection_reward", "num_sa_blocks", "num_state_blocks", "cell_core_s")
@@ -91,7 +92,7 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
         if c is None:
             return "-"
         reported = "no reported seed yet" if not c["n"] else (
-            f"{c['mean_reward']:.2f} +- {c['std_reward']:.2f} over {c['n']} seeds")
+            f"{plus_minus(c['mean_reward'], c['std_reward'])} over {c['n']} seeds")
         return (f"T_a={c['size_threshold']} T_c={c['confidence_threshold']:g}: {reported} "
                 f"(selection {c['selection_reward']:.1f})")
 
