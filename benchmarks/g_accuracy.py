@@ -767,16 +767,39 @@ def prepare(task: str, resolution: int,
     return env, reference, data, info
 
 
+def result_key(result: dict[str, Any]) -> tuple[str, int, str, int]:
+    """What names one scored g: (task, resolution, variant name, step budget)."""
+    return result["task"], int(result["resolution"]), result["variant_name"], int(result["steps"])
+
+
 def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
-                  on_result: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+                  on_result: Callable[[dict[str, Any]], None] | None = None,
+                  earlier: dict[str, Any] | None = None) -> dict[str, Any]:
     """Every (task, resolution, variant, step budget) of ``config``; the JSON-able results
-    (``on_result`` gets the summary so far after each g is scored, e.g. to write it)."""
+    (``on_result`` gets the summary so far after each g is scored, e.g. to write it).
+
+    ``earlier``: a summary this config wrote before (a run stopped part-way, see ``--resume``).
+    Its scored g are taken as they are, in this run's order, and only the others are trained; a
+    (task, resolution) whose every g is there is not even re-labelled (its reference is taken
+    too). Every g is trained from its own seed, so the results are those of one uninterrupted run.
+    """
     from abstraction.compute import threads
 
     references, results = [], []
     summary = {"config": _jsonable(config), "references": references, "results": results}
+    done = {result_key(r): r for r in (earlier or {}).get("results", [])}
+    earlier_refs = {(r["task"], int(r["resolution"])): r for r in (earlier or {}).get("references", [])}
     with threads(config.threads):
         for task, res in itertools.product(config.tasks, config.resolutions):
+            keys = [(task, res, variant.name, steps) for variant, steps in itertools.product(config.variants,
+                                                                                             config.steps)]
+            if (task, res) in earlier_refs and all(k in done for k in keys):
+                references.append(earlier_refs[(task, res)])
+                results.extend(done[k] for k in keys)
+                progress(f"{task} {res}px: all {len(keys)} g taken from the earlier run")
+                if on_result is not None:
+                    on_result(summary)
+                continue
             env, reference, data, info = prepare(task, res, config)
             progress(f"{task} {res}px: {info['num_descriptors']} abstract states, "
                      f"{info['num_sa_blocks']} blocks, {info['train_pairs']} pairs "
@@ -797,6 +820,12 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
             warm_fits: dict[Variant, tuple[StateActionClassifier, float]] = {}
             reward_scores: dict[Variant, dict[str, Any]] = {}
             for variant, steps in itertools.product(config.variants, config.steps):
+                if (task, res, variant.name, steps) in done:
+                    results.append(done[(task, res, variant.name, steps)])
+                    progress(f"  {variant.name} {steps} steps: taken from the earlier run")
+                    if on_result is not None:
+                        on_result(summary)
+                    continue
                 clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed, warm_fits)
                 scores = score(clf, env, reference, data, config)
                 if config.prior_corrected:
@@ -931,8 +960,8 @@ def _precisions(text: str) -> tuple[str | None, ...]:
     return tuple(None if x.lower() in ("none", "g") else x for x in _strs(text))
 
 
-def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path, list[Path] | None]:
-    """(config, out, None), or with ``--merge`` (None, out, the files to merge)."""
+def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path, list[Path] | None, bool]:
+    """(config, out, None, resume), or with ``--merge`` (None, out, the files to merge, False)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", type=_strs, help="comma list (default stack,component,stairs)")
     p.add_argument("--steps", type=_ints, help="DRN step budgets (default 100,250,500,1000,1500)")
@@ -986,9 +1015,14 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--threads", type=int, help="torch threads (default 1)")
     p.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
                    help="train nothing: merge these results files into --out (and its PNG), print a Markdown table")
+    p.add_argument("--resume", action="store_true",
+                   help="take the g that --out already holds (a run of the same settings stopped part-way) "
+                        "and train only the others")
     a = p.parse_args(argv)
     if a.merge:
-        return None, a.out or RESULTS, list(a.merge)
+        if a.resume:
+            p.error("--resume trains the g a results file lacks; --merge trains nothing")
+        return None, a.out or RESULTS, list(a.merge), False
     config = GBenchConfig.quick() if a.quick else GBenchConfig()
     simple = {"tasks": a.tasks, "steps": a.steps, "resolutions": a.resolutions, "episodes": a.episodes,
               "seed": a.seed,
@@ -1041,7 +1075,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
                      for k in kinds for d in dedups for s in selections for g in augments)
     config = dataclasses.replace(config, variants=variants)
     out = a.out or RESULTS
-    return config, out, None
+    return config, out, None, a.resume
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -1049,7 +1083,7 @@ def main(argv: list[str] | None = None) -> None:
 
     from experiments.results import write_json
 
-    config, out, to_merge = parse_args(argv)
+    config, out, to_merge, resume = parse_args(argv)
     if to_merge is not None:
         summary = merge([json.loads(Path(f).read_text()) for f in to_merge])
         write_json(out, summary)
@@ -1057,14 +1091,24 @@ def main(argv: list[str] | None = None) -> None:
         print("\n".join(markdown_rows(summary)))
         print(f"wrote {out} and {out.with_suffix('.png')} from {len(to_merge)} files")
         return
+    earlier = None
+    if resume and out.exists():
+        earlier = json.loads(out.read_text())
+        wanted = json.loads(json.dumps(_jsonable(config)))
+        if earlier.get("config") != wanted:
+            changed = sorted(k for k in set(wanted) | set(earlier.get("config", {}))
+                             if wanted.get(k) != earlier.get("config", {}).get(k))
+            raise SystemExit(f"--resume: {out} was written with other settings ({', '.join(changed)}); "
+                             f"give another --out or the same flags")
     t0 = time.perf_counter()
+    earlier_s = float((earlier or {}).get("seconds") or 0.0)
 
     def write_partial(partial: dict[str, Any]) -> None:
-        write_json(out, {**partial, "complete": False, "seconds": time.perf_counter() - t0})
+        write_json(out, {**partial, "complete": False, "seconds": earlier_s + time.perf_counter() - t0})
 
-    summary = run_benchmark(config, on_result=write_partial)
+    summary = run_benchmark(config, on_result=write_partial, earlier=earlier)
     summary["complete"] = True
-    summary["seconds"] = time.perf_counter() - t0
+    summary["seconds"] = earlier_s + time.perf_counter() - t0
     write_json(out, summary)
     plot(summary, out.with_suffix(".png"))
     print(f"wrote {out} and {out.with_suffix('.png')} ({summary['seconds']:.0f} s)")

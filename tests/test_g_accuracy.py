@@ -58,15 +58,18 @@ def test_descriptor_ignores_puck_order() -> None:
     env.close()
 
 
+TINY = GBenchConfig(tasks=("stack",), resolutions=(RES,), steps=(3,), train_states=16, heldout_states=4,
+                    pairs_per_state=4, episodes=2, batch_size=8, thresholds=(0.5, 0.9),
+                    confidence_rules=("ours", "original"), policy_block_areas=(1, 8), prior_corrected=True,
+                    variants=(Variant(),
+                              Variant(deduplicate=False, selection="original", max_eval_pairs=None),
+                              Variant(classifier="drn_ensemble3"),
+                              Variant(warm_from=3)))
+
+
 @pytest.fixture(scope="module")
 def tiny() -> dict:
-    config = GBenchConfig(tasks=("stack",), resolutions=(RES,), steps=(3,), train_states=16, heldout_states=4,
-                          pairs_per_state=4, episodes=2, batch_size=8, thresholds=(0.5, 0.9),
-                          confidence_rules=("ours", "original"), policy_block_areas=(1, 8), prior_corrected=True,
-                          variants=(Variant(),
-                                    Variant(deduplicate=False, selection="original", max_eval_pairs=None),
-                                    Variant(classifier="drn_ensemble3"),
-                                    Variant(warm_from=3)))
+    config = TINY
     partials: list[int] = []
     summary = run_benchmark(config, progress=lambda _: None,
                             on_result=lambda so_far: partials.append(len(so_far["results"])))
@@ -143,7 +146,7 @@ def test_policy_of_an_oracle_matches_the_quotient_values_on_stairs() -> None:
 
 
 def test_cli_flags_select_the_switches() -> None:
-    config, out, _ = parse_args(["--quick", "--tasks", "stack,stairs", "--steps", "3,6", "--resolutions", "32",
+    config, out, _, _ = parse_args(["--quick", "--tasks", "stack,stairs", "--steps", "3,6", "--resolutions", "32",
                               "--episodes", "1", "--seed", "4", "--deduplicate", "on,off",
                               "--selection", "original", "--max-eval-pairs", "none",
                               "--confidence-rules", "ours,original_exclude", "--eval-precisions", "none,fp32",
@@ -158,7 +161,7 @@ def test_cli_flags_select_the_switches() -> None:
 
 
 def test_cli_classifier_and_patience_flags_make_variants_and_bad_names_are_refused(capsys) -> None:
-    config, _, _ = parse_args(["--quick", "--classifiers", "drn,drn_coord", "--patience", "200",
+    config, _, _, _ = parse_args(["--quick", "--classifiers", "drn,drn_coord", "--patience", "200",
                             "--acting-rules", "proportional,neighbour_agreement"])
     assert [(v.classifier, v.patience) for v in config.variants] == [("drn", 200), ("drn_coord", 200)]
     assert config.acting_rules == ("proportional", "neighbour_agreement")
@@ -242,9 +245,41 @@ def test_bad_pair_settings_are_refused_by_name(capsys) -> None:
         GBenchConfig(scripted_epsilon=0.2)  # only experience pairs have scripted episodes
     with pytest.raises(ValueError, match="'uniform'"):
         GBenchConfig(pairs="uniform")
-    config, _, _ = parse_args(["--quick", "--pairs", "experience", "--scripted-epsilon", "0.2",
+    config, _, _, _ = parse_args(["--quick", "--pairs", "experience", "--scripted-epsilon", "0.2",
                                "--scripted-prob", "0.5"])
     assert (config.pairs, config.scripted_epsilon, config.scripted_prob) == ("experience", 0.2, 0.5)
     with pytest.raises(SystemExit):
         parse_args(["--quick", "--scripted-epsilon", "1.5", "--pairs", "experience"])
     assert "1.5" in capsys.readouterr().err
+
+
+def test_a_resumed_run_trains_only_the_g_it_lacks_and_gives_the_uninterrupted_results(tiny, monkeypatch) -> None:
+    """A run stopped after two of its four g resumes from its partial summary: it re-labels the
+    data (same seed, same pairs), trains the last two, and ends with the uninterrupted run's numbers."""
+    import json
+
+    import benchmarks.g_accuracy as ga
+
+    partial = json.loads(json.dumps({**tiny, "results": tiny["results"][:2]}))
+    trained: list[str] = []
+    real_train = ga.train_g
+    monkeypatch.setattr(ga, "train_g", lambda *a, **k: (trained.append(a[4].name), real_train(*a, **k))[1])
+    resumed = run_benchmark(TINY, progress=lambda _: None, earlier=partial)
+    assert trained[1:] == [r["variant_name"] for r in tiny["results"][2:]]  # [0]: the untimed warm-up fit
+    assert [r["variant_name"] for r in resumed["results"]] == [r["variant_name"] for r in tiny["results"]]
+    for a, b in zip(json.loads(json.dumps(resumed["results"])), json.loads(json.dumps(tiny["results"]))):
+        assert a["heldout"] == b["heldout"] and a["policy"] == b["policy"]
+
+
+def test_a_finished_task_is_not_relabelled_and_other_settings_are_refused(tiny, monkeypatch, tmp_path) -> None:
+    import json
+
+    import benchmarks.g_accuracy as ga
+
+    monkeypatch.setattr(ga, "prepare", lambda *a, **k: pytest.fail("a finished (task, resolution) was relabelled"))
+    again = run_benchmark(TINY, progress=lambda _: None, earlier=tiny)
+    assert again["results"] == tiny["results"] and again["references"] == tiny["references"]
+    out = tmp_path / "g.json"
+    out.write_text(json.dumps({**tiny, "complete": False}))
+    with pytest.raises(SystemExit, match="other settings .*steps"):
+        ga.main(["--quick", "--steps", "7", "--out", str(out), "--resume"])
