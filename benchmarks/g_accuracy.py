@@ -39,7 +39,10 @@ Per task (stack, component, stairs; 3 pucks) and resolution:
 
 Run (full; hours on one core): ``.venv/bin/python -m benchmarks.g_accuracy``; runs split by task
 or budget (``--tasks stack --out A.json`` ...) are joined with ``--merge A.json B.json --out C.json``,
-which also prints a Markdown table of every g; a smoke run:
+which also prints a Markdown table of every g. A stopped run resumes: the results file it wrote
+after each g holds what ``--resume`` takes, and the fit in flight saved its progress every minute
+under ``checkpoints/`` beside ``--out`` (:func:`fit_progress_stem`), from which the same fit
+continues to the weights an uninterrupted one ends with. A smoke run:
 ``.venv/bin/python -m benchmarks.g_accuracy --quick --out /tmp/g.json``. Writes JSON (default
 ``benchmarks/results/g_accuracy.json``) and a PNG beside it (balanced accuracy against
 core-seconds).
@@ -48,6 +51,7 @@ core-seconds).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import dataclasses
 import itertools
@@ -683,19 +687,34 @@ def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Data
 
 
 # ---------------------------------------------------------------------- g
+FIT_SAVE_SECONDS = 60.0
+"""Wall-clock seconds between two saves of a fit's progress (:func:`train_g`)."""
+
+
 def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: Variant,
             config: GBenchConfig, seed: int,
             warm_fits: dict[Variant, tuple[StateActionClassifier, float]] | None = None,
+            fit_progress: Path | None = None,
             ) -> tuple[StateActionClassifier, dict[str, Any]]:
     """A g of ``variant``'s kind trained ``steps`` steps on ``data``, with what the fit cost
     (an ensemble's figures: the sum of its members' core-seconds, the rest per member; a warm
     variant's: the refit's, the previous fit's apart).
+
+    ``fit_progress``: a stem for :meth:`~abstraction.classifiers.base.StateActionClassifier.
+    resumable_fits`. The fits save their progress there every minute, and a fit stopped part-way
+    resumes from its file to the weights an uninterrupted fit ends with; its core-seconds then
+    add the stopped sessions' (``resumed_core_seconds``).
 
     ``warm_fits`` caches a warm variant's first fit (on the reward partition) across step budgets:
     every refit starts from a copy of it, which gives what fitting it again would (each fit
     reseeds torch) without paying for it once per budget."""
     from abstraction.classifiers.registry import make_classifier
     from abstraction.classifiers.training import TrainConfig
+
+    def resumable(clf: StateActionClassifier) -> Any:
+        if fit_progress is None:
+            return contextlib.nullcontext()
+        return clf.resumable_fits(fit_progress, every_seconds=FIT_SAVE_SECONDS)
 
     num_blocks = reference.num_blocks
     extra: dict[str, Any] = {} if variant.eval_every is None else {"eval_every": variant.eval_every}
@@ -716,20 +735,26 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
                 member.config = dataclasses.replace(member.config, warm_steps=steps)
         else:
             cpu0 = time.process_time()
-            clf.fit(data.states, data.actions, reference.rewarding[data.labels], 2, seed=seed)
-            previous_cpu = time.process_time() - cpu0
+            with resumable(clf):
+                clf.fit(data.states, data.actions, reference.rewarding[data.labels], 2, seed=seed)
+            previous_cpu = time.process_time() - cpu0 + earlier_core_seconds(clf)
             if warm_fits is not None:
                 warm_fits[variant] = (copy.deepcopy(clf), previous_cpu)
     cpu0, wall0 = time.process_time(), time.perf_counter()
-    clf.fit(data.states, data.actions, data.labels, num_blocks, seed=seed)
+    with resumable(clf):
+        clf.fit(data.states, data.actions, data.labels, num_blocks, seed=seed)
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
     members = getattr(clf, "members", [clf])
     reports = [m.train_report for m in members]
+    resumed_cpu = earlier_core_seconds(clf)
+    cpu += resumed_cpu
+    wall += sum(getattr(r, "earlier_seconds", 0.0) for r in reports)
 
     def each(values: list[Any]) -> Any:
         return values[0] if len(values) == 1 else values
 
     return clf, {"core_seconds": cpu, "wall_seconds": wall, "members": len(members),
+                 "resumed_core_seconds": resumed_cpu,
                  "previous_fit_core_seconds": previous_cpu,
                  "warm_tensors": each([getattr(m, "warm_tensors", None) for m in members]),
                  "best_step": each([r.best_step for r in reports]),
@@ -772,9 +797,17 @@ def result_key(result: dict[str, Any]) -> tuple[str, int, str, int]:
     return result["task"], int(result["resolution"]), result["variant_name"], int(result["steps"])
 
 
+def earlier_core_seconds(clf: StateActionClassifier) -> float:
+    """Core-seconds that ``clf``'s last fit ran in sessions before it was resumed (the sum over
+    an ensemble's members; 0 for a fit that ran in one go)."""
+    return float(sum(getattr(getattr(m, "train_report", None), "earlier_core_seconds", 0.0)
+                     for m in getattr(clf, "members", [clf])))
+
+
 def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                   on_result: Callable[[dict[str, Any]], None] | None = None,
-                  earlier: dict[str, Any] | None = None) -> dict[str, Any]:
+                  earlier: dict[str, Any] | None = None,
+                  fit_progress: Path | None = None) -> dict[str, Any]:
     """Every (task, resolution, variant, step budget) of ``config``; the JSON-able results
     (``on_result`` gets the summary so far after each g is scored, e.g. to write it).
 
@@ -782,6 +815,9 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
     Its scored g are taken as they are, in this run's order, and only the others are trained; a
     (task, resolution) whose every g is there is not even re-labelled (its reference is taken
     too). Every g is trained from its own seed, so the results are those of one uninterrupted run.
+
+    ``fit_progress``: where the fits save their progress (:func:`train_g`), so that a run stopped
+    in the middle of a fit loses at most a minute of it.
     """
     from abstraction.compute import threads
 
@@ -826,7 +862,8 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                     if on_result is not None:
                         on_result(summary)
                     continue
-                clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed, warm_fits)
+                clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed, warm_fits,
+                                          fit_progress)
                 scores = score(clf, env, reference, data, config)
                 if config.prior_corrected:
                     scores["prior_corrected"] = score(corrected(clf), env, reference, data, config)
@@ -1078,9 +1115,16 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     return config, out, None, a.resume
 
 
+def fit_progress_stem(out: Path) -> Path:
+    """Where a run writing ``out`` keeps its fits' progress: ``checkpoints/`` beside it (git
+    ignores every results folder's ``checkpoints/``), named after ``out``."""
+    return out.parent / "checkpoints" / f"{out.stem}.g"
+
+
 def main(argv: list[str] | None = None) -> None:
     import json
 
+    from abstraction.classifiers.fit_checkpoint import remove_fit_progress
     from experiments.results import write_json
 
     config, out, to_merge, resume = parse_args(argv)
@@ -1106,7 +1150,9 @@ def main(argv: list[str] | None = None) -> None:
     def write_partial(partial: dict[str, Any]) -> None:
         write_json(out, {**partial, "complete": False, "seconds": earlier_s + time.perf_counter() - t0})
 
-    summary = run_benchmark(config, on_result=write_partial, earlier=earlier)
+    stem = fit_progress_stem(out)
+    summary = run_benchmark(config, on_result=write_partial, earlier=earlier, fit_progress=stem)
+    remove_fit_progress(stem)
     summary["complete"] = True
     summary["seconds"] = earlier_s + time.perf_counter() - t0
     write_json(out, summary)

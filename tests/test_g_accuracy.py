@@ -271,6 +271,43 @@ def test_a_resumed_run_trains_only_the_g_it_lacks_and_gives_the_uninterrupted_re
         assert a["heldout"] == b["heldout"] and a["policy"] == b["policy"]
 
 
+def test_a_fit_stopped_part_way_resumes_from_its_progress_to_the_uninterrupted_results(tiny, monkeypatch,
+                                                                                     tmp_path) -> None:
+    """The session ends in the middle of the first g's fit: the fit's progress file is left, and
+    the next run continues that fit from it (its stopped session's core-seconds added) and ends
+    with the uninterrupted run's numbers, leaving no progress file behind."""
+    import json
+
+    import abstraction.classifiers.training as training
+    import benchmarks.g_accuracy as ga
+
+    class Stopped(Exception):
+        pass
+
+    stem = ga.fit_progress_stem(tmp_path / "g.json")
+    monkeypatch.setattr(ga, "FIT_SAVE_SECONDS", 0.0)  # a save after every step
+    saves: list[int] = []
+    real_save = training.save_fit_progress
+
+    def save_then_stop(path, key, progress):
+        real_save(path, key, progress)
+        saves.append(progress.step)
+        if len(saves) == 2:
+            raise Stopped
+
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(Stopped):
+        mp.setattr(training, "save_fit_progress", save_then_stop)
+        run_benchmark(TINY, progress=lambda _: None, fit_progress=stem)
+    left = list(stem.parent.glob(f"{stem.name}.fit-*"))
+    assert saves == [1, 2] and len(left) == 1
+    resumed = run_benchmark(TINY, progress=lambda _: None, fit_progress=stem)
+    assert not list(stem.parent.glob(f"{stem.name}.fit-*"))
+    assert resumed["results"][0]["train"]["resumed_core_seconds"] > 0
+    assert all(r["train"]["resumed_core_seconds"] == 0 for r in resumed["results"][1:])
+    for a, b in zip(json.loads(json.dumps(resumed["results"])), json.loads(json.dumps(tiny["results"]))):
+        assert a["heldout"] == b["heldout"] and a["policy"] == b["policy"]
+
+
 def test_a_finished_task_is_not_relabelled_and_other_settings_are_refused(tiny, monkeypatch, tmp_path) -> None:
     import json
 

@@ -344,6 +344,10 @@ class TrainReport:
     reused: bool = False
     """The fit was not run: its result came from a cache of finished fits (seconds and
     core_seconds are then the original fit's; :mod:`abstraction.classifiers.fit_checkpoint`)."""
+    earlier_seconds: float = 0.0
+    """Of ``seconds``, those of the sessions before a resumed fit's last (0: not resumed)."""
+    earlier_core_seconds: float = 0.0
+    """Of ``core_seconds``, those of the sessions before a resumed fit's last (0: not resumed)."""
 
 
 def pair_logits(
@@ -539,6 +543,8 @@ def train_pairs(
         history=history,
         num_duplicates=num_duplicates,
         core_seconds=earlier_core_s + time.process_time() - cpu0,
+        earlier_seconds=earlier_s,
+        earlier_core_seconds=earlier_core_s,
     )
     if finished_path is not None:
         save_finished_fit(finished_path, key, FinishedFit(model=model.state_dict(), torch_rng=torch.get_rng_state(),
