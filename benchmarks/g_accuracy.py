@@ -128,6 +128,10 @@ class Variant:
         return ",".join(parts)
 
 
+MIN_FIT_STEPS = 3
+"""The fewest steps of a fit: ``TrainConfig.thesis_drn`` drops the learning rate at 1/3 and 2/3."""
+
+
 @dataclass(frozen=True)
 class GBenchConfig:
     """What :func:`run_benchmark` measures (defaults: the full run)."""
@@ -178,6 +182,9 @@ class GBenchConfig:
     fit, both readings."""
     refine_holding: bool = True
     """Key holding states also by the descriptors their placements reach (:class:`Descriptors`)."""
+    refine_empty: bool = False
+    """Key hand-empty states also by the keys their picks reach (:class:`Descriptors`; off in
+    every run before 2026-12-21, whose files lack the field)."""
     oracle: bool = True
     threads: int = 1
 
@@ -189,6 +196,16 @@ class GBenchConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if self.scripted_epsilon and self.pairs != "experience":
             raise ValueError(f"scripted_epsilon {self.scripted_epsilon!r} needs pairs='experience'")
+        # refused here, not after the labelling (minutes at 56 px, more at 112)
+        if any(s < 1 for s in self.steps):
+            raise ValueError(f"steps must be >= 1, got {list(self.steps)}")
+        short = [s for s in self.steps if s < MIN_FIT_STEPS]
+        if short and any(v.warm_from is None for v in self.variants):
+            raise ValueError(f"steps {short} are below {MIN_FIT_STEPS}, the fewest the thesis DRN schedule runs")
+        for v in self.variants:
+            if v.warm_from is not None and v.warm_from < MIN_FIT_STEPS:
+                raise ValueError(f"warm_from {v.warm_from} is below {MIN_FIT_STEPS}, the fewest the thesis "
+                                 f"DRN schedule runs")
 
     @classmethod
     def quick(cls, **overrides: Any) -> "GBenchConfig":
@@ -263,15 +280,23 @@ class Descriptors:
     descriptors its placements can reach (``refine_holding``): whether, say, two table pucks
     can still be bridged into a component by the held one depends on distances the descriptor
     does not keep, and without it the quotient MDP would value such a state by the best state
-    that shares its descriptor. (Hand-empty states need no such refinement: every stack top can
-    be picked.)"""
+    that shares its descriptor.
+
+    A hand-empty state's key adds, with ``refine_empty``, the set of keys its picks reach. Every
+    stack top can be picked, but which of those picks leaves a pair that one placement joins
+    depends on distances too: three apart pucks where no pick does share their descriptor with
+    three apart pucks where one does, and without the refinement the quotient values a no-op of
+    the first kind as one of the second (the oracle g's policy then repeats that no-op:
+    REPRODUCTION.md, "the reference's own ceiling")."""
 
     def __init__(self, is_goal: Callable[[WorldState], bool], workspace: Any, action_xy: list,
-                 refine_holding: bool = True) -> None:
+                 refine_holding: bool = True, refine_empty: bool = False) -> None:
         self.is_goal = is_goal
         self.workspace = workspace
         self.action_xy = action_xy
         self.refine_holding = refine_holding
+        self.refine_empty = refine_empty
+        self._keys: dict[bytes, tuple] = {}  # a refined key costs an outcome map or more: made once a state
         self.ids: dict[tuple, int] = {}
         self.goal: list[bool] = []
         self.rep: list[WorldState] = []
@@ -280,13 +305,31 @@ class Descriptors:
         return len(self.goal)
 
     def copy(self) -> "Descriptors":
-        out = Descriptors(self.is_goal, self.workspace, self.action_xy, self.refine_holding)
+        out = Descriptors(self.is_goal, self.workspace, self.action_xy, self.refine_holding, self.refine_empty)
         out.ids, out.goal, out.rep = dict(self.ids), list(self.goal), list(self.rep)
+        out._keys = self._keys  # keys depend on the state alone, so copies may share them
         return out
 
     def key(self, state: WorldState, groups: dict[tuple, WorldState | None] | None = None) -> tuple:
+        if not (self.refine_empty or self.refine_holding):
+            return descriptor(state)
+        ident = b"".join(np.ascontiguousarray(a).tobytes() for a in
+                         (state.positions, state.radii, state.support, state.levels, np.int64(state.held)))
+        got = self._keys.get(ident)
+        if got is None:
+            got = self._keys[ident] = self._key(state, groups)
+        return got
+
+    def _key(self, state: WorldState, groups: dict[tuple, WorldState | None] | None) -> tuple:
         base = descriptor(state)
-        if state.held == NOT_HELD or not self.refine_holding:
+        if state.held == NOT_HELD:
+            if not self.refine_empty:
+                return base
+            if groups is None:
+                _, groups = outcome_groups(state, self.workspace, self.action_xy)
+            # a pick's outcome holds a puck, so its own key never recurses further
+            return (base, frozenset(("self",) if new is None else self.key(new) for new in groups.values()))
+        if not self.refine_holding:
             return base
         if groups is None:
             _, groups = outcome_groups(state, self.workspace, self.action_xy)
@@ -772,7 +815,7 @@ def prepare(task: str, resolution: int,
     spec = TaskSpec(task, num_pucks=config.num_pucks, resolution=resolution)
     env = spec.make()
     u = env.unwrapped
-    desc = Descriptors(u.task.is_goal, u.workspace, u._action_xy, config.refine_holding)
+    desc = Descriptors(u.task.is_goal, u.workspace, u._action_xy, config.refine_holding, config.refine_empty)
     t0 = time.perf_counter()
     rng_train = make_rng(config.seed * 1000 + 1)
     rng_held = make_rng(config.seed * 1000 + 2)
@@ -903,6 +946,8 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
 def _jsonable(config: GBenchConfig) -> dict[str, Any]:
     out = dataclasses.asdict(config)
     out["eval_precisions"] = [str(p) for p in config.eval_precisions]
+    if not config.refine_empty:  # as the files written before the field, which --resume compares
+        del out["refine_empty"]
     return out
 
 
@@ -1049,6 +1094,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--prior-corrected", action="store_true",
                    help="also score every g read under its fit's block frequencies (beyond the thesis)")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle g")
+    p.add_argument("--refine-empty", action="store_true",
+                   help="key hand-empty states of the reference by the keys their picks reach too")
     p.add_argument("--threads", type=int, help="torch threads (default 1)")
     p.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
                    help="train nothing: merge these results files into --out (and its PNG), print a Markdown table")
@@ -1061,7 +1108,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
             p.error("--resume trains the g a results file lacks; --merge trains nothing")
         return None, a.out or RESULTS, list(a.merge), False
     config = GBenchConfig.quick() if a.quick else GBenchConfig()
-    simple = {"tasks": a.tasks, "steps": a.steps, "resolutions": a.resolutions, "episodes": a.episodes,
+    simple = {"tasks": a.tasks, "resolutions": a.resolutions, "episodes": a.episodes,
               "seed": a.seed,
               "num_pucks": a.num_pucks, "train_states": a.train_states, "heldout_states": a.heldout_states,
               "pairs_per_state": a.pairs_per_state, "duplicate_fraction": a.duplicate_fraction,
@@ -1074,6 +1121,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
         config = dataclasses.replace(config, **{k: v for k, v in simple.items() if v is not None})
     except ValueError as exc:
         p.error(str(exc))
+    if a.refine_empty:
+        config = dataclasses.replace(config, refine_empty=True)
     if a.no_oracle:
         config = dataclasses.replace(config, oracle=False)
     if a.prior_corrected:
@@ -1110,7 +1159,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
             p.error(f"unknown augmentation {augment!r}; expected one of {AUGMENTATIONS}")
     variants = tuple(dataclasses.replace(base, deduplicate=d, selection=s, classifier=k, augment=g)
                      for k in kinds for d in dedups for s in selections for g in augments)
-    config = dataclasses.replace(config, variants=variants)
+    try:  # the step budgets with the variants: a warm variant's refits may be shorter than a fit
+        config = dataclasses.replace(config, variants=variants, steps=a.steps or config.steps)
+    except ValueError as exc:
+        p.error(str(exc))
     out = a.out or RESULTS
     return config, out, None, a.resume
 

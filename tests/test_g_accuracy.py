@@ -45,6 +45,28 @@ def test_outcome_maps_follow_the_world_rules_pixel_by_pixel() -> None:
     env.close()
 
 
+def test_refine_empty_tells_apart_three_apart_pucks_by_whether_a_pick_can_be_joined() -> None:
+    """Three apart pucks share a descriptor whether or not some pick leaves a pair that one
+    placement of the held puck joins into a component; ``refine_empty`` keys them apart."""
+    env = TaskSpec("component", num_pucks=3, resolution=56).make()
+    u = env.unwrapped
+    radii = np.full(3, 0.03)
+    joinable = WorldState.on_table(np.array([[-0.12, -0.10], [0.03, -0.10], [0.15, 0.15]]), radii)
+    unjoinable = WorldState.on_table(np.array([[-0.112, -0.1], [0.165, -0.128], [0.191, 0.167]]), radii)
+    assert descriptor(joinable) == descriptor(unjoinable)
+    plain = Descriptors(u.task.is_goal, u.workspace, u._action_xy)
+    assert plain.key(joinable) == plain.key(unjoinable)
+    refined = Descriptors(u.task.is_goal, u.workspace, u._action_xy, refine_empty=True)
+    assert refined.key(joinable) != refined.key(unjoinable)
+
+    # every pick of the unjoinable state leaves the same kind of holding state; one of the
+    # joinable state's picks leaves one from which a placement makes the component
+    picks = {name: refined.key(state)[1] - {("self",)} for name, state in
+             (("joinable", joinable), ("unjoinable", unjoinable))}
+    assert len(picks["unjoinable"]) == 1 and len(picks["joinable"]) == 2
+    env.close()
+
+
 def test_descriptor_ignores_puck_order() -> None:
     env = _env()
     env.reset(seed=3)
@@ -251,6 +273,19 @@ def test_bad_pair_settings_are_refused_by_name(capsys) -> None:
     with pytest.raises(SystemExit):
         parse_args(["--quick", "--scripted-epsilon", "1.5", "--pairs", "experience"])
     assert "1.5" in capsys.readouterr().err
+
+
+def test_step_budgets_a_fit_cannot_run_are_refused_before_any_labelling(capsys) -> None:
+    with pytest.raises(SystemExit):
+        parse_args(["--quick", "--steps", "1"])
+    assert "[1]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        parse_args(["--quick", "--warm-from", "2"])
+    assert "warm_from 2" in capsys.readouterr().err
+    config, _, _, _ = parse_args(["--quick", "--steps", "2", "--warm-from", "5"])  # short warm refits run
+    assert config.steps == (2,) and config.variants[0].warm_from == 5
+    with pytest.raises(ValueError, match="0"):
+        GBenchConfig(steps=(0,), variants=(Variant(warm_from=5),))
 
 
 def test_a_resumed_run_trains_only_the_g_it_lacks_and_gives_the_uninterrupted_results(tiny, monkeypatch) -> None:
