@@ -334,13 +334,13 @@ def test_a_cell_stopped_in_opi_resumes_from_its_checkpoint_to_the_same_record(tm
 
     cls, fit, calls = type(resolve(inputs[1])), type(resolve(inputs[1]))._fit, []
 
-    def second_refit_ends_the_session(self, *a, **k):
+    def first_refit_ends_the_session(self, *a, **k):  # the reward fit, g0, is the dataset's job's
         calls.append(1)
-        if len(calls) == 2:
+        if len(calls) == 1:
             raise SessionEnded
         return fit(self, *a, **k)
 
-    monkeypatch.setattr(cls, "_fit", second_refit_ends_the_session)
+    monkeypatch.setattr(cls, "_fit", first_refit_ends_the_session)
     with pytest.raises(SessionEnded):
         cell_job(config_arg, key_arg, checkpoint, *inputs)
     assert checkpoint.is_file()
