@@ -864,6 +864,9 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
     """
     from abstraction.compute import threads
 
+    from abstraction.compute import machine_description
+
+    machine = machine_description()  # per g: its core-seconds and "auto" precision are this machine's
     references, results = [], []
     summary = {"config": _jsonable(config), "references": references, "results": results}
     done = {result_key(r): r for r in (earlier or {}).get("results", [])}
@@ -936,7 +939,7 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                                  f"states it cannot split @{fit['T_c']} {fit['block_set_error']}")
                 results.append({"task": task, "resolution": res, "steps": steps,
                                 "variant": dataclasses.asdict(variant), "variant_name": variant.name,
-                                "train": train_info, **scores})
+                                "train": train_info, "machine": machine, **scores})
                 if on_result is not None:
                     on_result(summary)
             env.close()

@@ -339,6 +339,7 @@ def test_a_fit_stopped_part_way_resumes_from_its_progress_to_the_uninterrupted_r
     assert not list(stem.parent.glob(f"{stem.name}.fit-*"))
     assert resumed["results"][0]["train"]["resumed_core_seconds"] > 0
     assert all(r["train"]["resumed_core_seconds"] == 0 for r in resumed["results"][1:])
+    assert all(r["machine"]["cpu_auto_precision"] in ("bf16", "fp32") for r in resumed["results"])
     for a, b in zip(json.loads(json.dumps(resumed["results"])), json.loads(json.dumps(tiny["results"]))):
         assert a["heldout"] == b["heldout"] and a["policy"] == b["policy"]
 
