@@ -322,17 +322,13 @@ class Descriptors:
 
     def _key(self, state: WorldState, groups: dict[tuple, WorldState | None] | None) -> tuple:
         base = descriptor(state)
-        if state.held == NOT_HELD:
-            if not self.refine_empty:
-                return base
-            if groups is None:
-                _, groups = outcome_groups(state, self.workspace, self.action_xy)
-            # a pick's outcome holds a puck, so its own key never recurses further
-            return (base, frozenset(("self",) if new is None else self.key(new) for new in groups.values()))
-        if not self.refine_holding:
+        empty = state.held == NOT_HELD
+        if not (self.refine_empty if empty else self.refine_holding):
             return base
         if groups is None:
             _, groups = outcome_groups(state, self.workspace, self.action_xy)
+        if empty:  # a pick's outcome holds a puck, so its own key never recurses further
+            return (base, frozenset(("self",) if new is None else self.key(new) for new in groups.values()))
         return (base, frozenset(base if new is None else descriptor(new) for new in groups.values()))
 
     def add(self, state: WorldState, groups: dict[tuple, WorldState | None] | None = None) -> int:
@@ -780,7 +776,7 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
             cpu0 = time.process_time()
             with resumable(clf):
                 clf.fit(data.states, data.actions, reference.rewarding[data.labels], 2, seed=seed)
-            previous_cpu = time.process_time() - cpu0 + earlier_core_seconds(clf)
+            previous_cpu = time.process_time() - cpu0 + earlier_seconds(clf, "earlier_core_seconds")
             if warm_fits is not None:
                 warm_fits[variant] = (copy.deepcopy(clf), previous_cpu)
     cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -789,9 +785,9 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
     members = getattr(clf, "members", [clf])
     reports = [m.train_report for m in members]
-    resumed_cpu = earlier_core_seconds(clf)
+    resumed_cpu = earlier_seconds(clf, "earlier_core_seconds")
     cpu += resumed_cpu
-    wall += sum(getattr(r, "earlier_seconds", 0.0) for r in reports)
+    wall += earlier_seconds(clf, "earlier_seconds")
 
     def each(values: list[Any]) -> Any:
         return values[0] if len(values) == 1 else values
@@ -840,10 +836,11 @@ def result_key(result: dict[str, Any]) -> tuple[str, int, str, int]:
     return result["task"], int(result["resolution"]), result["variant_name"], int(result["steps"])
 
 
-def earlier_core_seconds(clf: StateActionClassifier) -> float:
-    """Core-seconds that ``clf``'s last fit ran in sessions before it was resumed (the sum over
-    an ensemble's members; 0 for a fit that ran in one go)."""
-    return float(sum(getattr(getattr(m, "train_report", None), "earlier_core_seconds", 0.0)
+def earlier_seconds(clf: StateActionClassifier, field: str) -> float:
+    """The ``TrainReport`` field ``field`` (``earlier_seconds`` or ``earlier_core_seconds``) of
+    ``clf``'s last fit: what it ran in sessions before it was resumed, summed over an ensemble's
+    members (0 for a fit that ran in one go, or a classifier without a train report)."""
+    return float(sum(getattr(getattr(m, "train_report", None), field, 0.0)
                      for m in getattr(clf, "members", [clf])))
 
 
@@ -862,9 +859,7 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
     ``fit_progress``: where the fits save their progress (:func:`train_g`), so that a run stopped
     in the middle of a fit loses at most a minute of it.
     """
-    from abstraction.compute import threads
-
-    from abstraction.compute import machine_description
+    from abstraction.compute import machine_description, threads
 
     machine = machine_description()  # per g: its core-seconds and "auto" precision are this machine's
     references, results = [], []

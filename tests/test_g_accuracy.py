@@ -80,6 +80,13 @@ def test_descriptor_ignores_puck_order() -> None:
     env.close()
 
 
+def refused(capsys, *flags: str) -> str:
+    """The error ``parse_args`` exits with for ``--quick`` and ``flags``."""
+    with pytest.raises(SystemExit):
+        parse_args(["--quick", *flags])
+    return capsys.readouterr().err
+
+
 TINY = GBenchConfig(tasks=("stack",), resolutions=(RES,), steps=(3,), train_states=16, heldout_states=4,
                     pairs_per_state=4, episodes=2, batch_size=8, thresholds=(0.5, 0.9),
                     confidence_rules=("ours", "original"), policy_block_areas=(1, 8), prior_corrected=True,
@@ -187,12 +194,8 @@ def test_cli_classifier_and_patience_flags_make_variants_and_bad_names_are_refus
                             "--acting-rules", "proportional,neighbour_agreement"])
     assert [(v.classifier, v.patience) for v in config.variants] == [("drn", 200), ("drn_coord", 200)]
     assert config.acting_rules == ("proportional", "neighbour_agreement")
-    with pytest.raises(SystemExit):
-        parse_args(["--quick", "--classifiers", "resnet"])
-    assert "'resnet'" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        parse_args(["--quick", "--acting-rules", "vote"])
-    assert "'vote'" in capsys.readouterr().err
+    assert "'resnet'" in refused(capsys, "--classifiers", "resnet")
+    assert "'vote'" in refused(capsys, "--acting-rules", "vote")
     assert parse_args(["--quick", "--policy-block-areas", "1,8"])[0].policy_block_areas == (1, 8)
     with pytest.raises(SystemExit):
         parse_args(["--quick", "--policy-block-areas", "0"])
@@ -276,12 +279,8 @@ def test_bad_pair_settings_are_refused_by_name(capsys) -> None:
 
 
 def test_step_budgets_a_fit_cannot_run_are_refused_before_any_labelling(capsys) -> None:
-    with pytest.raises(SystemExit):
-        parse_args(["--quick", "--steps", "1"])
-    assert "[1]" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        parse_args(["--quick", "--warm-from", "2"])
-    assert "warm_from 2" in capsys.readouterr().err
+    assert "[1]" in refused(capsys, "--steps", "1")
+    assert "warm_from 2" in refused(capsys, "--warm-from", "2")
     config, _, _, _ = parse_args(["--quick", "--steps", "2", "--warm-from", "5"])  # short warm refits run
     assert config.steps == (2,) and config.variants[0].warm_from == 5
     with pytest.raises(ValueError, match="0"):
