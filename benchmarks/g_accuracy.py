@@ -36,6 +36,14 @@ Per task (stack, component, stairs; 3 pucks) and resolution:
    saw. The held-out scores and the policy run in ``eval_precisions`` (the projection-precision
    switch). An oracle g (the true labels, one-hot) is scored on the same data: accuracy 1 by
    construction; its policy is the reference partition's ceiling.
+5. **The input's ceiling** (``image_ceiling`` draws; off by default). g sees a height map and the
+   hand flag, not the world state: the held puck's radius and where within its pixels each
+   visible puck lies are unknown to it, and a placement's block can depend on both. Each held-out
+   state's posterior is sampled (:func:`sim.image_posterior.posterior_draws`) and every draw
+   labelled with the world rules; the share of draws per block is the Bayes classifier of the
+   input, estimated, scored like any g (:class:`PosteriorClassifier`), once with only the held
+   radius unknown (every visible puck exact: more than the image tells, so an upper estimate)
+   and once with the image alone. No g of that input is expected to beat its accuracy.
 
 Run (full; hours on one core): ``.venv/bin/python -m benchmarks.g_accuracy``; runs split by task
 or budget (``--tasks stack --out A.json`` ...) are joined with ``--merge A.json B.json --out C.json``,
@@ -76,6 +84,7 @@ from envs.task_table import TaskSpec
 from sim import rules
 from sim.heightmap import rasterize
 from sim.heights import to_millimetres
+from sim.image_posterior import posterior_draws
 from sim.seeding import make_rng
 from sim.state import NOT_HELD, WorldState
 from sim.tasks import COMPONENT_GAP
@@ -186,6 +195,9 @@ class GBenchConfig:
     """Key hand-empty states also by the keys their picks reach (:class:`Descriptors`; off in
     every run before 2026-12-21, whose files lack the field)."""
     oracle: bool = True
+    image_ceiling: int = 0
+    """Posterior draws per held-out state for the input's ceiling (:func:`image_ceiling`; 0: not
+    measured; off in every run before 2026-12-21 evening, whose files lack the field)."""
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -197,6 +209,8 @@ class GBenchConfig:
         if self.scripted_epsilon and self.pairs != "experience":
             raise ValueError(f"scripted_epsilon {self.scripted_epsilon!r} needs pairs='experience'")
         # refused here, not after the labelling (minutes at 56 px, more at 112)
+        if self.image_ceiling < 0:
+            raise ValueError(f"image_ceiling must be >= 0 draws, got {self.image_ceiling!r}")
         if any(s < 1 for s in self.steps):
             raise ValueError(f"steps must be >= 1, got {list(self.steps)}")
         short = [s for s in self.steps if s < MIN_FIT_STEPS]
@@ -531,6 +545,28 @@ class OracleClassifier(StateActionClassifier):
         return out
 
 
+class PosteriorClassifier(OracleClassifier):
+    """g that knows, for registered states, the share of posterior draws whose true block is each
+    block (:func:`image_ceiling`): the Bayes classifier of the observation, estimated."""
+
+    def register_votes(self, heightmap: np.ndarray, holding: int, votes: np.ndarray) -> None:
+        """``votes``: (A, C) draws per block; an action no draw labelled gets a uniform row."""
+        votes = np.asarray(votes, dtype=np.float32)
+        counted = votes.sum(axis=1, keepdims=True)
+        proba = np.where(counted > 0, votes / np.maximum(counted, 1.0), np.float32(1.0 / votes.shape[1]))
+        self.maps[_state_key(heightmap, holding)] = proba.astype(np.float32)
+
+    def _predict_proba(self, states: StateBatch) -> np.ndarray:
+        h, hold = np.asarray(states["heightmap"]), np.asarray(states["holding"]).reshape(-1)
+        assert self.num_classes is not None
+        out = np.full((len(h), self.num_actions, self.num_classes), 1.0 / self.num_classes, np.float32)
+        for i in range(len(h)):
+            proba = self.maps.get(_state_key(h[i], int(hold[i])))
+            if proba is not None:
+                out[i] = proba
+        return out
+
+
 # ---------------------------------------------------------------------- data sets
 @dataclass
 class Dataset:
@@ -725,6 +761,36 @@ def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Data
     return {"heldout": held, "policy": policy}
 
 
+def image_ceiling(env: Any, reference: Reference, data: Dataset, config: GBenchConfig) -> dict[str, Any]:
+    """The Bayes classifier of g's input on the held-out states, estimated from
+    ``config.image_ceiling`` posterior draws per state, scored like a g (held-out scores only):
+    ``held_radius`` redraws the held puck's radius alone, ``image`` also moves every visible puck
+    within its pixels. ``unlabelled_share``: the share of (draw, labelled pixel) pairs whose
+    outcome the reference never saw (no vote)."""
+    u = env.unwrapped
+    num_actions, nb = len(u._action_xy), reference.num_blocks
+    out: dict[str, Any] = {"draws": config.image_ceiling}
+    for name, visible in (("held_radius", False), ("image", True)):
+        t0 = time.perf_counter()
+        rng = make_rng(config.seed * 1000 + 4)
+        clf = PosteriorClassifier(num_actions, nb)
+        missing = counted = 0
+        for rec, truth in zip(data.held, data.held_labels):
+            votes = np.zeros((num_actions, nb), np.float32)
+            known = truth >= 0
+            for draw in posterior_draws(rec.world, u.workspace, u.radius_range, rng, config.image_ceiling,
+                                        visible=visible):
+                lab = reference.label_map(draw)
+                ok = lab >= 0
+                votes[np.flatnonzero(ok), lab[ok]] += 1
+                missing += int((known & ~ok).sum())
+                counted += int(known.sum())
+            clf.register_votes(rec.heightmap, rec.holding, votes)
+        scores = score_heldout(clf, data, nb, config.thresholds, config.confidence_rules, config.min_block_area)
+        out[name] = {**scores, "unlabelled_share": missing / max(counted, 1), "seconds": time.perf_counter() - t0}
+    return out
+
+
 # ---------------------------------------------------------------------- g
 FIT_SAVE_SECONDS = 60.0
 """Wall-clock seconds between two saves of a fit's progress (:func:`train_g`)."""
@@ -889,7 +955,18 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                 first = info["oracle"]["heldout"][str(config.eval_precisions[0])]
                 progress(f"  oracle: bacc {first['balanced_accuracy']:.3f}, "
                          f"success {[p['success_rate'] for p in info['oracle']['policy']]}")
+            if config.image_ceiling:
+                info["image_ceiling"] = image_ceiling(env, reference, data, config)
+                for name, unknown in (("held_radius", "the held radius"),
+                                      ("image", "the held radius and sub-pixel positions")):
+                    c = info["image_ceiling"][name]
+                    progress(f"  input's ceiling ({unknown} unknown, {config.image_ceiling} draws): bacc "
+                             f"{c['balanced_accuracy']:.3f}, accuracy {c['accuracy']:.3f}, unlabelled "
+                             f"{c['unlabelled_share']:.3f} ({c['seconds']:.0f} s)")
             references.append(info)
+            if not config.variants:
+                env.close()
+                continue
             # One untimed fit first: the first fit of a process pays torch's start-up, which would
             # otherwise be charged to the first budget.
             train_g(data, reference, env, 3, dataclasses.replace(config.variants[0], warm_from=None), config,
@@ -944,8 +1021,9 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
 def _jsonable(config: GBenchConfig) -> dict[str, Any]:
     out = dataclasses.asdict(config)
     out["eval_precisions"] = [str(p) for p in config.eval_precisions]
-    if not config.refine_empty:  # as the files written before the field, which --resume compares
-        del out["refine_empty"]
+    for name in ("refine_empty", "image_ceiling"):  # off: as the files written before the field,
+        if not getattr(config, name):              # which --resume compares
+            del out[name]
     return out
 
 
@@ -986,7 +1064,8 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     results = summary["results"]
-    resolutions = sorted({r["resolution"] for r in results})
+    ceilings = [r for r in summary.get("references", []) if "image_ceiling" in r]
+    resolutions = sorted({r["resolution"] for r in results} | {int(r["resolution"]) for r in ceilings})
     if not resolutions:
         return
     fig, axes = plt.subplots(1, len(resolutions), figsize=(5.5 * len(resolutions), 4), squeeze=False)
@@ -1000,6 +1079,9 @@ def plot(summary: dict[str, Any], path: Path) -> None:
             ax.plot(x, y, marker="o", label=f"{task} ({variant})")
             for r, xi, yi in zip(rows, x, y):
                 ax.annotate(str(r["steps"]), (xi, yi), fontsize=7, textcoords="offset points", xytext=(3, 3))
+        for i, ref in enumerate(r for r in ceilings if int(r["resolution"]) == res):
+            ax.axhline(ref["image_ceiling"]["image"]["balanced_accuracy"], ls="--", lw=1, color=f"C{i}",
+                       label=f"{ref['task']}: the input's ceiling")
         ax.set_xscale("log")
         ax.set_xlabel("core-seconds of g's training")
         ax.set_ylabel("held-out balanced accuracy (all pixels)")
@@ -1094,6 +1176,11 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle g")
     p.add_argument("--refine-empty", action="store_true",
                    help="key hand-empty states of the reference by the keys their picks reach too")
+    p.add_argument("--image-ceiling", type=int, metavar="DRAWS",
+                   help="also score the input's ceiling, the Bayes classifier of (height map, hand flag), "
+                        "from this many posterior draws per held-out state (default 0: not measured)")
+    p.add_argument("--no-g", action="store_true",
+                   help="train no g: label, then score the oracle and the input's ceiling only")
     p.add_argument("--threads", type=int, help="torch threads (default 1)")
     p.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
                    help="train nothing: merge these results files into --out (and its PNG), print a Markdown table")
@@ -1114,7 +1201,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
               "batch_size": a.batch_size, "precision": a.precision, "confidence_rules": a.confidence_rules,
               "thresholds": a.thresholds, "policy_threshold": a.policy_threshold, "acting_rules": a.acting_rules,
               "eval_precisions": a.eval_precisions, "min_block_area": a.min_block_area, "policy_block_areas": a.policy_block_areas,
-              "threads": a.threads}
+              "image_ceiling": a.image_ceiling, "threads": a.threads}
     try:
         config = dataclasses.replace(config, **{k: v for k, v in simple.items() if v is not None})
     except ValueError as exc:
@@ -1157,6 +1244,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
             p.error(f"unknown augmentation {augment!r}; expected one of {AUGMENTATIONS}")
     variants = tuple(dataclasses.replace(base, deduplicate=d, selection=s, classifier=k, augment=g)
                      for k in kinds for d in dedups for s in selections for g in augments)
+    if a.no_g:
+        if not (config.oracle or config.image_ceiling):
+            p.error("--no-g with --no-oracle and no --image-ceiling leaves nothing to measure")
+        variants = ()
     try:  # the step budgets with the variants: a warm variant's refits may be shorter than a fit
         config = dataclasses.replace(config, variants=variants, steps=a.steps or config.steps)
     except ValueError as exc:

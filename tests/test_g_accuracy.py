@@ -3,6 +3,8 @@ g scores 1, a trained g's numbers are in range."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -355,3 +357,31 @@ def test_a_finished_task_is_not_relabelled_and_other_settings_are_refused(tiny, 
     out.write_text(json.dumps({**tiny, "complete": False}))
     with pytest.raises(SystemExit, match="other settings .*steps"):
         ga.main(["--quick", "--steps", "7", "--out", str(out), "--resume"])
+
+
+def test_the_inputs_ceiling_is_scored_like_a_g_without_training_one(capsys) -> None:
+    """``--no-g --image-ceiling``: the Bayes classifier of (height map, hand flag), estimated from
+    posterior draws, is scored on the held-out states; no g is trained. The image tells less than
+    the exact visible pucks, and on component the unseen held radius leaves placements that no
+    classifier of the input gets right (the oracle, which sees the world state, scores 1)."""
+    config, _, _, _ = parse_args(["--quick", "--tasks", "component", "--no-g", "--image-ceiling", "6",
+                                  "--heldout-states", "12"])
+    assert config.variants == () and config.image_ceiling == 6
+    summary = run_benchmark(config, progress=lambda _: None)
+    assert summary["results"] == []
+    ref = summary["references"][0]
+    assert ref["oracle"]["heldout"]["None"]["balanced_accuracy"] == 1.0
+    ceiling = ref["image_ceiling"]
+    assert ceiling["draws"] == 6
+    for name in ("held_radius", "image"):
+        c = ceiling[name]
+        assert 0.0 <= c["unlabelled_share"] <= 1.0
+        assert 0.0 < c["balanced_accuracy"] <= 1.0
+        assert [row["T_c"] for row in c["by_threshold"]] == list(config.thresholds)
+    assert ceiling["held_radius"]["accuracy"] < 1.0
+    assert summary["config"]["image_ceiling"] == 6
+    # off, the field stays out of the file, as in every file written before it (--resume compares)
+    assert "image_ceiling" not in run_benchmark(dataclasses.replace(config, image_ceiling=0, tasks=()),
+                                                progress=lambda _: None)["config"]
+    assert "-1" in refused(capsys, "--image-ceiling", "-1")
+    assert "nothing to measure" in refused(capsys, "--no-g", "--no-oracle")
