@@ -43,7 +43,9 @@ Per task (stack, component, stairs; 3 pucks) and resolution:
    labelled with the world rules; the share of draws per block is the Bayes classifier of the
    input, estimated, scored like any g (:class:`PosteriorClassifier`), once with only the held
    radius unknown (every visible puck exact: more than the image tells, so an upper estimate)
-   and once with the image alone. No g of that input is expected to beat its accuracy.
+   and once with the image alone; each as the posterior's argmax (the best plain accuracy) and
+   reweighted by the held-out block frequencies (the best balanced accuracy). No g of that input
+   is expected to beat them.
 
 Run (full; hours on one core): ``.venv/bin/python -m benchmarks.g_accuracy``; runs split by task
 or budget (``--tasks stack --out A.json`` ...) are joined with ``--merge A.json B.json --out C.json``,
@@ -765,29 +767,38 @@ def image_ceiling(env: Any, reference: Reference, data: Dataset, config: GBenchC
     """The Bayes classifier of g's input on the held-out states, estimated from
     ``config.image_ceiling`` posterior draws per state, scored like a g (held-out scores only):
     ``held_radius`` redraws the held puck's radius alone, ``image`` also moves every visible puck
-    within its pixels. ``unlabelled_share``: the share of (draw, labelled pixel) pairs whose
-    outcome the reference never saw (no vote)."""
+    within its pixels. Each is scored twice: as the posterior's argmax (the rule of the best plain
+    accuracy) and, under ``balanced``, as the argmax of the posterior over the held-out pixels'
+    block frequencies (the rule of the best balanced accuracy, which a class-balanced g aims at).
+    ``unlabelled_share``: the share of (draw, labelled pixel) pairs whose outcome the reference
+    never saw (no vote)."""
     u = env.unwrapped
     num_actions, nb = len(u._action_xy), reference.num_blocks
+    known = data.held_labels >= 0
+    frequency = np.bincount(data.held_labels[known], minlength=nb).astype(np.float64)
+    weight = np.where(frequency > 0, frequency.sum() / np.maximum(frequency, 1.0), 0.0).astype(np.float32)
     out: dict[str, Any] = {"draws": config.image_ceiling}
     for name, visible in (("held_radius", False), ("image", True)):
         t0 = time.perf_counter()
         rng = make_rng(config.seed * 1000 + 4)
-        clf = PosteriorClassifier(num_actions, nb)
+        plain, balanced = PosteriorClassifier(num_actions, nb), PosteriorClassifier(num_actions, nb)
         missing = counted = 0
         for rec, truth in zip(data.held, data.held_labels):
             votes = np.zeros((num_actions, nb), np.float32)
-            known = truth >= 0
+            labelled = truth >= 0
             for draw in posterior_draws(rec.world, u.workspace, u.radius_range, rng, config.image_ceiling,
                                         visible=visible):
                 lab = reference.label_map(draw)
                 ok = lab >= 0
                 votes[np.flatnonzero(ok), lab[ok]] += 1
-                missing += int((known & ~ok).sum())
-                counted += int(known.sum())
-            clf.register_votes(rec.heightmap, rec.holding, votes)
-        scores = score_heldout(clf, data, nb, config.thresholds, config.confidence_rules, config.min_block_area)
-        out[name] = {**scores, "unlabelled_share": missing / max(counted, 1), "seconds": time.perf_counter() - t0}
+                missing += int((labelled & ~ok).sum())
+                counted += int(labelled.sum())
+            plain.register_votes(rec.heightmap, rec.holding, votes)
+            balanced.register_votes(rec.heightmap, rec.holding, votes * weight)
+        scores = {key: score_heldout(clf, data, nb, config.thresholds, config.confidence_rules,
+                                     config.min_block_area) for key, clf in (("plain", plain), ("balanced", balanced))}
+        out[name] = {**scores["plain"], "balanced": scores["balanced"], "unlabelled_share": missing / max(counted, 1),
+                     "seconds": time.perf_counter() - t0}
     return out
 
 
@@ -960,9 +971,10 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                 for name, unknown in (("held_radius", "the held radius"),
                                       ("image", "the held radius and sub-pixel positions")):
                     c = info["image_ceiling"][name]
-                    progress(f"  input's ceiling ({unknown} unknown, {config.image_ceiling} draws): bacc "
-                             f"{c['balanced_accuracy']:.3f}, accuracy {c['accuracy']:.3f}, unlabelled "
-                             f"{c['unlabelled_share']:.3f} ({c['seconds']:.0f} s)")
+                    progress(f"  input's ceiling ({unknown} unknown, {config.image_ceiling} draws): accuracy "
+                             f"{c['accuracy']:.3f} (bacc {c['balanced_accuracy']:.3f}), balanced rule: bacc "
+                             f"{c['balanced']['balanced_accuracy']:.3f}; unlabelled {c['unlabelled_share']:.3f} "
+                             f"({c['seconds']:.0f} s)")
             references.append(info)
             if not config.variants:
                 env.close()
@@ -1080,7 +1092,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
             for r, xi, yi in zip(rows, x, y):
                 ax.annotate(str(r["steps"]), (xi, yi), fontsize=7, textcoords="offset points", xytext=(3, 3))
         for i, ref in enumerate(r for r in ceilings if int(r["resolution"]) == res):
-            ax.axhline(ref["image_ceiling"]["image"]["balanced_accuracy"], ls="--", lw=1, color=f"C{i}",
+            ax.axhline(ref["image_ceiling"]["image"]["balanced"]["balanced_accuracy"], ls="--", lw=1, color=f"C{i}",
                        label=f"{ref['task']}: the input's ceiling")
         ax.set_xscale("log")
         ax.set_xlabel("core-seconds of g's training")

@@ -376,7 +376,7 @@ def test_the_inputs_ceiling_is_scored_like_a_g_without_training_one(capsys) -> N
     for name in ("held_radius", "image"):
         c = ceiling[name]
         assert 0.0 <= c["unlabelled_share"] <= 1.0
-        assert 0.0 < c["balanced_accuracy"] <= 1.0
+        assert 0.0 < c["balanced_accuracy"] <= 1.0 and 0.0 < c["balanced"]["balanced_accuracy"] <= 1.0
         assert [row["T_c"] for row in c["by_threshold"]] == list(config.thresholds)
     assert ceiling["held_radius"]["accuracy"] < 1.0
     assert summary["config"]["image_ceiling"] == 6
