@@ -977,6 +977,8 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                              f"({c['seconds']:.0f} s)")
             references.append(info)
             if not config.variants:
+                if on_result is not None:
+                    on_result(summary)
                 env.close()
                 continue
             # One untimed fit first: the first fit of a process pays torch's start-up, which would

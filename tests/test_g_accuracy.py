@@ -367,8 +367,10 @@ def test_the_inputs_ceiling_is_scored_like_a_g_without_training_one(capsys) -> N
     config, _, _, _ = parse_args(["--quick", "--tasks", "component", "--no-g", "--image-ceiling", "6",
                                   "--heldout-states", "12"])
     assert config.variants == () and config.image_ceiling == 6
-    summary = run_benchmark(config, progress=lambda _: None)
-    assert summary["results"] == []
+    written: list[int] = []
+    summary = run_benchmark(config, progress=lambda _: None,
+                            on_result=lambda so_far: written.append(len(so_far["references"])))
+    assert summary["results"] == [] and written == [1]  # written once its task is scored
     ref = summary["references"][0]
     assert ref["oracle"]["heldout"]["None"]["balanced_accuracy"] == 1.0
     ceiling = ref["image_ceiling"]
