@@ -80,8 +80,9 @@ def test_spec_from_env_and_act() -> None:
 
 
 # fp32, and the precision "auto" runs in on this machine: bf16 where the CPU has bf16 matrix
-# units. Elsewhere bf16 is emulated (2.3x slower here, and never the default), and its learning
-# path is covered by tests/test_precision.py (finite losses, checkpoints, DRN parity).
+# units. Elsewhere bf16 is emulated (2.3x slower than fp32 on an AVX-512 core, about 10x on an
+# AVX2 one; never the default), and its learning path is covered by tests/test_precision.py
+# (finite losses, checkpoints, DRN steps against fp32; the DRN parity fit where bf16 is native).
 _LEARNING_PRECISIONS = sorted({"fp32", resolve_precision("auto", torch.device("cpu"))})
 
 

@@ -64,12 +64,8 @@ def test_checkpoint_written_under_bf16_loads_under_fp32_and_back(tmp_path) -> No
         assert torch.equal(a, b)
 
 
-def test_drn_balanced_accuracy_agrees_across_precisions() -> None:
-    """The same DRN fit on a fixed small dataset: held-out balanced accuracy within 2 points.
-
-    The thesis's schedule in shape (momentum SGD, lr 0.1 divided by 10 at one and two thirds),
-    so that both runs converge rather than stop at a noisy point of their trajectories."""
-    r = 56
+def _stack_pairs(r: int = 56):
+    """A fixed small dataset: 30 training states' on-puck (1) and off-puck (0) pixels, 10 held out."""
     states = env_states("pucks/Stack-v0", 40, seed=100, num_pucks=3, resolution=r)
     flat = states["heightmap"].reshape(40, -1) > 0
     rng = np.random.default_rng(0)
@@ -80,17 +76,50 @@ def test_drn_balanced_accuracy_agrees_across_precisions() -> None:
         s_idx += [i] * 64
         acts += [*on, *off]
         labels += [1] * 16 + [0] * 48
-    train = take(states, np.array(s_idx))
+    return states, flat, take(states, np.array(s_idx)), np.array(acts), np.array(labels)
+
+
+def _drn(r: int, steps: int, precision: str, eval_every: int) -> DRNClassifier:
+    """The thesis's schedule in shape (momentum SGD, lr 0.1 divided by 10 at one and two thirds)."""
+    third = max(steps // 3, 1)
+    return DRNClassifier(r * r, TrainConfig(steps=steps, batch_size=64, optimizer="sgd", learning_rate=0.1,
+                                            lr_milestones=(third, 2 * third), momentum=0.9, weight_decay=1e-4,
+                                            eval_every=eval_every, eval_batch_states=16,
+                                            precision=precision, device="cpu"))
+
+
+# Without bf16 matrix units bf16 is emulated: about 10x an fp32 DRN step on an AVX2 core (11 s
+# against 1.1 s at 56 px, batch 64, measured 2026-12-21), and "auto" never picks it there.
+@pytest.mark.skipif(not cpu_has_bf16_units(), reason="bf16 is emulated on this CPU (about 10x fp32) and never "
+                    "what auto picks; test_drn_bf16_steps_track_fp32 checks its arithmetic here")
+def test_drn_balanced_accuracy_agrees_across_precisions() -> None:
+    """The same DRN fit on a fixed small dataset: held-out balanced accuracy within 2 points,
+    both runs converged (150 steps)."""
+    r = 56
+    states, flat, train, acts, labels = _stack_pairs(r)
     scores = {}
     for precision in ("fp32", "bf16"):
-        clf = DRNClassifier(r * r, TrainConfig(steps=150, batch_size=64, optimizer="sgd", learning_rate=0.1,
-                                               lr_milestones=(50, 100), momentum=0.9, weight_decay=1e-4,
-                                               eval_every=25, eval_batch_states=16,
-                                               precision=precision, device="cpu"))
-        clf.fit(train, np.array(acts), np.array(labels), 2, seed=0)
+        clf = _drn(r, 150, precision, eval_every=25)
+        clf.fit(train, acts, labels, 2, seed=0)
         assert clf.precision == precision
         assert np.all(np.isfinite(clf.train_report.history[-1][2]))  # mean training loss
         pred = clf.predict_proba(take(states, slice(30, 40))).argmax(-1)
         scores[precision] = balanced_accuracy(flat[30:].astype(int).ravel(), pred.ravel())
     assert scores["fp32"] >= 0.95 and scores["bf16"] >= 0.95, scores
     assert abs(scores["fp32"] - scores["bf16"]) <= 0.02, scores
+
+
+def test_drn_bf16_steps_track_fp32() -> None:
+    """On every CPU: the same first 8 DRN steps (same init, same batches) in bf16 autocast and in
+    fp32 give mean training losses within 5% of each other, and fp32 weights in both."""
+    r = 56
+    _, _, train, acts, labels = _stack_pairs(r)
+    losses = {}
+    for precision in ("fp32", "bf16"):
+        clf = _drn(r, 8, precision, eval_every=4)
+        clf.fit(train, acts, labels, 2, seed=0)
+        assert clf.precision == precision
+        assert all(p.dtype == torch.float32 for p in clf.model.parameters())
+        losses[precision] = np.array([h[2] for h in clf.train_report.history])
+    assert losses["fp32"].shape == (2,) and np.all(np.isfinite(losses["bf16"]))
+    assert np.allclose(losses["bf16"], losses["fp32"], rtol=0.05), losses
