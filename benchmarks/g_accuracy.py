@@ -538,13 +538,18 @@ class OracleClassifier(StateActionClassifier):
         assert self.num_classes is not None
         out = np.full((len(h), self.num_actions, self.num_classes), 1.0 / self.num_classes, np.float32)
         for i in range(len(h)):
-            lab = self.maps.get(_state_key(h[i], int(hold[i])))
-            if lab is None:
-                continue
-            known = lab >= 0
-            out[i, known] = 0.0
-            out[i, np.flatnonzero(known), lab[known]] = 1.0
+            stored = self.maps.get(_state_key(h[i], int(hold[i])))
+            if stored is not None:
+                self._fill(out[i], stored)
         return out
+
+    @staticmethod
+    def _fill(proba: np.ndarray, labels: np.ndarray) -> None:
+        """Write what a state registered (here its labels, one-hot; -1 rows stay uniform) into its
+        (A, C) ``proba``."""
+        known = labels >= 0
+        proba[known] = 0.0
+        proba[np.flatnonzero(known), labels[known]] = 1.0
 
 
 class PosteriorClassifier(OracleClassifier):
@@ -558,15 +563,9 @@ class PosteriorClassifier(OracleClassifier):
         proba = np.where(counted > 0, votes / np.maximum(counted, 1.0), np.float32(1.0 / votes.shape[1]))
         self.maps[_state_key(heightmap, holding)] = proba.astype(np.float32)
 
-    def _predict_proba(self, states: StateBatch) -> np.ndarray:
-        h, hold = np.asarray(states["heightmap"]), np.asarray(states["holding"]).reshape(-1)
-        assert self.num_classes is not None
-        out = np.full((len(h), self.num_actions, self.num_classes), 1.0 / self.num_classes, np.float32)
-        for i in range(len(h)):
-            proba = self.maps.get(_state_key(h[i], int(hold[i])))
-            if proba is not None:
-                out[i] = proba
-        return out
+    @staticmethod
+    def _fill(proba: np.ndarray, stored: np.ndarray) -> None:
+        proba[:] = stored
 
 
 # ---------------------------------------------------------------------- data sets
