@@ -1081,7 +1081,10 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     resolutions = sorted({r["resolution"] for r in results} | {int(r["resolution"]) for r in ceilings})
     if not resolutions:
         return
-    fig, axes = plt.subplots(1, len(resolutions), figsize=(5.5 * len(resolutions), 4), squeeze=False)
+    tasks = sorted({r["task"] for r in results} | {r["task"] for r in ceilings})
+    colour = {task: f"C{i}" for i, task in enumerate(tasks)}  # a task's g and its ceiling alike
+    markers = itertools.cycle("osD^v<>p*")
+    fig, axes = plt.subplots(1, len(resolutions), figsize=(9.0 * len(resolutions), 4.5), squeeze=False)
     for ax, res in zip(axes[0], resolutions):
         mine = sorted((r for r in results if r["resolution"] == res),
                       key=lambda r: (r["task"], r["variant_name"], r["steps"]))
@@ -1089,18 +1092,18 @@ def plot(summary: dict[str, Any], path: Path) -> None:
             rows = list(group)
             x = [r["train"]["core_seconds"] for r in rows]
             y = [next(iter(r["heldout"].values()))["balanced_accuracy"] for r in rows]  # the first precision
-            ax.plot(x, y, marker="o", label=f"{task} ({variant})")
+            ax.plot(x, y, marker=next(markers), color=colour[task], label=f"{task} ({variant})")
             for r, xi, yi in zip(rows, x, y):
                 ax.annotate(str(r["steps"]), (xi, yi), fontsize=7, textcoords="offset points", xytext=(3, 3))
-        for i, ref in enumerate(r for r in ceilings if int(r["resolution"]) == res):
-            ax.axhline(ref["image_ceiling"]["image"]["balanced"]["balanced_accuracy"], ls="--", lw=1, color=f"C{i}",
-                       label=f"{ref['task']}: the input's ceiling")
+        for ref in (r for r in ceilings if int(r["resolution"]) == res):
+            ax.axhline(ref["image_ceiling"]["image"]["balanced"]["balanced_accuracy"], ls="--", lw=1,
+                       color=colour[ref["task"]], label=f"{ref['task']}: the input's ceiling")
         ax.set_xscale("log")
         ax.set_xlabel("core-seconds of g's training")
         ax.set_ylabel("held-out balanced accuracy (all pixels)")
         ax.set_title(f"{res} px")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))  # beside the points, not on them
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
