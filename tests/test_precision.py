@@ -79,29 +79,35 @@ def _stack_pairs(r: int = 56):
     return states, flat, take(states, np.array(s_idx)), np.array(acts), np.array(labels)
 
 
-def _drn(r: int, steps: int, precision: str, eval_every: int) -> DRNClassifier:
-    """The thesis's schedule in shape (momentum SGD, lr 0.1 divided by 10 at one and two thirds)."""
+def _fitted_drn(data, steps: int, precision: str, eval_every: int) -> DRNClassifier:
+    """A DRN fit on ``data`` (:func:`_stack_pairs`) in ``precision``, with the thesis's schedule in
+    shape (momentum SGD, lr 0.1 divided by 10 at one and two thirds); fp32 weights either way."""
+    states, _, train, acts, labels = data
+    r = states["heightmap"].shape[-1]
     third = max(steps // 3, 1)
-    return DRNClassifier(r * r, TrainConfig(steps=steps, batch_size=64, optimizer="sgd", learning_rate=0.1,
-                                            lr_milestones=(third, 2 * third), momentum=0.9, weight_decay=1e-4,
-                                            eval_every=eval_every, eval_batch_states=16,
-                                            precision=precision, device="cpu"))
+    clf = DRNClassifier(r * r, TrainConfig(steps=steps, batch_size=64, optimizer="sgd", learning_rate=0.1,
+                                           lr_milestones=(third, 2 * third), momentum=0.9, weight_decay=1e-4,
+                                           eval_every=eval_every, eval_batch_states=16,
+                                           precision=precision, device="cpu"))
+    clf.fit(train, acts, labels, 2, seed=0)
+    assert clf.precision == precision
+    assert all(p.dtype == torch.float32 for p in clf.model.parameters())
+    return clf
 
 
 # Without bf16 matrix units bf16 is emulated: about 10x an fp32 DRN step on an AVX2 core (11 s
 # against 1.1 s at 56 px, batch 64, measured 2026-12-21), and "auto" never picks it there.
-@pytest.mark.skipif(not cpu_has_bf16_units(), reason="bf16 is emulated on this CPU (about 10x fp32) and never "
-                    "what auto picks; test_drn_bf16_steps_track_fp32 checks its arithmetic here")
+@pytest.mark.skipif(not cpu_has_bf16_units(),
+                    reason="bf16 is emulated on this CPU (about 10x fp32) and never what auto picks; "
+                           "test_drn_bf16_steps_track_fp32 checks its arithmetic here")
 def test_drn_balanced_accuracy_agrees_across_precisions() -> None:
     """The same DRN fit on a fixed small dataset: held-out balanced accuracy within 2 points,
     both runs converged (150 steps)."""
-    r = 56
-    states, flat, train, acts, labels = _stack_pairs(r)
+    data = _stack_pairs(56)
+    states, flat = data[0], data[1]
     scores = {}
     for precision in ("fp32", "bf16"):
-        clf = _drn(r, 150, precision, eval_every=25)
-        clf.fit(train, acts, labels, 2, seed=0)
-        assert clf.precision == precision
+        clf = _fitted_drn(data, 150, precision, eval_every=25)
         assert np.all(np.isfinite(clf.train_report.history[-1][2]))  # mean training loss
         pred = clf.predict_proba(take(states, slice(30, 40))).argmax(-1)
         scores[precision] = balanced_accuracy(flat[30:].astype(int).ravel(), pred.ravel())
@@ -112,14 +118,10 @@ def test_drn_balanced_accuracy_agrees_across_precisions() -> None:
 def test_drn_bf16_steps_track_fp32() -> None:
     """On every CPU: the same first 8 DRN steps (same init, same batches) in bf16 autocast and in
     fp32 give mean training losses within 5% of each other, and fp32 weights in both."""
-    r = 56
-    _, _, train, acts, labels = _stack_pairs(r)
+    data = _stack_pairs(56)
     losses = {}
     for precision in ("fp32", "bf16"):
-        clf = _drn(r, 8, precision, eval_every=4)
-        clf.fit(train, acts, labels, 2, seed=0)
-        assert clf.precision == precision
-        assert all(p.dtype == torch.float32 for p in clf.model.parameters())
-        losses[precision] = np.array([h[2] for h in clf.train_report.history])
+        history = _fitted_drn(data, 8, precision, eval_every=4).train_report.history
+        losses[precision] = np.array([h[2] for h in history])
     assert losses["fp32"].shape == (2,) and np.all(np.isfinite(losses["bf16"]))
     assert np.allclose(losses["bf16"], losses["fp32"], rtol=0.05), losses
