@@ -254,39 +254,58 @@ def descriptor(state: WorldState, gap: float = COMPONENT_GAP) -> tuple:
     return (state.holding, best)
 
 
-def outcome_keys(state: WorldState, workspace: Any, action_xy: list) -> list[tuple]:
-    """The kind of outcome of every action under the world rules: ``("noop",)``, ``("pick", i)``,
-    ``("on", i)`` (placed on the stack whose top is i) or ``("table", m)`` (placed on the table
-    next to the stack bases in bit mask m). Actions with one key have outcomes of one descriptor."""
+@dataclass
+class Outcomes:
+    """The kinds of outcome of every action of one state under the world rules, each resolved once.
+
+    A kind's key is ``("noop",)``, ``("pick", i)``, ``("on", i)`` (placed on the stack whose top is
+    i) or ``("table", m)`` (placed on the table next to the stack bases in bit mask m); actions of
+    one kind have outcomes of one descriptor. Kinds are in the order of their first action."""
+
+    keys: list[tuple]
+    kind: np.ndarray
+    """(A,) index into ``keys`` of every action."""
+    states: list[WorldState | None]
+    """The outcome of each kind (its first action applied; None: a no-op)."""
+
+
+def outcome_groups(state: WorldState, workspace: Any, action_xy: np.ndarray) -> Outcomes:
+    """Every action's kind of outcome (the rule maps, :func:`sim.rules.pick_targets` and
+    :func:`sim.rules.placement_targets`), and the outcome of each kind."""
+    xy = np.asarray(action_xy, dtype=np.float64)
+    n = state.num_pucks
     if state.held == NOT_HELD:
-        keys = [("pick", rules.can_pick(state, x, y)) for x, y in action_xy]
-        return [("noop",) if k[1] < 0 else k for k in keys]
-    targets = [rules.placement_target(state, workspace, x, y) for x, y in action_xy]
-    xy = np.asarray(action_xy)
-    r = state.radii[state.held]
-    mask = np.zeros(len(xy), dtype=np.int64)
-    for j, b in enumerate(s[0] for s in state.stacks()):
-        near = np.hypot(xy[:, 0] - state.positions[b, 0], xy[:, 1] - state.positions[b, 1]) \
-            <= state.radii[b] + r + COMPONENT_GAP
-        mask |= near.astype(np.int64) << j
-    return [("noop",) if t is None else ("table", int(m)) if t == rules.ON_TABLE else ("on", t)
-            for t, m in zip(targets, mask.tolist())]
-
-
-def outcome_groups(state: WorldState, workspace: Any, action_xy: list,
-                   keys: list[tuple] | None = None) -> tuple[list[tuple], dict[tuple, WorldState | None]]:
-    """``(keys, outcome state of each key)`` (the first action of a key applied; None: no-op)."""
-    keys = outcome_keys(state, workspace, action_xy) if keys is None else keys
-    groups: dict[tuple, WorldState | None] = {}
-    for i, k in enumerate(keys):
-        if k not in groups:
-            if k == ("noop",):
-                groups[k] = None
-            else:
-                new, ok = rules.apply(state, workspace, *action_xy[i])
-                assert ok, f"outcome {k} did not apply"
-                groups[k] = new
-    return keys, groups
+        codes = rules.pick_targets(state, xy) + 1  # 0: no-op, 1 + i: pick puck i
+    else:
+        targets = rules.placement_targets(state, workspace, xy)
+        r = state.radii[state.held]
+        mask = np.zeros(len(xy), dtype=np.int64)
+        for j, b in enumerate(s[0] for s in state.stacks()):
+            near = np.hypot(xy[:, 0] - state.positions[b, 0], xy[:, 1] - state.positions[b, 1]) \
+                <= state.radii[b] + r + COMPONENT_GAP
+            mask |= near.astype(np.int64) << j
+        # 0: no-op, 1 + i: onto the stack topped by i, 1 + n + m: the table beside bases m
+        codes = np.where(targets == rules.NO_PLACE, 0, np.where(targets == rules.ON_TABLE, 1 + n + mask, 1 + targets))
+    _, first, inverse = np.unique(codes, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    keys: list[tuple] = []
+    states: list[WorldState | None] = []
+    for i in first[order].tolist():
+        code = int(codes[i])
+        if code == 0:
+            keys.append(("noop",))
+            states.append(None)
+            continue
+        if state.held == NOT_HELD:
+            keys.append(("pick", code - 1))
+        else:
+            keys.append(("on", code - 1) if code <= n else ("table", code - 1 - n))
+        new, ok = rules.apply(state, workspace, float(xy[i, 0]), float(xy[i, 1]))
+        assert ok, f"outcome {keys[-1]} did not apply"
+        states.append(new)
+    return Outcomes(keys, rank[inverse.reshape(-1)], states)
 
 
 class Descriptors:
@@ -309,7 +328,7 @@ class Descriptors:
                  refine_holding: bool = True, refine_empty: bool = False) -> None:
         self.is_goal = is_goal
         self.workspace = workspace
-        self.action_xy = action_xy
+        self.action_xy = np.asarray(action_xy, dtype=np.float64)  # (A, 2) [m]: the rule maps take arrays
         self.refine_holding = refine_holding
         self.refine_empty = refine_empty
         self._keys: dict[bytes, tuple] = {}  # a refined key costs an outcome map or more: made once a state
@@ -326,29 +345,29 @@ class Descriptors:
         out._keys = self._keys  # keys depend on the state alone, so copies may share them
         return out
 
-    def key(self, state: WorldState, groups: dict[tuple, WorldState | None] | None = None) -> tuple:
+    def key(self, state: WorldState, outcomes: Outcomes | None = None) -> tuple:
         if not (self.refine_empty or self.refine_holding):
             return descriptor(state)
         ident = b"".join(np.ascontiguousarray(a).tobytes() for a in
                          (state.positions, state.radii, state.support, state.levels, np.int64(state.held)))
         got = self._keys.get(ident)
         if got is None:
-            got = self._keys[ident] = self._key(state, groups)
+            got = self._keys[ident] = self._key(state, outcomes)
         return got
 
-    def _key(self, state: WorldState, groups: dict[tuple, WorldState | None] | None) -> tuple:
+    def _key(self, state: WorldState, outcomes: Outcomes | None) -> tuple:
         base = descriptor(state)
         empty = state.held == NOT_HELD
         if not (self.refine_empty if empty else self.refine_holding):
             return base
-        if groups is None:
-            _, groups = outcome_groups(state, self.workspace, self.action_xy)
+        if outcomes is None:
+            outcomes = outcome_groups(state, self.workspace, self.action_xy)
         if empty:  # a pick's outcome holds a puck, so its own key never recurses further
-            return (base, frozenset(("self",) if new is None else self.key(new) for new in groups.values()))
-        return (base, frozenset(base if new is None else descriptor(new) for new in groups.values()))
+            return (base, frozenset(("self",) if new is None else self.key(new) for new in outcomes.states))
+        return (base, frozenset(base if new is None else descriptor(new) for new in outcomes.states))
 
-    def add(self, state: WorldState, groups: dict[tuple, WorldState | None] | None = None) -> int:
-        key = self.key(state, groups)
+    def add(self, state: WorldState, outcomes: Outcomes | None = None) -> int:
+        key = self.key(state, outcomes)
         got = self.ids.get(key)
         if got is None:
             got = self.ids[key] = len(self.goal)
@@ -363,10 +382,10 @@ class Descriptors:
 
 def outcome_map(state: WorldState, desc: Descriptors) -> np.ndarray:
     """``(A,)`` abstract-state id of the outcome of every action (each outcome kind resolved once)."""
-    keys, groups = outcome_groups(state, desc.workspace, desc.action_xy)
-    own = desc.add(state, groups)
-    ids = {k: own if new is None else desc.add(new) for k, new in groups.items()}
-    return np.fromiter((ids[k] for k in keys), dtype=np.int64, count=len(keys))
+    outcomes = outcome_groups(state, desc.workspace, desc.action_xy)
+    own = desc.add(state, outcomes)
+    ids = np.array([own if new is None else desc.add(new) for new in outcomes.states], dtype=np.int64)
+    return ids[outcomes.kind]
 
 
 # ---------------------------------------------------------------------- states

@@ -77,7 +77,7 @@ class RuleOracle(StateActionClassifier):
         self.remember = remember
         self.seen: dict[bytes, tuple[Any, np.ndarray | None]] = {}
         self._workspace: Any = None
-        self._xy: list[tuple[float, float]] | None = None
+        self._xy: np.ndarray | None = None  # (A, 2) table point of every action [m]
 
     @staticmethod
     def _key(heightmap: np.ndarray, holding: int) -> bytes:
@@ -88,7 +88,7 @@ class RuleOracle(StateActionClassifier):
         u = env.unwrapped
         if self._xy is None:
             self._workspace = u.workspace
-            self._xy = [u.action_to_world(a) for a in range(self.num_actions)]
+            self._xy = np.array([u.action_to_world(a) for a in range(self.num_actions)])
         key = self._key(obs["heightmap"], obs["holding"])
         self.seen.pop(key, None)
         self.seen[key] = (u.state.copy(), None)
@@ -99,12 +99,10 @@ class RuleOracle(StateActionClassifier):
         """(A,) block of every action in world state ``state``."""
         xy, ws = self._xy, self._workspace
         if state.held == NOT_HELD:
-            labels = [PICK if rules.can_pick(state, x, y) >= 0 else NOTHING for x, y in xy]
-        else:
-            targets = [rules.placement_target(state, ws, x, y) for x, y in xy]
-            labels = [NOTHING if t is None else PLACE_ON_TABLE if t == rules.ON_TABLE else PLACE_ON_PUCK
-                      for t in targets]
-        return np.asarray(labels, dtype=np.int64)
+            return np.where(rules.pick_targets(state, xy) >= 0, PICK, NOTHING).astype(np.int64)
+        targets = rules.placement_targets(state, ws, xy)
+        return np.select([targets == rules.NO_PLACE, targets == rules.ON_TABLE], [NOTHING, PLACE_ON_TABLE],
+                         PLACE_ON_PUCK).astype(np.int64)
 
     def _fit(self, states: Any, actions: np.ndarray, labels: np.ndarray, num_classes: int, *, seed: int) -> None:
         raise NotImplementedError("the oracle is exact; it is never trained")

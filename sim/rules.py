@@ -11,6 +11,14 @@
   test found it). Anything else is a no-op.
 
 A no-op returns the input state unchanged (the same object) and ``False``.
+
+Each rule comes in two forms, one per cost regime: a scalar form for one point (every env step:
+plain float loops over a handful of pucks, several times faster than numpy's per-call overhead)
+and a map form for many points at once (:func:`pick_targets`, :func:`placement_targets`: every
+pixel of a state, as the reference partition and the image ceiling label them, where numpy over
+all points is many times faster than the scalar loop; ``benchmarks/rule_maps.py``). The two are
+held to the same answer on every pixel of random states by a property test
+(``tests/test_rule_maps.py``).
 """
 
 from __future__ import annotations
@@ -23,6 +31,9 @@ from sim.workspace import Workspace
 
 STABILITY_MARGIN = 0.002
 """How far inside the rim of every puck below a placed puck's centre must lie [m]."""
+
+NO_PLACE = -2
+"""What :func:`placement_targets` returns for a place that is a no-op (``None`` in the scalar form)."""
 
 
 # The rules run on every env step for a handful of pucks, where plain float loops beat numpy's
@@ -86,6 +97,75 @@ def placement_target(state: WorldState, workspace: Workspace, x: float, y: float
             return None
         below = support[below]
     return top
+
+
+def _points(xy: np.ndarray) -> np.ndarray:
+    points = np.asarray(xy, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise UsageError(f"points must be an (N, 2) array of (x, y) [m], got shape {points.shape}")
+    return points
+
+
+def _surface_map(state: WorldState, d2: np.ndarray) -> np.ndarray:
+    """:func:`_surface` for every point: ``d2`` (N, n) squared distances to the puck centres."""
+    covers = (d2 <= state.radii ** 2) & (state.levels >= 0)
+    score = np.where(covers, state.levels, -1)
+    top = np.argmax(score, axis=1)  # the first of the highest, as the scalar form's strict ">"
+    return np.where(np.take_along_axis(score, top[:, None], axis=1)[:, 0] >= 0, top, -1)
+
+
+def _squared_distances(state: WorldState, points: np.ndarray) -> np.ndarray:
+    dx = state.positions[None, :, 0] - points[:, 0:1]
+    dy = state.positions[None, :, 1] - points[:, 1:2]
+    return dx * dx + dy * dy
+
+
+def pick_targets(state: WorldState, xy: np.ndarray) -> np.ndarray:
+    """:func:`can_pick` at every point of ``xy`` ((N, 2) table points [m]): (N,) puck indices, -1
+    where the pick is a no-op."""
+    if state.held != NOT_HELD:
+        raise UsageError("pick while holding a puck")
+    points = _points(xy)
+    top = _surface_map(state, _squared_distances(state, points))
+    carries = np.zeros(state.num_pucks + 1, dtype=bool)  # the last entry stands for the table (-1)
+    carries[state.support[state.support >= 0]] = True
+    return np.where(carries[top], -1, top)
+
+
+def placement_targets(state: WorldState, workspace: Workspace, xy: np.ndarray,
+                      margin: float = STABILITY_MARGIN) -> np.ndarray:
+    """:func:`placement_target` at every point of ``xy`` ((N, 2) table points [m]): (N,) of
+    ``ON_TABLE`` (-1), the supporting puck's index, or ``NO_PLACE`` (-2) for a no-op."""
+    held = state.held
+    if held == NOT_HELD:
+        raise UsageError("place with an empty hand")
+    points = _points(xy)
+    n = state.num_pucks
+    radii, levels, support = state.radii, state.levels, state.support
+    r = radii[held]
+    half = workspace.size / 2
+    inside = ((np.abs(points[:, 0] - workspace.center[0]) + r <= half + 1e-12)
+              & (np.abs(points[:, 1] - workspace.center[1]) + r <= half + 1e-12))
+    d2 = _squared_distances(state, points)
+    touching = (levels >= 0) & (d2 < (radii + r) ** 2)
+    top = _surface_map(state, d2)
+    carries = np.zeros(n + 1, dtype=bool)
+    carries[support[support >= 0]] = True
+    new_level = levels[top] + 1  # unused where top is -1
+    blocked = (touching & (levels[None, :] >= new_level[:, None])).any(axis=1)
+    stable = np.ones(len(points), dtype=bool)
+    below = top.copy()
+    rows = np.arange(len(points))
+    for _ in range(n):  # down the stack under ``top``: at most n pucks
+        active = below >= 0
+        if not active.any():
+            break
+        at = np.where(active, below, 0)
+        stable &= ~active | (d2[rows, at] <= (radii[at] - margin) ** 2)
+        below = np.where(active, support[at], -1)
+    on_stack = (top >= 0) & ~carries[top] & ~blocked & stable
+    out = np.where(touching.any(axis=1), np.where(on_stack, top, NO_PLACE), ON_TABLE)
+    return np.where(inside, out, NO_PLACE)
 
 
 def pick(state: WorldState, x: float, y: float) -> tuple[WorldState, bool]:
