@@ -277,6 +277,28 @@ def test_drn_global_context_labels_every_pixel_by_a_far_away_puck() -> None:
         torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
 
 
+def test_drn_context_products_feed_the_context_layers_and_learn() -> None:
+    """Beyond the thesis (kind ``drn_context_product``): the context layers see each pixel's
+    features, their scene mean and the product of the two (3 x 32 inputs), the network learns a
+    layout-dependent label, and the folded inference copy is the same function; the products
+    without the context layers are refused."""
+    r = 16
+    states, acts, s_idx, labels, config = _corner_puck_task(r, 3)
+    clf = make_classifier("drn_context_product", gymnasium.make("pucks/Stack-v0", resolution=r), config)
+    assert clf.context_products and clf.global_context and clf.coord_channels
+    assert clf.build_model(r, 2).context[0][0].in_channels == 3 * 32
+    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
+    pred = clf.predict_proba(take(states, [0, 1])).argmax(-1)
+    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
+    images = torch.from_numpy(states["heightmap"][:2, None])
+    holding = torch.zeros(2, dtype=torch.long)
+    with torch.no_grad():
+        expected = clf.model.eval()(images, holding)
+        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
+    with pytest.raises(ClassifierError, match="context_products needs global_context"):
+        DRNClassifier(r * r, config, context_products=True)
+
+
 def test_drn_input_pool_scores_every_pixel_from_a_pooled_map() -> None:
     """Beyond the thesis (kind ``drn_context_pool2``): the network sees the height map averaged
     over 2 x 2 pixels yet scores all R*R pixel actions, and still learns a layout-dependent label;

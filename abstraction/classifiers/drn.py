@@ -31,6 +31,9 @@ column channels this makes a scene's moments available at every pixel: with thre
 pucks a pick at ``p_a`` leaves is ``|p_b - p_c|^2 = 2 (S2 - |p_a|^2) - |S1 - p_a|^2``, a
 quadratic function of local and global features, which component's reference partition needs
 (whether the pucks left can be joined by one placement) and a local conv stack finds hard.
+``context_products`` also hands those layers the product of each pixel's features with their
+mean (a FiLM-like bilinear term, Perez et al. 2018): the cross term ``S1 . p_a`` of that distance
+is a product of a global and a local feature, which two narrow ReLU layers can only approximate.
 
 Beyond the thesis, ``input_pool`` averages the height map over ``p x p`` pixels before the stem
 and upsamples the logits from ``R/(4p)`` straight back to ``R``: every pixel action is still
@@ -95,15 +98,20 @@ class DRN(nn.Module):
     # unpickles without the instance attribute and must run as it was trained.
     coord_channels: bool = False
     global_context: bool = False
+    context_products: bool = False
     input_pool: int = 1
 
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
-                 coord_channels: bool = False, global_context: bool = False, input_pool: int = 1) -> None:
+                 coord_channels: bool = False, global_context: bool = False, input_pool: int = 1,
+                 context_products: bool = False) -> None:
         super().__init__()
         if int(input_pool) != input_pool or input_pool < 1:
             raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
+        if context_products and not global_context:
+            raise ClassifierError("context_products needs global_context (the products are the context layers' input)")
         self.coord_channels = coord_channels
         self.global_context = global_context
+        self.context_products = context_products
         self.input_pool = int(input_pool)
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
@@ -121,7 +129,8 @@ class DRN(nn.Module):
         self.level6 = nn.Sequential(BasicBlock(c, c, dilation=4), BasicBlock(c, c, dilation=4))
         self.level7 = BasicBlock(c, c, dilation=2, residual=False)
         self.level8 = BasicBlock(c, c, residual=False)
-        self.context = (nn.Sequential(_conv_bn_relu(2 * c, c, k=1), _conv_bn_relu(c, c, k=1))
+        parts = 3 if context_products else 2
+        self.context = (nn.Sequential(_conv_bn_relu(parts * c, c, k=1), _conv_bn_relu(c, c, k=1))
                         if global_context else nn.Identity())
         self.head = nn.Conv2d(c, 2 * num_classes, 1)
 
@@ -144,7 +153,8 @@ class DRN(nn.Module):
                       self.level5, self.level6, self.level7, self.level8):
             x = level(x)
         if self.global_context:
-            x = self.context(torch.cat([x, x.mean(dim=(2, 3), keepdim=True).expand_as(x)], dim=1))
+            mean = x.mean(dim=(2, 3), keepdim=True).expand_as(x)
+            x = self.context(torch.cat([x, mean, x * mean] if self.context_products else [x, mean], dim=1))
         z = self.head(x).view(b, 2, self.num_classes, x.shape[-2], x.shape[-1])
         z = z[torch.arange(b, device=z.device), holding.long()]  # (B, K, R/4, R/4)
         return F.interpolate(z, size=(r, w), mode="bilinear", align_corners=False)
@@ -196,11 +206,15 @@ class DRNClassifier(TorchClassifier):
         input_pool: average the height map over ``input_pool x input_pool`` pixels before the
             network (beyond the thesis; with ``drn_context``'s options the kind
             ``drn_context_pool2``); R must be divisible by ``4 * input_pool``.
+        context_products: give the global-context layers each pixel's features times their mean
+            as well (module docstring; beyond the thesis; the kind ``drn_context_product``);
+            needs ``global_context``.
     """
 
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
                  channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
-                 global_context: bool = False, symmetric: bool = False, input_pool: int = 1) -> None:
+                 global_context: bool = False, symmetric: bool = False, input_pool: int = 1,
+                 context_products: bool = False) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
         if symmetric:
@@ -212,8 +226,11 @@ class DRNClassifier(TorchClassifier):
         self.channels = channels
         if int(input_pool) != input_pool or input_pool < 1:
             raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
+        if context_products and not global_context:
+            raise ClassifierError("context_products needs global_context (the products are the context layers' input)")
         self.coord_channels = coord_channels
         self.global_context = global_context
+        self.context_products = context_products
         self.input_pool = int(input_pool)
 
     @classmethod
@@ -245,4 +262,5 @@ class DRNClassifier(TorchClassifier):
         # .get: classifiers pickled before an option existed load with it off
         return DRN(num_classes, channels=self.channels, coord_channels=self.__dict__.get("coord_channels", False),
                    global_context=self.__dict__.get("global_context", False),
+                   context_products=self.__dict__.get("context_products", False),
                    input_pool=self.__dict__.get("input_pool", 1))

@@ -245,6 +245,12 @@ register_classifier("drn_context", torch_factory("abstraction.classifiers.drn:DR
                                                   global_context=True),
                     applies=has_pixel_actions,
                     description="the DRN with row / column channels and scene-mean features before its head (beyond the thesis)")
+register_classifier("drn_context_product",
+                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
+                                  context_products=True),
+                    applies=has_pixel_actions,
+                    description="drn_context whose context layers also see each pixel's features times their scene "
+                                "mean (beyond the thesis)")
 register_classifier("drn_context_pool2",
                     torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
                                   input_pool=2),
