@@ -198,8 +198,14 @@ def collect_job(config: SweepConfig, task: str, seed: int) -> dict[str, Any]:
                                                     "core_s": time.process_time() - cpu0}}
 
 
-def reward_fit_job(config: SweepConfig, task: str, seed: int, data: Any) -> dict[str, Any]:
-    """g fitted on the dataset's reward partition (OPI's first fit, which no threshold affects)."""
+def reward_fit_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | None,
+                   data: Any) -> dict[str, Any]:
+    """g fitted on the dataset's reward partition (OPI's first fit, which no threshold affects).
+
+    The fit saves its progress beside ``checkpoint`` every minute and a stopped one resumes there
+    (None: no saving), so a session that ends part-way through a thesis-length fit loses at most a
+    minute of it."""
+    from abstraction.classifiers.fit_checkpoint import remove_fit_progress
     from abstraction.compute import set_threads
     from abstraction.opi import OPIConfig, fit_on_rewards
     from experiments.pipeline import make_classifier
@@ -210,7 +216,12 @@ def reward_fit_job(config: SweepConfig, task: str, seed: int, data: Any) -> dict
     seed_everything(seed)
     classifier = make_classifier(env, config.train_config(), kind=config.classifier)
     env.close()
-    classifier = fit_on_rewards(resolve(data), classifier, OPIConfig(max_blocks=config.max_blocks, seed=seed))
+    opi = OPIConfig(max_blocks=config.max_blocks, seed=seed)
+    if checkpoint is None:
+        return {"reward_fit": fit_on_rewards(resolve(data), classifier, opi)}
+    with classifier.resumable_fits(checkpoint):
+        classifier = fit_on_rewards(resolve(data), classifier, opi)
+    remove_fit_progress(checkpoint)
     return {"reward_fit": classifier}
 
 
@@ -306,7 +317,8 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
             graph.append(Job(dataset, collect_job, (config, task, seed), outputs={
                 "dataset": cached(stem.with_suffix(".npz"), "transitions"),
                 "summary": cached(stem.with_suffix(".json"), "json")}))
-            graph.append(Job(fit, reward_fit_job, (config, task, seed), needs=(f"{dataset}:dataset",),
+            fit_checkpoint = checkpoint_path(out, fit, config.reward_fit_fingerprint(task), ".fit")
+            graph.append(Job(fit, reward_fit_job, (config, task, seed, fit_checkpoint), needs=(f"{dataset}:dataset",),
                              outputs={"reward_fit": cached(reward_fit_path(out, config, task, seed))}))
             graph.append(Job(f"reference/{pair}", reference_job, (config, task, seed),
                              fingerprint=config.reference_fingerprint(task)))

@@ -61,6 +61,8 @@ def test_tiny_end_to_end_writes_json_png_and_cells(tiny_run):
     collection = doc["tasks"]["stack"]["collection"]
     assert collection["core_s"][0] > 0 and reward_fit_core_s > 0
     assert collection["reward_fit_core_s"] == [reward_fit_core_s]
+    # the reward fit saved its progress beside its checkpoint while it ran and cleaned up after
+    assert not list((out / "checkpoints").glob("reward_fit_*.fit*"))
 
 
 def test_resume_does_no_new_work_and_publishes(tiny_run, tmp_path):
