@@ -324,7 +324,7 @@ class Descriptors:
     the first kind as one of the second (the oracle g's policy then repeats that no-op:
     REPRODUCTION.md, "the reference's own ceiling")."""
 
-    def __init__(self, is_goal: Callable[[WorldState], bool], workspace: Any, action_xy: list,
+    def __init__(self, is_goal: Callable[[WorldState], bool], workspace: Any, action_xy: list | np.ndarray,
                  refine_holding: bool = True, refine_empty: bool = False) -> None:
         self.is_goal = is_goal
         self.workspace = workspace
