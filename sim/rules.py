@@ -120,6 +120,13 @@ def _squared_distances(state: WorldState, points: np.ndarray) -> np.ndarray:
     return dx * dx + dy * dy
 
 
+def _carries(state: WorldState) -> np.ndarray:
+    """(n + 1,) whether each puck carries another; the last entry, False, is the table (-1)."""
+    carries = np.zeros(state.num_pucks + 1, dtype=bool)
+    carries[state.support[state.support >= 0]] = True
+    return carries
+
+
 def pick_targets(state: WorldState, xy: np.ndarray) -> np.ndarray:
     """:func:`can_pick` at every point of ``xy`` ((N, 2) table points [m]): (N,) puck indices, -1
     where the pick is a no-op."""
@@ -127,9 +134,7 @@ def pick_targets(state: WorldState, xy: np.ndarray) -> np.ndarray:
         raise UsageError("pick while holding a puck")
     points = _points(xy)
     top = _surface_map(state, _squared_distances(state, points))
-    carries = np.zeros(state.num_pucks + 1, dtype=bool)  # the last entry stands for the table (-1)
-    carries[state.support[state.support >= 0]] = True
-    return np.where(carries[top], -1, top)
+    return np.where(_carries(state)[top], -1, top)
 
 
 def placement_targets(state: WorldState, workspace: Workspace, xy: np.ndarray,
@@ -149,8 +154,6 @@ def placement_targets(state: WorldState, workspace: Workspace, xy: np.ndarray,
     d2 = _squared_distances(state, points)
     touching = (levels >= 0) & (d2 < (radii + r) ** 2)
     top = _surface_map(state, d2)
-    carries = np.zeros(n + 1, dtype=bool)
-    carries[support[support >= 0]] = True
     new_level = levels[top] + 1  # unused where top is -1
     blocked = (touching & (levels[None, :] >= new_level[:, None])).any(axis=1)
     stable = np.ones(len(points), dtype=bool)
@@ -163,7 +166,7 @@ def placement_targets(state: WorldState, workspace: Workspace, xy: np.ndarray,
         at = np.where(active, below, 0)
         stable &= ~active | (d2[rows, at] <= (radii[at] - margin) ** 2)
         below = np.where(active, support[at], -1)
-    on_stack = (top >= 0) & ~carries[top] & ~blocked & stable
+    on_stack = (top >= 0) & ~_carries(state)[top] & ~blocked & stable
     out = np.where(touching.any(axis=1), np.where(on_stack, top, NO_PLACE), ON_TABLE)
     return np.where(inside, out, NO_PLACE)
 
