@@ -77,7 +77,7 @@ from abstraction.classifiers.base import StateActionClassifier
 from abstraction.exact import MinimizationResult, minimize
 from abstraction.opi import CONFIDENCE_RULES, ORIGINAL_RULES, block_sets
 from abstraction.classifiers.registry import classifier_kinds
-from abstraction.classifiers.training import AUGMENTATIONS
+from abstraction.classifiers.training import AUGMENTATIONS, lr_drop_steps
 from abstraction.quotient import ACTING_RULES, QuotientMDP, QuotientPolicy, QuotientValues
 from abstraction.transitions import StateBatch
 from agents.quotient_agent import evaluation_seeds, obs_batch
@@ -121,6 +121,9 @@ class Variant:
     iteration's. None: every fit from scratch."""
     augment: str = "none"
     """``TrainConfig.augment``: ``"d4"`` trains on the table's eight symmetric images of each pair."""
+    lr_drops: tuple[float, ...] | None = None
+    """Beyond the thesis: the fractions of each fit at which the learning rate drops tenfold
+    (``TrainConfig.thesis_drn``'s ``lr_drops``); None: the thesis's thirds."""
 
     @property
     def name(self) -> str:
@@ -136,7 +139,18 @@ class Variant:
             parts.append(f"warm_from={self.warm_from}")
         if self.augment != "none":
             parts.append(f"aug={self.augment}")
+        if self.lr_drops is not None:
+            parts.append("lr_drops=" + "/".join(f"{f:g}" for f in self.lr_drops))
         return ",".join(parts)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a dict, ``lr_drops`` left out when None (as files before the field)."""
+        out = dataclasses.asdict(self)
+        if self.lr_drops is None:
+            del out["lr_drops"]
+        else:
+            out["lr_drops"] = list(self.lr_drops)
+        return out
 
 
 MIN_FIT_STEPS = 3
@@ -219,6 +233,9 @@ class GBenchConfig:
         if short and any(v.warm_from is None for v in self.variants):
             raise ValueError(f"steps {short} are below {MIN_FIT_STEPS}, the fewest the thesis DRN schedule runs")
         for v in self.variants:
+            if v.lr_drops is not None:
+                for n in ({v.warm_from} if v.warm_from is not None else set()) | set(self.steps):
+                    lr_drop_steps(v.lr_drops, n)  # refused here, not after the labelling
             if v.warm_from is not None and v.warm_from < MIN_FIT_STEPS:
                 raise ValueError(f"warm_from {v.warm_from} is below {MIN_FIT_STEPS}, the fewest the thesis "
                                  f"DRN schedule runs")
@@ -855,7 +872,7 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
     if variant.warm_from is not None:
         extra["warm_steps"] = steps
     train = TrainConfig.thesis_drn(steps if variant.warm_from is None else variant.warm_from,
-                                   batch_size=config.batch_size, device="cpu",
+                                   lr_drops=variant.lr_drops, batch_size=config.batch_size, device="cpu",
                                    precision=config.precision, deduplicate=variant.deduplicate,
                                    selection=variant.selection, max_eval_pairs=variant.max_eval_pairs,
                                    patience=variant.patience, augment=variant.augment, **extra)
@@ -1042,7 +1059,7 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                         progress(f"    its {name.replace('_', ' ')}: bacc {scores[name]['balanced_accuracy']:.3f}, "
                                  f"states it cannot split @{fit['T_c']} {fit['block_set_error']}")
                 results.append({"task": task, "resolution": res, "steps": steps,
-                                "variant": dataclasses.asdict(variant), "variant_name": variant.name,
+                                "variant": variant.to_dict(), "variant_name": variant.name,
                                 "train": train_info, "machine": machine, **scores})
                 if on_result is not None:
                     on_result(summary)
@@ -1052,6 +1069,7 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
 
 def _jsonable(config: GBenchConfig) -> dict[str, Any]:
     out = dataclasses.asdict(config)
+    out["variants"] = [v.to_dict() for v in config.variants]
     out["eval_precisions"] = [str(p) for p in config.eval_precisions]
     for name in ("refine_empty", "image_ceiling"):  # off: as the files written before the field,
         if not getattr(config, name):              # which --resume compares
@@ -1194,6 +1212,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--warm-from", type=int,
                    help="warm start: fit this many steps on the reward partition first, then each --steps "
                         "budget is a warm refit on the reference labels")
+    p.add_argument("--lr-drops", type=_floats,
+                   help="beyond the thesis: fractions of each fit at which the learning rate drops tenfold "
+                        "(default the thesis's 1/3,2/3), e.g. 0.667,0.833")
     p.add_argument("--augment", type=_strs, help="TrainConfig.augment values to train with: none,d4")
     p.add_argument("--confidence-rules", type=_strs, help=f"of {CONFIDENCE_RULES} (default ours,original)")
     p.add_argument("--thresholds", type=_floats, help="T_c values of the scores (default 0.5,0.9,0.99)")
@@ -1261,6 +1282,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
         base = dataclasses.replace(base, patience=a.patience)
     if a.warm_from is not None:
         base = dataclasses.replace(base, warm_from=a.warm_from)
+    if a.lr_drops is not None:
+        base = dataclasses.replace(base, lr_drops=tuple(a.lr_drops))
     for area in config.policy_block_areas or ():
         if area < 1:
             p.error(f"--policy-block-areas must be >= 1, got {area}")

@@ -89,6 +89,14 @@ def test_config_validation_and_thesis_presets() -> None:
     assert (short.steps, short.lr_milestones, short.learning_rate, short.batch_size) == (300, (100, 200), 0.1, 64)
     with pytest.raises(TrainingError, match="2"):
         TrainConfig.thesis_drn(2)
+    longer_first_stage = TrainConfig.thesis_drn(1500, lr_drops=(2 / 3, 5 / 6))
+    assert longer_first_stage.lr_milestones == (1000, 1250)
+    assert TrainConfig.thesis_drn(1500, lr_drops=(1 / 3, 2 / 3)) == drn  # the thesis's thirds, spelt out
+    for bad in [(0.8, 0.5), (0.0, 0.5), (0.5, 1.0), (0.5, 0.5), ()]:
+        with pytest.raises(TrainingError, match="lr_drops"):
+            TrainConfig.thesis_drn(1500, lr_drops=bad)
+    with pytest.raises(TrainingError, match=r"\(1, 1\)"):  # two drops on one step of a 3-step run
+        TrainConfig.thesis_drn(3, lr_drops=(0.3, 0.4))
     cnn = TrainConfig.thesis_cnn()
     assert (cnn.learning_rate, cnn.batch_size, cnn.weight_decay, cnn.patience) == (1e-3, 32, 1e-4, 1000)
 

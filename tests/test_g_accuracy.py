@@ -280,6 +280,16 @@ def test_bad_pair_settings_are_refused_by_name(capsys) -> None:
     assert "1.5" in capsys.readouterr().err
 
 
+def test_lr_drops_make_a_named_variant_whose_fits_use_them_and_bad_ones_are_refused(capsys) -> None:
+    config, _, _, _ = parse_args(["--quick", "--steps", "30", "--lr-drops", "0.6,0.9"])
+    variant = config.variants[0]
+    assert variant.lr_drops == (0.6, 0.9) and variant.name.endswith("lr_drops=0.6/0.9")
+    assert variant.to_dict()["lr_drops"] == [0.6, 0.9]
+    assert "lr_drops" not in Variant().to_dict()  # off: the files written before the field compare equal
+    assert "0.9, 0.6" in refused(capsys, "--steps", "30", "--lr-drops", "0.9,0.6")
+    assert "milestones" in refused(capsys, "--steps", "3", "--lr-drops", "0.3,0.4")
+
+
 def test_step_budgets_a_fit_cannot_run_are_refused_before_any_labelling(capsys) -> None:
     assert "[1]" in refused(capsys, "--steps", "1")
     assert "warm_from 2" in refused(capsys, "--warm-from", "2")

@@ -175,14 +175,20 @@ class TrainConfig:
             raise TrainingError(f"lr_milestones must be increasing, got {self.lr_milestones}")
 
     @classmethod
-    def thesis_drn(cls, steps: int = 1500, **overrides: Any) -> "TrainConfig":
+    def thesis_drn(cls, steps: int = 1500, lr_drops: tuple[float, ...] | None = None,
+                   **overrides: Any) -> "TrainConfig":
         """Thesis 4.3: 1500 steps, batch 64, momentum 0.9, weight decay 1e-4, lr 0.1 divided by 10
         at one third and two thirds of the run (500 and 1000). A shorter ``steps`` keeps the
-        schedule's shape: the milestones move to ``steps // 3`` and ``2 * steps // 3``."""
+        schedule's shape: the milestones move to ``steps // 3`` and ``2 * steps // 3``.
+
+        ``lr_drops`` (beyond the thesis): the fractions of the run at which the rate drops
+        instead, e.g. ``(2/3, 5/6)`` for a longer first stage at 0.1 (each milestone
+        ``round(fraction * steps)``); None: the thesis's thirds."""
         if steps < 3:
             raise TrainingError(f"the thesis DRN schedule needs steps >= 3, got {steps}")
+        milestones = (steps // 3, 2 * steps // 3) if lr_drops is None else lr_drop_steps(lr_drops, steps)
         base = cls(steps=steps, batch_size=64, optimizer="sgd", learning_rate=0.1, momentum=0.9,
-                   weight_decay=1e-4, lr_milestones=(steps // 3, 2 * steps // 3), lr_gamma=0.1,
+                   weight_decay=1e-4, lr_milestones=milestones, lr_gamma=0.1,
                    eval_every=max(1, min(100, steps // 3)))
         return replace(base, **overrides)
 
@@ -214,6 +220,22 @@ class TrainConfig:
         n = self.warm_steps
         return replace(self, steps=n, lr_milestones=tuple(sorted({max(1, m * n // self.steps) for m in self.lr_milestones})),
                        eval_every=max(1, min(self.eval_every, n // 3 or 1)))
+
+
+def lr_drop_steps(fractions: tuple[float, ...], steps: int) -> tuple[int, ...]:
+    """The milestones (steps) of learning-rate drops at ``fractions`` of a ``steps``-step run.
+
+    Raises :class:`TrainingError` unless the fractions are increasing, inside (0, 1), and land on
+    distinct steps in [1, steps - 1].
+    """
+    fractions = tuple(float(f) for f in fractions)
+    if not fractions or any(not 0.0 < f < 1.0 for f in fractions) or list(fractions) != sorted(set(fractions)):
+        raise TrainingError(f"lr_drops must be increasing fractions inside (0, 1), got {fractions}")
+    milestones = tuple(int(round(f * steps)) for f in fractions)
+    if milestones[0] < 1 or milestones[-1] > steps - 1 or len(set(milestones)) != len(milestones):
+        raise TrainingError(f"lr_drops {fractions} of a {steps}-step run give milestones {milestones}: "
+                            f"need distinct steps in [1, {steps - 1}]")
+    return milestones
 
 
 # ---------------------------------------------------------------------- data helpers
