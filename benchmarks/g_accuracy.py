@@ -1018,8 +1018,8 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                 continue
             # One untimed fit first: the first fit of a process pays torch's start-up, which would
             # otherwise be charged to the first budget.
-            train_g(data, reference, env, 3, dataclasses.replace(config.variants[0], warm_from=None), config,
-                    config.seed)
+            warm_up = dataclasses.replace(config.variants[0], warm_from=None, lr_drops=None)
+            train_g(data, reference, env, 3, warm_up, config, config.seed)
             warm_fits: dict[Variant, tuple[StateActionClassifier, float]] = {}
             reward_scores: dict[Variant, dict[str, Any]] = {}
             for variant, steps in itertools.product(config.variants, config.steps):

@@ -288,6 +288,12 @@ def test_lr_drops_make_a_named_variant_whose_fits_use_them_and_bad_ones_are_refu
     assert "lr_drops" not in Variant().to_dict()  # off: the files written before the field compare equal
     assert "0.9, 0.6" in refused(capsys, "--steps", "30", "--lr-drops", "0.9,0.6")
     assert "milestones" in refused(capsys, "--steps", "3", "--lr-drops", "0.3,0.4")
+    # the benchmark's untimed first fit (3 steps) must not take the variant's drops
+    config = dataclasses.replace(TINY, steps=(10,), variants=(Variant(lr_drops=(0.6, 0.9)),), oracle=False,
+                                 prior_corrected=False, policy_block_areas=None)
+    (result,) = run_benchmark(config, progress=lambda _: None)["results"]
+    assert list(result["train"]["train_config"]["lr_milestones"]) == [6, 9]
+    assert result["variant"]["lr_drops"] == [0.6, 0.9]
 
 
 def test_step_budgets_a_fit_cannot_run_are_refused_before_any_labelling(capsys) -> None:
