@@ -35,7 +35,9 @@ Per task (stack, component, stairs; 3 pucks) and resolution:
    true block is not the block g chose them for, and of those whose outcome the reference never
    saw. The held-out scores and the policy run in ``eval_precisions`` (the projection-precision
    switch). An oracle g (the true labels, one-hot) is scored on the same data: accuracy 1 by
-   construction; its policy is the reference partition's ceiling.
+   construction; its policy is the reference partition's ceiling. Two further readings of the
+   same fit, each off by default (beyond the thesis): under its fit's block frequencies
+   (``prior_corrected``) and by the vote of the table's eight symmetric images (``symmetry_vote``).
 5. **The input's ceiling** (``image_ceiling`` draws; off by default). g sees a height map and the
    hand flag, not the world state: the held puck's radius and where within its pixels each
    visible puck lies are unknown to it, and a placement's block can depend on both. Each held-out
@@ -205,6 +207,11 @@ class GBenchConfig:
     :func:`abstraction.classifiers.base.correct_for_prior`; beyond the thesis), in
     ``prior_corrected`` (a warm variant's reward fit too, in ``reward_fit_prior_corrected``): one
     fit, both readings."""
+    symmetry_vote: bool = False
+    """Score every g a second time predicting by the vote of the table's eight symmetric images
+    (``symmetry_votes``, test-time D4; beyond the thesis), in ``symmetry_vote``: one fit, both
+    readings; eight forward passes a prediction. Off in every run before 2026-12-22, whose files
+    lack the field."""
     refine_holding: bool = True
     """Key holding states also by the descriptors their placements reach (:class:`Descriptors`)."""
     refine_empty: bool = False
@@ -787,6 +794,21 @@ def corrected(clf: StateActionClassifier) -> StateActionClassifier:
     return out
 
 
+def voted(clf: StateActionClassifier) -> StateActionClassifier:
+    """A copy of ``clf`` that predicts by the vote of the eight symmetric images of each state
+    (``symmetry_votes`` on; an ensemble's members each vote). Raises ``ValueError`` for a g that
+    cannot (no pixel-logit map to read back in the recorded frame)."""
+    members = getattr(clf, "members", None)
+    out = copy.copy(clf)
+    if members is not None:
+        out.members = [voted(m) for m in members]
+        return out
+    if not hasattr(clf, "symmetry_votes"):
+        raise ValueError(f"{type(clf).__name__} cannot predict by a symmetry vote")
+    out.symmetry_votes = True
+    return out
+
+
 def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Dataset, config: GBenchConfig,
           oracle: OracleClassifier | None = None) -> dict[str, Any]:
     held = {str(p): score_heldout(clf, data, reference.num_blocks, config.thresholds, config.confidence_rules,
@@ -1034,6 +1056,8 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                 scores = score(clf, env, reference, data, config)
                 if config.prior_corrected:
                     scores["prior_corrected"] = score(corrected(clf), env, reference, data, config)
+                if config.symmetry_vote:
+                    scores["symmetry_vote"] = score(voted(clf), env, reference, data, config)
                 if variant.warm_from is not None:
                     if variant not in reward_scores:
                         first = warm_fits[variant][0]
@@ -1048,11 +1072,12 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                          f"conf-wrong@{last['T_c']} {last['confident_wrong_rate']:.4f}, "
                          f"{train_info['core_seconds']:.1f} core-s, success "
                          f"{[p['success_rate'] for p in scores['policy']]}")
-                if "prior_corrected" in scores:
-                    pc = scores["prior_corrected"]["heldout"][str(config.eval_precisions[0])]
-                    progress(f"    prior-corrected: bacc {pc['balanced_accuracy']:.3f}, conf-wrong@"
-                             f"{pc['by_threshold'][-1]['T_c']} {pc['by_threshold'][-1]['confident_wrong_rate']:.4f}, "
-                             f"success {[p['success_rate'] for p in scores['prior_corrected']['policy']]}")
+                for name in ("prior_corrected", "symmetry_vote"):
+                    if name in scores:
+                        pc = scores[name]["heldout"][str(config.eval_precisions[0])]
+                        progress(f"    {name.replace('_', ' ')}: bacc {pc['balanced_accuracy']:.3f}, conf-wrong@"
+                                 f"{pc['by_threshold'][-1]['T_c']} {pc['by_threshold'][-1]['confident_wrong_rate']:.4f}, "
+                                 f"success {[p['success_rate'] for p in scores[name]['policy']]}")
                 for name in ("reward_fit", "reward_fit_prior_corrected"):
                     if name in scores:
                         fit = scores[name]["by_threshold"][-1]
@@ -1071,7 +1096,7 @@ def _jsonable(config: GBenchConfig) -> dict[str, Any]:
     out = dataclasses.asdict(config)
     out["variants"] = [v.to_dict() for v in config.variants]
     out["eval_precisions"] = [str(p) for p in config.eval_precisions]
-    for name in ("refine_empty", "image_ceiling"):  # off: as the files written before the field,
+    for name in ("refine_empty", "image_ceiling", "symmetry_vote"):  # off: as the files written before the field,
         if not getattr(config, name):              # which --resume compares
             del out[name]
     return out
@@ -1229,6 +1254,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
                    help="min_block_area values of the policy runs, each a run (default: --min-block-area)")
     p.add_argument("--prior-corrected", action="store_true",
                    help="also score every g read under its fit's block frequencies (beyond the thesis)")
+    p.add_argument("--symmetry-vote", action="store_true",
+                   help="also score every g predicting by the vote of the eight symmetric images (beyond the thesis)")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle g")
     p.add_argument("--refine-empty", action="store_true",
                    help="key hand-empty states of the reference by the keys their picks reach too")
@@ -1268,6 +1295,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
         config = dataclasses.replace(config, oracle=False)
     if a.prior_corrected:
         config = dataclasses.replace(config, prior_corrected=True)
+    if a.symmetry_vote:
+        config = dataclasses.replace(config, symmetry_vote=True)
     for rule in config.confidence_rules:
         if rule not in CONFIDENCE_RULES:
             p.error(f"unknown confidence rule {rule!r}; expected one of {CONFIDENCE_RULES}")

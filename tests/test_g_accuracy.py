@@ -19,7 +19,11 @@ from benchmarks.g_accuracy import (
     parse_args,
     prepare,
     run_benchmark,
+    voted,
+    _jsonable,
 )
+from abstraction.classifiers.registry import make_classifier
+from abstraction.classifiers.training import TrainConfig
 from envs.task_table import TaskSpec
 from sim import rules
 from sim.seeding import make_rng
@@ -294,6 +298,25 @@ def test_lr_drops_make_a_named_variant_whose_fits_use_them_and_bad_ones_are_refu
     (result,) = run_benchmark(config, progress=lambda _: None)["results"]
     assert list(result["train"]["train_config"]["lr_milestones"]) == [6, 9]
     assert result["variant"]["lr_drops"] == [0.6, 0.9]
+
+
+def test_a_symmetry_vote_scores_the_same_fit_a_second_time_without_touching_it() -> None:
+    config = dataclasses.replace(TINY, steps=(6,), variants=(Variant(augment="d4"),), oracle=False,
+                                 prior_corrected=False, policy_block_areas=None, symmetry_vote=True)
+    assert parse_args(["--quick", "--symmetry-vote"])[0].symmetry_vote
+    assert "symmetry_vote" not in _jsonable(TINY)  # off: the files written before the field compare equal
+    (result,) = run_benchmark(config, progress=lambda _: None)["results"]
+    plain, vote = result["heldout"]["None"], result["symmetry_vote"]["heldout"]["None"]
+    assert 0.0 <= vote["balanced_accuracy"] <= 1.0 and vote["pixels"] == plain["pixels"]
+    assert vote["balanced_accuracy"] != plain["balanced_accuracy"]  # eight views of an untrained g disagree
+    assert len(result["symmetry_vote"]["policy"]) == len(result["policy"])
+    env = TaskSpec("stack", num_pucks=3, resolution=RES).make()
+    clf = make_classifier("drn", env, TrainConfig(steps=1))
+    copy_ = voted(clf)
+    assert copy_.symmetry_votes and not clf.symmetry_votes
+    with pytest.raises(ValueError, match="TreeClassifier"):
+        voted(make_classifier("tree", env))
+    env.close()
 
 
 def test_step_budgets_a_fit_cannot_run_are_refused_before_any_labelling(capsys) -> None:
