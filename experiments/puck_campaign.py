@@ -63,6 +63,10 @@ class PuckCampaignConfig(CampaignConfig):
     """g's optimiser steps per OPI iteration on the thesis DRN schedule (thesis: 1500)."""
     train_batch: int = 64
     """g's mini-batch size (thesis: 64)."""
+    train_lr_drops: tuple[float, ...] | None = field(default=None, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis: the fractions of g's fit at which its learning rate drops tenfold, e.g.
+    0.667 0.833 for a longer first stage at 0.1 (``TrainConfig.thesis_drn``'s ``lr_drops``; warm
+    refits scale the milestones); None: the thesis's thirds."""
     deduplicate: bool = True
     """Train g on one copy of each distinct (state, action, block) pair (the original's --deduplicate)."""
     warm_steps: int | None = None
@@ -131,7 +135,13 @@ class PuckCampaignConfig(CampaignConfig):
 
         if self.warm_steps is not None and self.warm_steps < 1:
             raise CampaignError(f"warm_steps must be >= 1 or None, got {self.warm_steps!r}")
-        from abstraction.classifiers.training import AUGMENTATIONS
+        from abstraction.classifiers.training import AUGMENTATIONS, TrainingError, lr_drop_steps
+
+        if self.train_lr_drops is not None:
+            try:
+                lr_drop_steps(self.train_lr_drops, self.train_steps)
+            except TrainingError as exc:
+                raise CampaignError(f"train_lr_drops: {exc}") from None
 
         if self.augment not in AUGMENTATIONS:
             raise CampaignError(f"augment must be one of {', '.join(AUGMENTATIONS)}, got {self.augment!r}")
@@ -197,10 +207,12 @@ class PuckCampaignConfig(CampaignConfig):
         from abstraction.classifiers.training import TrainConfig
 
         if self.selection == "original":
-            return TrainConfig.original_drn(self.train_steps, batch_size=self.train_batch, device="cpu",
+            return TrainConfig.original_drn(self.train_steps, lr_drops=self.train_lr_drops,
+                                            batch_size=self.train_batch, device="cpu",
                                             precision=self.precision, deduplicate=self.deduplicate,
                                             warm_steps=self.warm_steps, augment=self.augment)
-        return TrainConfig.thesis_drn(self.train_steps, batch_size=self.train_batch, device="cpu",
+        return TrainConfig.thesis_drn(self.train_steps, lr_drops=self.train_lr_drops,
+                                      batch_size=self.train_batch, device="cpu",
                                       precision=self.precision, deduplicate=self.deduplicate,
                                       warm_steps=self.warm_steps, augment=self.augment)
 
@@ -219,7 +231,8 @@ class PuckCampaignConfig(CampaignConfig):
                 "confidence_rule": self.confidence_rule, "deduplicate": self.deduplicate,
                 "selection": self.selection, "warm_steps": self.warm_steps, "acting_rule": self.acting_rule,
                 "augment": self.augment, **({"merge_confused": True} if self.merge_confused else {}),
-                **({"prior_correction": True} if self.prior_correction else {})}
+                **({"prior_correction": True} if self.prior_correction else {}),
+                **({"drn_lr_drops": list(self.train_lr_drops)} if self.train_lr_drops is not None else {})}
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -233,6 +233,20 @@ def test_augmentation_reaches_g_and_only_a_run_that_sets_it_gets_new_fingerprint
     assert plain.dataset_fingerprint("stack") == augmented.dataset_fingerprint("stack")  # g only
 
 
+def test_lr_drops_reach_g_and_only_a_run_that_sets_them_gets_new_fingerprints():
+    with pytest.raises(CampaignError, match="train_lr_drops: .*\\(0.9, 0.5\\)"):
+        SweepConfig(train_lr_drops=(0.9, 0.5))
+    plain, longer = SweepConfig(train_steps=1500), SweepConfig(train_steps=1500, train_lr_drops=(0.667, 0.833))
+    assert plain.train_config().lr_milestones == (500, 1000)
+    assert longer.train_config().lr_milestones == (1000, 1250)
+    assert SweepConfig(train_steps=1500, selection="original",
+                       train_lr_drops=(0.667, 0.833)).train_config().lr_milestones == (1000, 1250)
+    assert plain.reward_fit_fingerprint("stack") != longer.reward_fit_fingerprint("stack")
+    assert plain.dataset_fingerprint("stack") == longer.dataset_fingerprint("stack")  # g only
+    assert "train_lr_drops" not in jsonable(plain) and longer.scale()["drn_lr_drops"] == [0.667, 0.833]
+    assert "drn_lr_drops" not in plain.scale()
+
+
 def test_scripted_epsilon_reaches_the_collection_and_only_a_run_that_sets_it_gets_new_datasets():
     with pytest.raises(CampaignError, match="scripted_epsilon must be in \\[0, 1\\], got -0.1"):
         SweepConfig(scripted_epsilon=-0.1)

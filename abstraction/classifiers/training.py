@@ -193,11 +193,12 @@ class TrainConfig:
         return replace(base, **overrides)
 
     @classmethod
-    def original_drn(cls, steps: int = 1500, **overrides: Any) -> "TrainConfig":
+    def original_drn(cls, steps: int = 1500, lr_drops: tuple[float, ...] | None = None,
+                     **overrides: Any) -> "TrainConfig":
         """:meth:`thesis_drn` with the original's model selection: validation every 100 steps on
         the whole 20% held-out split, the earliest best kept (``selection="original"``), and the
         training pairs deduplicated."""
-        base = cls.thesis_drn(steps, eval_every=100, max_eval_pairs=None, selection="original",
+        base = cls.thesis_drn(steps, lr_drops, eval_every=100, max_eval_pairs=None, selection="original",
                               deduplicate=True)
         return replace(base, **overrides)
 
