@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import ClassifierError, NotFittedError, StateActionClassifier
 from abstraction.classifiers.cnn import CNNClassifier
-from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier, fold_batch_norms
+from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier, SceneAttention, fold_batch_norms
 from abstraction.classifiers.registry import make_classifier
 from abstraction.classifiers.training import (
     TrainConfig,
@@ -305,6 +305,33 @@ def test_drn_context_products_feed_the_context_layers_and_learn() -> None:
         torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
     with pytest.raises(ClassifierError, match="context_products needs global_context"):
         DRNClassifier(r * r, config, context_products=True)
+
+
+def test_drn_scene_attention_lets_a_pixel_read_the_whole_map_and_learns() -> None:
+    """Beyond the thesis (kind ``drn_context_attention``): one self-attention block over the
+    feature positions; a position's output depends on features far beyond the convolutions'
+    receptive field, the network learns a layout-dependent label, and the folded inference copy
+    (whose batch norms fold; the attention's layer norms stay) is the same function."""
+    r = 16
+    states, acts, s_idx, labels, config = _corner_puck_task(r, 3)
+    clf = make_classifier("drn_context_attention", gymnasium.make("pucks/Stack-v0", resolution=r), config)
+    assert clf.scene_attention and clf.global_context and clf.coord_channels
+    block = SceneAttention(32)
+    x = torch.randn(2, 32, 4, 4)
+    y = x.clone()
+    y[:, :, 3, 3] = torch.randn(2, 32)  # a change at one far corner moves the output at the other
+    with torch.no_grad():
+        assert not torch.allclose(block(x)[:, :, 0, 0], block(y)[:, :, 0, 0])
+    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
+    pred = clf.predict_proba(take(states, [0, 1])).argmax(-1)
+    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
+    images = torch.from_numpy(states["heightmap"][:2, None])
+    holding = torch.zeros(2, dtype=torch.long)
+    with torch.no_grad():
+        expected = clf.model.eval()(images, holding)
+        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
+    with pytest.raises(ClassifierError, match="divisible by 4 heads"):
+        SceneAttention(30)
 
 
 def test_drn_input_pool_scores_every_pixel_from_a_pooled_map() -> None:

@@ -35,6 +35,12 @@ quadratic function of local and global features, which component's reference par
 mean (a FiLM-like bilinear term, Perez et al. 2018): the cross term ``S1 . p_a`` of that distance
 is a product of a global and a local feature, which two narrow ReLU layers can only approximate.
 
+Beyond the thesis, ``scene_attention`` inserts one pre-norm transformer block (Vaswani et al.
+2017) over the ``R/4 x R/4`` feature positions after level 8: every position attends to every
+other, so a pick's pixel can gather the features of the other pucks by what they are (softmax
+weights), not only their area-weighted mean. The relation component's pick blocks need is one
+between the two pucks a pick leaves, which a mean over the map carries only through moments.
+
 Beyond the thesis, ``input_pool`` averages the height map over ``p x p`` pixels before the stem
 and upsamples the logits from ``R/(4p)`` straight back to ``R``: every pixel action is still
 scored, for about ``1/p^2`` of the compute. It is for worlds rendered finer than g needs (Table
@@ -91,6 +97,29 @@ class BasicBlock(nn.Module):
         return F.relu(y, inplace=True)
 
 
+class SceneAttention(nn.Module):
+    """One pre-norm transformer block over a feature map's positions: ``(B, C, H, W) -> (B, C, H, W)``
+    (multi-head self-attention, then a two-layer MLP, each with a residual connection)."""
+
+    def __init__(self, channels: int, heads: int = 4) -> None:
+        super().__init__()
+        if channels % heads:
+            raise ClassifierError(f"scene attention needs channels divisible by {heads} heads, got {channels}")
+        self.norm1 = nn.LayerNorm(channels)
+        self.attention = nn.MultiheadAttention(channels, heads, batch_first=True)
+        self.norm2 = nn.LayerNorm(channels)
+        self.mlp = nn.Sequential(nn.Linear(channels, 2 * channels), nn.ReLU(inplace=True),
+                                 nn.Linear(2 * channels, channels))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, c, h, w = x.shape
+        tokens = x.flatten(2).transpose(1, 2)  # (B, H*W, C)
+        q = self.norm1(tokens)
+        tokens = tokens + self.attention(q, q, q, need_weights=False)[0]
+        tokens = tokens + self.mlp(self.norm2(tokens))
+        return tokens.transpose(1, 2).reshape(b, c, h, w)
+
+
 class DRN(nn.Module):
     """``(images (B,1,R,R), holding (B,)) -> logits (B, R*R, K)`` (row-major pixels); ``R % 4 == 0``."""
 
@@ -99,11 +128,12 @@ class DRN(nn.Module):
     coord_channels: bool = False
     global_context: bool = False
     context_products: bool = False
+    scene_attention: bool = False
     input_pool: int = 1
 
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
                  coord_channels: bool = False, global_context: bool = False, input_pool: int = 1,
-                 context_products: bool = False) -> None:
+                 context_products: bool = False, scene_attention: bool = False) -> None:
         super().__init__()
         if int(input_pool) != input_pool or input_pool < 1:
             raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
@@ -112,6 +142,7 @@ class DRN(nn.Module):
         self.coord_channels = coord_channels
         self.global_context = global_context
         self.context_products = context_products
+        self.scene_attention = scene_attention
         self.input_pool = int(input_pool)
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
@@ -129,6 +160,7 @@ class DRN(nn.Module):
         self.level6 = nn.Sequential(BasicBlock(c, c, dilation=4), BasicBlock(c, c, dilation=4))
         self.level7 = BasicBlock(c, c, dilation=2, residual=False)
         self.level8 = BasicBlock(c, c, residual=False)
+        self.attention: nn.Module = SceneAttention(c) if scene_attention else nn.Identity()
         parts = 3 if context_products else 2
         self.context = (nn.Sequential(_conv_bn_relu(parts * c, c, k=1), _conv_bn_relu(c, c, k=1))
                         if global_context else nn.Identity())
@@ -152,6 +184,8 @@ class DRN(nn.Module):
         for level in (self.level1, self.level2, self.level3, self.level4,
                       self.level5, self.level6, self.level7, self.level8):
             x = level(x)
+        if self.scene_attention:
+            x = self.attention(x)
         if self.global_context:
             mean = x.mean(dim=(2, 3), keepdim=True).expand_as(x)
             x = self.context(torch.cat([x, mean, x * mean] if self.context_products else [x, mean], dim=1))
@@ -209,12 +243,15 @@ class DRNClassifier(TorchClassifier):
         context_products: give the global-context layers each pixel's features times their mean
             as well (module docstring; beyond the thesis; the kind ``drn_context_product``);
             needs ``global_context``.
+        scene_attention: one self-attention block over the feature positions before the head
+            (module docstring; beyond the thesis; with ``drn_context``'s options the kind
+            ``drn_context_attention``).
     """
 
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
                  channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
                  global_context: bool = False, symmetric: bool = False, input_pool: int = 1,
-                 context_products: bool = False) -> None:
+                 context_products: bool = False, scene_attention: bool = False) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
         if symmetric:
@@ -231,6 +268,7 @@ class DRNClassifier(TorchClassifier):
         self.coord_channels = coord_channels
         self.global_context = global_context
         self.context_products = context_products
+        self.scene_attention = scene_attention
         self.input_pool = int(input_pool)
 
     @classmethod
@@ -263,4 +301,5 @@ class DRNClassifier(TorchClassifier):
         return DRN(num_classes, channels=self.channels, coord_channels=self.__dict__.get("coord_channels", False),
                    global_context=self.__dict__.get("global_context", False),
                    context_products=self.__dict__.get("context_products", False),
+                   scene_attention=self.__dict__.get("scene_attention", False),
                    input_pool=self.__dict__.get("input_pool", 1))

@@ -251,6 +251,12 @@ register_classifier("drn_context_product",
                     applies=has_pixel_actions,
                     description="drn_context whose context layers also see each pixel's features times their scene "
                                 "mean (beyond the thesis)")
+register_classifier("drn_context_attention",
+                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
+                                  scene_attention=True),
+                    applies=has_pixel_actions,
+                    description="drn_context with one self-attention block over the feature positions before its "
+                                "context layers (beyond the thesis)")
 register_classifier("drn_context_pool2",
                     torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
                                   input_pool=2),
