@@ -267,22 +267,27 @@ def _corner_puck_task(r: int, puck: int) -> tuple[dict[str, np.ndarray], np.ndar
     return states, np.tile(np.arange(r * r), 4), s_idx, (s_idx % 2).astype(np.int64), config
 
 
+def _learns_the_corner_label_and_folds(clf, states, acts, s_idx, labels) -> None:
+    """Fit ``clf`` on :func:`_corner_puck_task`'s pairs: it must label >= 95% of both states' pixels
+    by the corner of their puck, and its folded inference copy must compute the same logits."""
+    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
+    pred = clf.predict_proba(take(states, [0, 1])).argmax(-1)
+    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
+    images = torch.from_numpy(states["heightmap"][:2, None])
+    holding = torch.zeros(2, dtype=torch.long)
+    with torch.no_grad():
+        expected = clf.model.eval()(images, holding)
+        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
+
+
 def test_drn_global_context_labels_every_pixel_by_a_far_away_puck() -> None:
     """Beyond the thesis (kind ``drn_context``): every pixel's label is which corner holds the one
     puck, so a pixel must see the whole table; the folded inference copy is the same function."""
     r = 16
     states, acts, s_idx, labels, config = _corner_puck_task(r, 3)
-    maps = states["heightmap"]
     clf = make_classifier("drn_context", gymnasium.make("pucks/Stack-v0", resolution=r), config)
     assert clf.coord_channels and clf.global_context
-    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
-    pred = clf.predict_proba(take(states, [0, 1])).argmax(-1)
-    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
-    images = torch.from_numpy(maps[:2, None])
-    holding = torch.zeros(2, dtype=torch.long)
-    with torch.no_grad():
-        expected = clf.model.eval()(images, holding)
-        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
+    _learns_the_corner_label_and_folds(clf, states, acts, s_idx, labels)
 
 
 def test_drn_context_products_feed_the_context_layers_and_learn() -> None:
@@ -295,14 +300,7 @@ def test_drn_context_products_feed_the_context_layers_and_learn() -> None:
     clf = make_classifier("drn_context_product", gymnasium.make("pucks/Stack-v0", resolution=r), config)
     assert clf.context_products and clf.global_context and clf.coord_channels
     assert clf.build_model(r, 2).context[0][0].in_channels == 3 * 32
-    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
-    pred = clf.predict_proba(take(states, [0, 1])).argmax(-1)
-    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
-    images = torch.from_numpy(states["heightmap"][:2, None])
-    holding = torch.zeros(2, dtype=torch.long)
-    with torch.no_grad():
-        expected = clf.model.eval()(images, holding)
-        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
+    _learns_the_corner_label_and_folds(clf, states, acts, s_idx, labels)
     with pytest.raises(ClassifierError, match="context_products needs global_context"):
         DRNClassifier(r * r, config, context_products=True)
 
@@ -322,14 +320,7 @@ def test_drn_scene_attention_lets_a_pixel_read_the_whole_map_and_learns() -> Non
     y[:, :, 3, 3] = torch.randn(2, 32)  # a change at one far corner moves the output at the other
     with torch.no_grad():
         assert not torch.allclose(block(x)[:, :, 0, 0], block(y)[:, :, 0, 0])
-    clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
-    pred = clf.predict_proba(take(states, [0, 1])).argmax(-1)
-    assert (pred[0] == 0).mean() >= 0.95 and (pred[1] == 1).mean() >= 0.95
-    images = torch.from_numpy(states["heightmap"][:2, None])
-    holding = torch.zeros(2, dtype=torch.long)
-    with torch.no_grad():
-        expected = clf.model.eval()(images, holding)
-        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)
+    _learns_the_corner_label_and_folds(clf, states, acts, s_idx, labels)
     with pytest.raises(ClassifierError, match="divisible by 4 heads"):
         SceneAttention(30)
 
