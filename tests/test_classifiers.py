@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 import envs  # noqa: F401  (registers the gymnasium ids)
 from abstraction.classifiers.base import ClassifierError, NotFittedError, StateActionClassifier
 from abstraction.classifiers.cnn import CNNClassifier
-from abstraction.classifiers.drn import DRN, MAX_CHANNELS, DRNClassifier, SceneAttention, fold_batch_norms
+from abstraction.classifiers.drn import (DRN, MAX_CHANNELS, DRNClassifier, SceneAttention, SceneRelations,
+                                         fold_batch_norms)
 from abstraction.classifiers.registry import make_classifier
 from abstraction.classifiers.training import (
     TrainConfig,
@@ -323,6 +324,33 @@ def test_drn_scene_attention_lets_a_pixel_read_the_whole_map_and_learns() -> Non
     _learns_the_corner_label_and_folds(clf, states, acts, s_idx, labels)
     with pytest.raises(ClassifierError, match="divisible by 4 heads"):
         SceneAttention(30)
+
+
+def test_drn_scene_relations_hold_the_pair_a_position_is_not_in_and_learn() -> None:
+    """Beyond the thesis (kind ``drn_context_relation``): the relation block's output at one
+    position moves when a far cell changes, its scene half is one value at every position, the
+    network learns a layout-dependent label, the folded inference copy is the same function, and
+    the relations without the context layers are refused."""
+    r = 16
+    states, acts, s_idx, labels, config = _corner_puck_task(r, 3)
+    clf = make_classifier("drn_context_relation", gymnasium.make("pucks/Stack-v0", resolution=r), config)
+    assert clf.scene_relations and clf.global_context and clf.coord_channels
+    assert clf.build_model(r, 2).context[0][0].in_channels == 2 * 32 + 2 * 32
+    block = SceneRelations(8, hidden=4, pool=2)
+    x = torch.randn(2, 8, 8, 8)
+    y = x.clone()
+    y[:, :, 6:, 6:] = torch.randn(2, 8, 2, 2)  # one far cell (of the 4 x 4 pooled ones) changes
+    with torch.no_grad():
+        out_x, out_y = block(x), block(y)
+    assert out_x.shape == (2, 8, 8, 8)
+    assert not torch.allclose(out_x[:, :, 0, 0], out_y[:, :, 0, 0])
+    torch.testing.assert_close(out_x[:, :, 0, 0], out_x[:, :, 1, 1])  # one pooled cell, one value
+    torch.testing.assert_close(out_x[:, 4:, 0, 0], out_x[:, 4:, 7, 7])  # the scene mean G
+    _learns_the_corner_label_and_folds(clf, states, acts, s_idx, labels)
+    with pytest.raises(ClassifierError, match="scene_relations needs global_context"):
+        DRNClassifier(r * r, config, scene_relations=True)
+    with pytest.raises(ClassifierError, match="hidden >= 1 and pool >= 1"):
+        SceneRelations(8, hidden=0)
 
 
 def test_drn_input_pool_scores_every_pixel_from_a_pooled_map() -> None:

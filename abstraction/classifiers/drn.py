@@ -41,6 +41,16 @@ other, so a pick's pixel can gather the features of the other pucks by what they
 weights), not only their area-weighted mean. The relation component's pick blocks need is one
 between the two pucks a pick leaves, which a mean over the map carries only through moments.
 
+Beyond the thesis, ``scene_relations`` gives the context layers what a relation network (Santoro
+et al. 2017) computes over the feature positions pooled to ``R/8 x R/8``: for every position ``i``
+the mean over positions ``j`` of a learned function of the pair, ``L_i = mean_j phi(x_i, x_j,
+c_j - c_i)`` (``c``: the cell centres), and the scene's mean of those, ``G = mean_i L_i``. A pick
+blocked on whether the two pucks it leaves can be joined needs the relation of a pair that does not
+contain the pick: with ``phi`` an indicator of "two pucks closer than d", ``G`` counts every
+close pair and ``L_i`` the ones the pick's puck is in, so their difference is the pair left. The
+mean over the map holds that pair only through moments; pooled attention only through weighted
+sums of identical pucks' features.
+
 Beyond the thesis, ``input_pool`` averages the height map over ``p x p`` pixels before the stem
 and upsamples the logits from ``R/(4p)`` straight back to ``R``: every pixel action is still
 scored, for about ``1/p^2`` of the compute. It is for worlds rendered finer than g needs (Table
@@ -120,6 +130,42 @@ class SceneAttention(nn.Module):
         return tokens.transpose(1, 2).reshape(b, c, h, w)
 
 
+class SceneRelations(nn.Module):
+    """Pairwise relations over a feature map's positions: ``(B, C, H, W) -> (B, 2h, H, W)``.
+
+    The map is average-pooled by ``pool`` to ``N`` cells; for each pair of cells ``(i, j)``
+    ``phi = relu(W2 relu(A x_i + B x_j + D (c_j - c_i)) + b2)`` (``c``: cell centres in [-1, 1]),
+    ``L_i = mean_j phi``; the output is ``L`` upsampled back to ``H x W`` (nearest) beside the
+    scene mean ``G = mean_i L_i`` at every position. Cost: ``N^2`` pairs of an ``h x h`` layer per
+    image (2401 at 56 px with ``pool`` 2)."""
+
+    def __init__(self, channels: int, hidden: int = 32, pool: int = 2) -> None:
+        super().__init__()
+        if hidden < 1 or pool < 1:
+            raise ClassifierError(f"scene relations need hidden >= 1 and pool >= 1, got {hidden} and {pool}")
+        self.pool = pool
+        self.hidden = hidden
+        self.first = nn.Linear(channels, hidden)
+        self.second = nn.Linear(channels, hidden, bias=False)
+        self.offset = nn.Linear(2, hidden, bias=False)
+        self.out = nn.Linear(hidden, hidden)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, _, h, w = x.shape
+        cells = F.avg_pool2d(x, self.pool, ceil_mode=True) if self.pool > 1 else x
+        ph, pw = cells.shape[-2:]
+        tokens = cells.flatten(2).transpose(1, 2)  # (B, N, C)
+        ys = torch.linspace(-1.0, 1.0, ph, device=x.device, dtype=tokens.dtype)
+        xs = torch.linspace(-1.0, 1.0, pw, device=x.device, dtype=tokens.dtype)
+        centres = torch.stack(torch.meshgrid(ys, xs, indexing="ij"), dim=-1).reshape(-1, 2)  # (N, 2)
+        offsets = self.offset(centres[None, :, :] - centres[:, None, :])  # (N_i, N_j, h): c_j - c_i
+        pair = self.first(tokens)[:, :, None, :] + self.second(tokens)[:, None, :, :] + offsets
+        local = F.relu(self.out(F.relu(pair))).mean(dim=2)  # (B, N, h)
+        scene = local.mean(dim=1, keepdim=True).expand_as(local)
+        maps = torch.cat([local, scene], dim=-1).transpose(1, 2).reshape(b, 2 * self.hidden, ph, pw)
+        return F.interpolate(maps, size=(h, w), mode="nearest") if (ph, pw) != (h, w) else maps
+
+
 class DRN(nn.Module):
     """``(images (B,1,R,R), holding (B,)) -> logits (B, R*R, K)`` (row-major pixels); ``R % 4 == 0``."""
 
@@ -129,20 +175,22 @@ class DRN(nn.Module):
     global_context: bool = False
     context_products: bool = False
     scene_attention: bool = False
+    scene_relations: bool = False
     input_pool: int = 1
 
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
                  coord_channels: bool = False, global_context: bool = False, input_pool: int = 1,
-                 context_products: bool = False, scene_attention: bool = False) -> None:
+                 context_products: bool = False, scene_attention: bool = False,
+                 scene_relations: bool = False) -> None:
         super().__init__()
         if int(input_pool) != input_pool or input_pool < 1:
             raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
-        if context_products and not global_context:
-            raise ClassifierError("context_products needs global_context (the products are the context layers' input)")
+        _check_context_options(global_context, context_products, scene_relations)
         self.coord_channels = coord_channels
         self.global_context = global_context
         self.context_products = context_products
         self.scene_attention = scene_attention
+        self.scene_relations = scene_relations
         self.input_pool = int(input_pool)
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
@@ -161,8 +209,9 @@ class DRN(nn.Module):
         self.level7 = BasicBlock(c, c, dilation=2, residual=False)
         self.level8 = BasicBlock(c, c, residual=False)
         self.attention: nn.Module = SceneAttention(c) if scene_attention else nn.Identity()
-        parts = 3 if context_products else 2
-        self.context = (nn.Sequential(_conv_bn_relu(parts * c, c, k=1), _conv_bn_relu(c, c, k=1))
+        self.relations: nn.Module = SceneRelations(c) if scene_relations else nn.Identity()
+        context_in = (3 if context_products else 2) * c + (2 * self.relations.hidden if scene_relations else 0)
+        self.context = (nn.Sequential(_conv_bn_relu(context_in, c, k=1), _conv_bn_relu(c, c, k=1))
                         if global_context else nn.Identity())
         self.head = nn.Conv2d(c, 2 * num_classes, 1)
 
@@ -188,7 +237,10 @@ class DRN(nn.Module):
             x = self.attention(x)
         if self.global_context:
             mean = x.mean(dim=(2, 3), keepdim=True).expand_as(x)
-            x = self.context(torch.cat([x, mean, x * mean] if self.context_products else [x, mean], dim=1))
+            parts = [x, mean, x * mean] if self.context_products else [x, mean]
+            if self.scene_relations:
+                parts.append(self.relations(x))
+            x = self.context(torch.cat(parts, dim=1))
         z = self.head(x).view(b, 2, self.num_classes, x.shape[-2], x.shape[-1])
         z = z[torch.arange(b, device=z.device), holding.long()]  # (B, K, R/4, R/4)
         return F.interpolate(z, size=(r, w), mode="bilinear", align_corners=False)
@@ -201,6 +253,12 @@ class DRN(nn.Module):
     def forward(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         z = self.score_maps(images, holding)
         return z.flatten(2).transpose(1, 2)  # (B, R*R, K), action = row * R + col
+
+
+def _check_context_options(global_context: bool, context_products: bool, scene_relations: bool) -> None:
+    for name, on in (("context_products", context_products), ("scene_relations", scene_relations)):
+        if on and not global_context:
+            raise ClassifierError(f"{name} needs global_context (its features are the context layers' input)")
 
 
 def fold_batch_norms(model: nn.Module) -> nn.Module:
@@ -251,7 +309,8 @@ class DRNClassifier(TorchClassifier):
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
                  channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
                  global_context: bool = False, symmetric: bool = False, input_pool: int = 1,
-                 context_products: bool = False, scene_attention: bool = False) -> None:
+                 context_products: bool = False, scene_attention: bool = False,
+                 scene_relations: bool = False) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
         if symmetric:
@@ -263,12 +322,12 @@ class DRNClassifier(TorchClassifier):
         self.channels = channels
         if int(input_pool) != input_pool or input_pool < 1:
             raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
-        if context_products and not global_context:
-            raise ClassifierError("context_products needs global_context (the products are the context layers' input)")
+        _check_context_options(global_context, context_products, scene_relations)
         self.coord_channels = coord_channels
         self.global_context = global_context
         self.context_products = context_products
         self.scene_attention = scene_attention
+        self.scene_relations = scene_relations
         self.input_pool = int(input_pool)
 
     @classmethod
@@ -302,4 +361,5 @@ class DRNClassifier(TorchClassifier):
                    global_context=self.__dict__.get("global_context", False),
                    context_products=self.__dict__.get("context_products", False),
                    scene_attention=self.__dict__.get("scene_attention", False),
+                   scene_relations=self.__dict__.get("scene_relations", False),
                    input_pool=self.__dict__.get("input_pool", 1))

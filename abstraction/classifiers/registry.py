@@ -257,6 +257,12 @@ register_classifier("drn_context_attention",
                     applies=has_pixel_actions,
                     description="drn_context with one self-attention block over the feature positions before its "
                                 "context layers (beyond the thesis)")
+register_classifier("drn_context_relation",
+                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
+                                  scene_relations=True),
+                    applies=has_pixel_actions,
+                    description="drn_context whose context layers also see pairwise relations over the pooled "
+                                "feature positions (beyond the thesis)")
 register_classifier("drn_context_pool2",
                     torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
                                   input_pool=2),
