@@ -48,6 +48,12 @@ Per task (stack, component, stairs; 3 pucks) and resolution:
    and once with the image alone; each as the posterior's argmax (the best plain accuracy) and
    reweighted by the held-out block frequencies (the best balanced accuracy). No g of that input
    is expected to beat them.
+6. **Where g errs against the blocks' boundaries** (``boundary_jitters``; off by default). Each
+   held-out pixel is classed by the smallest listed distance at which moving the pucks (every
+   stack in a random direction, ``boundary_draws`` moves) changes its true block
+   (:func:`boundary_classes`), and g's error rate is counted per class and true block
+   (:func:`score_boundary`): errors on pixels that change within a pixel or two are a boundary
+   drawn slightly off; errors on pixels that no move changes are a relation not learned.
 
 Run (full; hours on one core): ``.venv/bin/python -m benchmarks.g_accuracy``; runs split by task
 or budget (``--tasks stack --out A.json`` ...) are joined with ``--merge A.json B.json --out C.json``,
@@ -70,6 +76,7 @@ import itertools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any, Callable
 
 import numpy as np
@@ -88,7 +95,7 @@ from envs.task_table import TaskSpec
 from sim import rules
 from sim.heightmap import rasterize
 from sim.heights import to_millimetres
-from sim.image_posterior import posterior_draws
+from sim.image_posterior import obeys_world_rules, posterior_draws
 from sim.seeding import make_rng
 from sim.state import NOT_HELD, WorldState
 from sim.tasks import COMPONENT_GAP
@@ -222,6 +229,13 @@ class GBenchConfig:
     """Posterior draws per held-out state for the input's ceiling (:func:`image_ceiling`; 0: not
     measured; off in every run before 2026-12-21 evening, whose files lack the field)."""
     threads: int = 1
+    boundary_jitters: tuple[float, ...] = ()
+    """Distances [px], increasing, for the boundary measure (:func:`boundary_classes`): every
+    held-out pixel is classed by the smallest of them at which moving the pucks changes its true
+    block, and g's errors are counted per class (empty: not measured; the files written before the
+    field lack it)."""
+    boundary_draws: int = 4
+    """Random moves of the pucks per held-out state and distance, for the boundary measure."""
 
     def __post_init__(self) -> None:
         if self.pairs not in PAIR_KINDS:
@@ -232,6 +246,10 @@ class GBenchConfig:
         if self.scripted_epsilon and self.pairs != "experience":
             raise ValueError(f"scripted_epsilon {self.scripted_epsilon!r} needs pairs='experience'")
         # refused here, not after the labelling (minutes at 56 px, more at 112)
+        if any(j <= 0 for j in self.boundary_jitters) or list(self.boundary_jitters) != sorted(set(self.boundary_jitters)):
+            raise ValueError(f"boundary_jitters must be positive and increasing [px], got {list(self.boundary_jitters)}")
+        if self.boundary_draws < 1:
+            raise ValueError(f"boundary_draws must be >= 1, got {self.boundary_draws!r}")
         if self.image_ceiling < 0:
             raise ValueError(f"image_ceiling must be >= 0 draws, got {self.image_ceiling!r}")
         if any(s < 1 for s in self.steps):
@@ -864,6 +882,84 @@ FIT_SAVE_SECONDS = 60.0
 """Wall-clock seconds between two saves of a fit's progress (:func:`train_g`)."""
 
 
+def moved_pucks(state: WorldState, workspace: Any, rng: np.random.Generator, distance: float,
+                draws: int, tries: int = 20) -> Iterator[WorldState]:
+    """Up to ``draws`` states in which every stack of ``state`` has moved ``distance`` [m] in its
+    own uniformly random direction (a stack's pucks together; the held puck stays held), each
+    obeying the world rules; a draw with no valid move in ``tries`` proposals is skipped."""
+    stacks = [np.asarray(s) for s in state.stacks()]
+    for _ in range(draws):
+        for _ in range(tries):
+            moved = state.copy()
+            for stack in stacks:
+                angle = rng.uniform(0.0, 2.0 * np.pi)
+                moved.positions[stack] += distance * np.array([np.cos(angle), np.sin(angle)])
+            if obeys_world_rules(moved, workspace):
+                yield moved
+                break
+
+
+def boundary_classes(env: Any, reference: Reference, data: Dataset, config: GBenchConfig) -> np.ndarray:
+    """``(H, A)`` class of every held-out pixel by how near its state lies to a change of its
+    true block: ``k`` when moving the pucks ``config.boundary_jitters[k]`` pixels (and no fewer of
+    the listed distances) changes it in one of ``config.boundary_draws`` random moves,
+    ``len(boundary_jitters)`` when none of the moves changes it, -1 where the block is unknown.
+
+    Near a rim, a pixel's block changes with any move; a block that depends on a distance between
+    pucks (component's picks: whether the two pucks left can be joined) changes only where that
+    distance is near its threshold. g's errors by class tell a boundary it draws in the wrong
+    place by a pixel or two from one it has not learned."""
+    u = env.unwrapped
+    rng = make_rng(config.seed * 1000 + 5)
+    stable = len(config.boundary_jitters)
+    out = np.full(data.held_labels.shape, stable, np.int8)
+    out[data.held_labels < 0] = -1
+    for h, rec in enumerate(data.held):
+        truth = data.held_labels[h]
+        changed = np.zeros(len(truth), bool)
+        for k, jitter in enumerate(config.boundary_jitters):
+            for moved in moved_pucks(rec.world, u.workspace, rng, jitter * u.workspace.pixel_size,
+                                     config.boundary_draws):
+                label = reference.label_map(moved)
+                changed |= (label >= 0) & (label != truth)
+            out[h, changed & (out[h] == stable) & (truth >= 0)] = k
+    return out
+
+
+def score_boundary(clf: StateActionClassifier, data: Dataset, classes: np.ndarray, config: GBenchConfig,
+                   precision: str | None = None) -> dict[str, Any]:
+    """g's error rate on the held-out pixels of each :func:`boundary_classes` class, over all
+    blocks and per true block, and each class's share of g's errors."""
+    n = len(config.boundary_jitters) + 1
+    names = [f"changes at {j:g} px" for j in config.boundary_jitters] + [
+        f"unchanged at {config.boundary_jitters[-1]:g} px"]
+    wrong = np.zeros(n, np.int64)
+    pixels = np.zeros(n, np.int64)
+    blocks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    with clf.inference_precision(precision):
+        for start in range(0, len(data.held), EVAL_BATCH):
+            recs = data.held[start : start + EVAL_BATCH]
+            truth = data.held_labels[start : start + EVAL_BATCH]
+            cls = classes[start : start + EVAL_BATCH]
+            miss = clf.predict_proba(held_batch(recs)).argmax(-1) != truth
+            known = cls >= 0
+            np.add.at(pixels, cls[known], 1)
+            np.add.at(wrong, cls[known], miss[known].astype(np.int64))
+            for b in np.unique(truth[known]).tolist():
+                at = known & (truth == b)
+                bp, bw = blocks.setdefault(int(b), (np.zeros(n, np.int64), np.zeros(n, np.int64)))
+                np.add.at(bp, cls[at], 1)
+                np.add.at(bw, cls[at], miss[at].astype(np.int64))
+
+    def rates(w: np.ndarray, p: np.ndarray) -> list[float | None]:
+        return [float(a / b) if b else None for a, b in zip(w, p)]
+
+    return {"classes": names, "pixels": pixels.tolist(), "error_rate": rates(wrong, pixels),
+            "error_share": (wrong / max(int(wrong.sum()), 1)).tolist(),
+            "per_block": {b: {"pixels": bp.tolist(), "error_rate": rates(bw, bp)}
+                          for b, (bp, bw) in sorted(blocks.items())}}
+
+
 def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: Variant,
             config: GBenchConfig, seed: int,
             warm_fits: dict[Variant, tuple[StateActionClassifier, float]] | None = None,
@@ -1033,6 +1129,16 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                              f"{c['balanced']['balanced_accuracy']:.3f}; unlabelled {c['unlabelled_share']:.3f} "
                              f"({c['seconds']:.0f} s)")
             references.append(info)
+            classes = None
+            if config.boundary_jitters:
+                t0 = time.perf_counter()
+                classes = boundary_classes(env, reference, data, config)
+                known = classes[classes >= 0]
+                info["boundary"] = {"jitters_px": list(config.boundary_jitters), "draws": config.boundary_draws,
+                                    "pixels": np.bincount(known, minlength=len(config.boundary_jitters) + 1).tolist(),
+                                    "seconds": time.perf_counter() - t0}
+                progress(f"  boundary classes: pixels {info['boundary']['pixels']} "
+                         f"({info['boundary']['seconds']:.1f} s)")
             if not config.variants:
                 if on_result is not None:
                     on_result(summary)
@@ -1054,6 +1160,10 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                 clf, train_info = train_g(data, reference, env, steps, variant, config, config.seed, warm_fits,
                                           fit_progress)
                 scores = score(clf, env, reference, data, config)
+                if classes is not None:
+                    scores["boundary"] = score_boundary(clf, data, classes, config, config.eval_precisions[0])
+                    progress(f"    error rate by boundary class {scores['boundary']['classes']}: "
+                             f"{[None if r is None else round(r, 4) for r in scores['boundary']['error_rate']]}")
                 if config.prior_corrected:
                     scores["prior_corrected"] = score(corrected(clf), env, reference, data, config)
                 if config.symmetry_vote:
@@ -1099,6 +1209,8 @@ def _jsonable(config: GBenchConfig) -> dict[str, Any]:
     for name in ("refine_empty", "image_ceiling", "symmetry_vote"):  # off: as the files written before the field,
         if not getattr(config, name):              # which --resume compares
             del out[name]
+    if not config.boundary_jitters:
+        del out["boundary_jitters"], out["boundary_draws"]
     return out
 
 
@@ -1262,6 +1374,11 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--image-ceiling", type=int, metavar="DRAWS",
                    help="also score the input's ceiling, the Bayes classifier of (height map, hand flag), "
                         "from this many posterior draws per held-out state (default 0: not measured)")
+    p.add_argument("--boundary-jitters", type=_floats, metavar="PX,PX",
+                   help="also class every held-out pixel by the smallest of these distances [px] at which moving "
+                        "the pucks changes its true block, and count g's errors per class (default: not measured)")
+    p.add_argument("--boundary-draws", type=int, metavar="N",
+                   help="random moves of the pucks per held-out state and distance (default 4)")
     p.add_argument("--no-g", action="store_true",
                    help="train no g: label, then score the oracle and the input's ceiling only")
     p.add_argument("--threads", type=int, help="torch threads (default 1)")
@@ -1284,7 +1401,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
               "batch_size": a.batch_size, "precision": a.precision, "confidence_rules": a.confidence_rules,
               "thresholds": a.thresholds, "policy_threshold": a.policy_threshold, "acting_rules": a.acting_rules,
               "eval_precisions": a.eval_precisions, "min_block_area": a.min_block_area, "policy_block_areas": a.policy_block_areas,
-              "image_ceiling": a.image_ceiling, "threads": a.threads}
+              "image_ceiling": a.image_ceiling, "threads": a.threads,
+              "boundary_jitters": a.boundary_jitters, "boundary_draws": a.boundary_draws}
     try:
         config = dataclasses.replace(config, **{k: v for k, v in simple.items() if v is not None})
     except ValueError as exc:

@@ -33,7 +33,7 @@ from sim.state import NOT_HELD, ON_TABLE, WorldState
 from sim.workspace import Workspace
 
 
-def _valid(state: WorldState, workspace: Workspace, margin: float = rules.STABILITY_MARGIN) -> bool:
+def obeys_world_rules(state: WorldState, workspace: Workspace, margin: float = rules.STABILITY_MARGIN) -> bool:
     """The world rules' invariants, with a stacked puck's centre ``margin`` [m] inside every rim
     below it (as :func:`sim.rules.place` requires of a placement)."""
     try:
@@ -84,7 +84,7 @@ def posterior_draws(state: WorldState, workspace: Workspace, radius_range: tuple
                     moved = current.copy()
                     moved.positions[i] += rng.uniform(-scale, scale, 2)
                     moved.radii[i] += rng.uniform(-scale, scale)
-                    if lo <= moved.radii[i] <= hi and _valid(moved, workspace) \
+                    if lo <= moved.radii[i] <= hi and obeys_world_rules(moved, workspace) \
                             and np.array_equal(rasterize(moved, workspace)[0], image):
                         current = moved
                         break

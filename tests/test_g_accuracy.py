@@ -426,3 +426,42 @@ def test_the_inputs_ceiling_is_scored_like_a_g_without_training_one(capsys) -> N
                                                 progress=lambda _: None)["config"]
     assert "-1" in refused(capsys, "--image-ceiling", "-1")
     assert "nothing to measure" in refused(capsys, "--no-g", "--no-oracle")
+
+
+def test_boundary_classes_find_rims_and_count_g_errors_per_class(capsys) -> None:
+    """``--boundary-jitters``: every held-out pixel is classed by the smallest listed distance at
+    which moving the pucks changes its true block. On the stack task a hand-empty state's picks
+    change block only near a rim: pixels several pixels from every puck keep theirs, some rim
+    pixels change within half a pixel, and g's errors are counted per class and block."""
+    config = dataclasses.replace(TINY, steps=(3,), variants=(Variant(),), oracle=False, prior_corrected=False,
+                                 policy_block_areas=None, episodes=1, heldout_states=6,
+                                 boundary_jitters=(0.5, 2.0), boundary_draws=3)
+    env, reference, data, _ = prepare("stack", RES, config)
+    from benchmarks.g_accuracy import boundary_classes
+
+    classes = boundary_classes(env, reference, data, config)
+    assert classes.shape == data.held_labels.shape
+    assert ((classes == -1) == (data.held_labels < 0)).all()
+    ws = env.unwrapped.workspace
+    xy = np.asarray(env.unwrapped._action_xy)
+    empty = [h for h, rec in enumerate(data.held) if rec.holding == 0]
+    assert empty
+    for h in empty:
+        world = data.held[h].world
+        rim = np.min([np.abs(np.hypot(*(xy - world.positions[i]).T) - world.radii[i])
+                      for i in range(world.num_pucks)], axis=0)
+        far = rim > 2.0 * ws.pixel_size + 2 * ws.pixel_size  # beyond any move's reach, plus a pixel's rendering
+        assert (classes[h][far & (classes[h] >= 0)] == 2).all()
+    assert (classes == 0).any()  # some rim pixel changes within half a pixel
+    (result,) = run_benchmark(config, progress=lambda _: None)["results"]
+    boundary = result["boundary"]
+    assert boundary["classes"] == ["changes at 0.5 px", "changes at 2 px", "unchanged at 2 px"]
+    assert sum(boundary["pixels"]) == result["heldout"]["None"]["pixels"]
+    assert abs(sum(boundary["error_share"]) - 1.0) < 1e-9
+    assert all(r is None or 0.0 <= r <= 1.0 for r in boundary["error_rate"])
+    assert sum(sum(b["pixels"]) for b in boundary["per_block"].values()) == sum(boundary["pixels"])
+    assert "boundary_jitters" not in _jsonable(TINY)  # off: the files written before the field compare equal
+    assert parse_args(["--quick", "--boundary-jitters", "0.5,1"])[0].boundary_jitters == (0.5, 1.0)
+    with pytest.raises(ValueError, match="positive and increasing"):
+        dataclasses.replace(TINY, boundary_jitters=(2.0, 1.0))
+    env.close()
