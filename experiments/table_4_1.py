@@ -102,6 +102,10 @@ bold cells (``../shared/seeds``, Table 4.1)."""
 ROWS = {r.key: r for r in TABLE_4_1}
 """Row key (``stack2-stack3``) -> row."""
 
+BOLD_FIRST = tuple(r.key for r in TABLE_4_1 if r.bold) + tuple(r.key for r in TABLE_4_1 if not r.bold)
+"""The ten row keys, the thesis's bold rows first (each group in the thesis's order): the order
+a campaign that must settle the bold rows before the others runs them in."""
+
 
 @dataclass(frozen=True)
 class TableConfig(PuckCampaignConfig):
@@ -190,11 +194,12 @@ class TableConfig(PuckCampaignConfig):
     def settled_g(cls, **overrides: Any) -> TableConfig:
         """Beyond the thesis: the options' g as Figure 4.5 settled it
         (:data:`~experiments.puck_campaign.SETTLED_G` on sources collected with scripted epsilon
-        :data:`~experiments.puck_campaign.SETTLED_SCRIPTED_EPSILON`), the four bold rows, options
-        and the DQN from scratch (``benchmarks/results/table_4_1_settled_g``, which reuses the main
-        campaign's DQN runs with ``--reuse-from``)."""
+        :data:`~experiments.puck_campaign.SETTLED_SCRIPTED_EPSILON`), the ten rows with the four
+        bold ones first (:data:`BOLD_FIRST`), options and the DQN from scratch
+        (``benchmarks/results/table_4_1_settled_g``, which reuses the main campaign's DQN runs with
+        ``--reuse-from``)."""
         base = cls(**SETTLED_G, scripted_epsilon=SETTLED_SCRIPTED_EPSILON, methods=("options", "dqn"),
-                   rows=("stack2-stack3", "stack2-stairs3", "stack3-stairs3", "component3-stack3"))
+                   rows=BOLD_FIRST)
         return dataclasses.replace(base, **overrides)
 
     @classmethod

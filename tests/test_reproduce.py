@@ -54,8 +54,10 @@ def test_the_settled_g_presets_are_the_flags_their_campaigns_ran_with():
     settled = dict(classifier="drn_context", augment="d4", train_steps=1500, warm_steps=500)
     grid = dict(selection_seed=100, size_thresholds=(100, 200), confidence_thresholds=(0.5, 0.9))
     req = _table_request(["--preset", "settled-g"])
-    assert req.config == TableConfig(**settled, scripted_epsilon=0.2, methods=("options", "dqn"),
-                                     rows=("stack2-stack3", "stack2-stairs3", "stack3-stairs3", "component3-stack3"))
+    bold = ("stack2-stack3", "stack2-stairs3", "stack3-stairs3", "component3-stack3")
+    rest = ("stack3-two_stacks4", "stack2-component3", "stairs3-stack3", "stairs3-two_stacks4", "stairs3-component3",
+            "component3-stairs3")
+    assert req.config == TableConfig(**settled, scripted_epsilon=0.2, methods=("options", "dqn"), rows=bold + rest)
     for preset, epsilon in (("settled-g", 0.2), ("context", 0.0)):
         config = campaign_cli(SweepConfig, ["--preset", preset, "--seeds", "2"], prog="x", description="",
                               out_default="runs/x", presets=dict(FIGURE.presets), output_name=FIGURE.output_name).config
