@@ -838,7 +838,8 @@ def score(clf: StateActionClassifier, env: Any, reference: Reference, data: Data
     return {"heldout": held, "policy": policy}
 
 
-def image_ceiling(env: Any, reference: Reference, data: Dataset, config: GBenchConfig) -> dict[str, Any]:
+def image_ceiling(env: Any, reference: Reference, data: Dataset, config: GBenchConfig,
+                  classes: np.ndarray | None = None) -> dict[str, Any]:
     """The Bayes classifier of g's input on the held-out states, estimated from
     ``config.image_ceiling`` posterior draws per state, scored like a g (held-out scores only):
     ``held_radius`` redraws the held puck's radius alone, ``image`` also moves every visible puck
@@ -846,7 +847,8 @@ def image_ceiling(env: Any, reference: Reference, data: Dataset, config: GBenchC
     accuracy) and, under ``balanced``, as the argmax of the posterior over the held-out pixels'
     block frequencies (the rule of the best balanced accuracy, which a class-balanced g aims at).
     ``unlabelled_share``: the share of (draw, labelled pixel) pairs whose outcome the reference
-    never saw (no vote)."""
+    never saw (no vote). With ``classes`` (:func:`boundary_classes`) each is also scored by
+    boundary class (:func:`score_boundary`), the errors no classifier of the input avoids."""
     u = env.unwrapped
     num_actions, nb = len(u._action_xy), reference.num_blocks
     known = data.held_labels >= 0
@@ -872,6 +874,9 @@ def image_ceiling(env: Any, reference: Reference, data: Dataset, config: GBenchC
             balanced.register_votes(rec.heightmap, rec.holding, votes * weight)
         scores = {key: score_heldout(clf, data, nb, config.thresholds, config.confidence_rules,
                                      config.min_block_area) for key, clf in (("plain", plain), ("balanced", balanced))}
+        if classes is not None:
+            for key, clf in (("plain", plain), ("balanced", balanced)):
+                scores[key]["boundary"] = score_boundary(clf, data, classes, config)
         out[name] = {**scores["plain"], "balanced": scores["balanced"], "unlabelled_share": missing / max(counted, 1),
                      "seconds": time.perf_counter() - t0}
     return out
@@ -1119,16 +1124,6 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                 first = info["oracle"]["heldout"][str(config.eval_precisions[0])]
                 progress(f"  oracle: bacc {first['balanced_accuracy']:.3f}, "
                          f"success {[p['success_rate'] for p in info['oracle']['policy']]}")
-            if config.image_ceiling:
-                info["image_ceiling"] = image_ceiling(env, reference, data, config)
-                for name, unknown in (("held_radius", "the held radius"),
-                                      ("image", "the held radius and sub-pixel positions")):
-                    c = info["image_ceiling"][name]
-                    progress(f"  input's ceiling ({unknown} unknown, {config.image_ceiling} draws): accuracy "
-                             f"{c['accuracy']:.3f} (bacc {c['balanced_accuracy']:.3f}), balanced rule: bacc "
-                             f"{c['balanced']['balanced_accuracy']:.3f}; unlabelled {c['unlabelled_share']:.3f} "
-                             f"({c['seconds']:.0f} s)")
-            references.append(info)
             classes = None
             if config.boundary_jitters:
                 t0 = time.perf_counter()
@@ -1139,6 +1134,19 @@ def run_benchmark(config: GBenchConfig, progress: Callable[[str], None] = print,
                                     "seconds": time.perf_counter() - t0}
                 progress(f"  boundary classes: pixels {info['boundary']['pixels']} "
                          f"({info['boundary']['seconds']:.1f} s)")
+            if config.image_ceiling:
+                info["image_ceiling"] = image_ceiling(env, reference, data, config, classes)
+                for name, unknown in (("held_radius", "the held radius"),
+                                      ("image", "the held radius and sub-pixel positions")):
+                    c = info["image_ceiling"][name]
+                    progress(f"  input's ceiling ({unknown} unknown, {config.image_ceiling} draws): accuracy "
+                             f"{c['accuracy']:.3f} (bacc {c['balanced_accuracy']:.3f}), balanced rule: bacc "
+                             f"{c['balanced']['balanced_accuracy']:.3f}; unlabelled {c['unlabelled_share']:.3f} "
+                             f"({c['seconds']:.0f} s)")
+                    if "boundary" in c["balanced"]:
+                        progress(f"    balanced rule's error rate by boundary class: "
+                                 f"{[None if r is None else round(r, 4) for r in c['balanced']['boundary']['error_rate']]}")
+            references.append(info)
             if not config.variants:
                 if on_result is not None:
                     on_result(summary)

@@ -404,7 +404,7 @@ def test_the_inputs_ceiling_is_scored_like_a_g_without_training_one(capsys) -> N
     the exact visible pucks, and on component the unseen held radius leaves placements that no
     classifier of the input gets right (the oracle, which sees the world state, scores 1)."""
     config, _, _, _ = parse_args(["--quick", "--tasks", "component", "--no-g", "--image-ceiling", "6",
-                                  "--heldout-states", "12"])
+                                  "--heldout-states", "12", "--boundary-jitters", "1"])
     assert config.variants == () and config.image_ceiling == 6
     written: list[int] = []
     summary = run_benchmark(config, progress=lambda _: None,
@@ -420,6 +420,8 @@ def test_the_inputs_ceiling_is_scored_like_a_g_without_training_one(capsys) -> N
         assert 0.0 < c["balanced_accuracy"] <= 1.0 and 0.0 < c["balanced"]["balanced_accuracy"] <= 1.0
         assert [row["T_c"] for row in c["by_threshold"]] == list(config.thresholds)
     assert ceiling["held_radius"]["accuracy"] < 1.0
+    for rule in (ceiling["image"], ceiling["image"]["balanced"]):  # scored by boundary class too
+        assert sum(rule["boundary"]["pixels"]) == rule["pixels"] == sum(ref["boundary"]["pixels"])
     assert summary["config"]["image_ceiling"] == 6
     # off, the field stays out of the file, as in every file written before it (--resume compares)
     assert "image_ceiling" not in run_benchmark(dataclasses.replace(config, image_ceiling=0, tasks=()),
