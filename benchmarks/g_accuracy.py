@@ -120,7 +120,7 @@ class Variant:
     eval_every: int | None = None
     """None: ``thesis_drn``'s (every min(100, steps/3) steps)."""
     classifier: str = "drn"
-    """Classifier kind (:mod:`abstraction.classifiers.registry`): drn, drn_coord, drn_context, drn_d4, drn_ensemble3, drn_context_ensemble3, drn_context_pool2, drn_context_product, drn_context_attention, drn_context_relation."""
+    """Classifier kind (:mod:`abstraction.classifiers.registry`): drn, drn_coord, drn_context, drn_d4, drn_ensemble3, drn_context_ensemble3, drn_context_pool2, drn_context_product, drn_context_attention, drn_context_relation, drn_context_relation_fine."""
     patience: int | None = None
     """Stop a fit this many steps after its best held-out score (a validation plateau); None: never."""
     warm_from: int | None = None
@@ -1352,7 +1352,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--original-selection", action="store_true",
                    help="shorthand: selection=original, eval_every=100, max_eval_pairs=none")
     p.add_argument("--classifiers", type=_strs,
-                   help="classifier kinds to train, each a variant: drn (default), drn_coord, drn_context, drn_d4, drn_ensemble3, drn_context_ensemble3, drn_context_pool2, drn_context_product, drn_context_attention, drn_context_relation (any registered kind)")
+                   help="classifier kinds to train, each a variant: drn (default), drn_coord, drn_context, drn_d4, drn_ensemble3, drn_context_ensemble3, drn_context_pool2, drn_context_product, drn_context_attention, drn_context_relation, drn_context_relation_fine (any registered kind)")
     p.add_argument("--patience", type=int, help="TrainConfig.patience: stop this many steps after the best score")
     p.add_argument("--warm-from", type=int,
                    help="warm start: fit this many steps on the reward partition first, then each --steps "

@@ -347,6 +347,10 @@ def test_drn_scene_relations_hold_the_pair_a_position_is_not_in_and_learn() -> N
     torch.testing.assert_close(out_x[:, :, 0, 0], out_x[:, :, 1, 1])  # one pooled cell, one value
     torch.testing.assert_close(out_x[:, 4:, 0, 0], out_x[:, 4:, 7, 7])  # the scene mean G
     _learns_the_corner_label_and_folds(clf, states, acts, s_idx, labels)
+    fine = make_classifier("drn_context_relation_fine", gymnasium.make("pucks/Stack-v0", resolution=r), config)
+    model = fine.build_model(r, 2)
+    assert model.relations.pool == 1 and model.fit_key_options() == {"relation_pool": 1}
+    assert clf.build_model(r, 2).fit_key_options() == {}  # the default pooling keeps earlier keys
     with pytest.raises(ClassifierError, match="scene_relations needs global_context"):
         DRNClassifier(r * r, config, scene_relations=True)
     with pytest.raises(ClassifierError, match="hidden >= 1 and pool >= 1"):

@@ -176,12 +176,13 @@ class DRN(nn.Module):
     context_products: bool = False
     scene_attention: bool = False
     scene_relations: bool = False
+    relation_pool: int = 2
     input_pool: int = 1
 
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
                  coord_channels: bool = False, global_context: bool = False, input_pool: int = 1,
                  context_products: bool = False, scene_attention: bool = False,
-                 scene_relations: bool = False) -> None:
+                 scene_relations: bool = False, relation_pool: int = 2) -> None:
         super().__init__()
         if int(input_pool) != input_pool or input_pool < 1:
             raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
@@ -191,6 +192,7 @@ class DRN(nn.Module):
         self.context_products = context_products
         self.scene_attention = scene_attention
         self.scene_relations = scene_relations
+        self.relation_pool = int(relation_pool)
         self.input_pool = int(input_pool)
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
@@ -209,7 +211,7 @@ class DRN(nn.Module):
         self.level7 = BasicBlock(c, c, dilation=2, residual=False)
         self.level8 = BasicBlock(c, c, residual=False)
         self.attention: nn.Module = SceneAttention(c) if scene_attention else nn.Identity()
-        self.relations: nn.Module = SceneRelations(c) if scene_relations else nn.Identity()
+        self.relations: nn.Module = SceneRelations(c, pool=self.relation_pool) if scene_relations else nn.Identity()
         context_in = (3 if context_products else 2) * c + (2 * self.relations.hidden if scene_relations else 0)
         self.context = (nn.Sequential(_conv_bn_relu(context_in, c, k=1), _conv_bn_relu(c, c, k=1))
                         if global_context else nn.Identity())
@@ -248,7 +250,10 @@ class DRN(nn.Module):
     def fit_key_options(self) -> dict[str, int]:
         """What the fit cache's key needs beyond the weights: ``input_pool`` changes the function
         without changing a parameter (empty at the default, so earlier keys stand)."""
-        return {"input_pool": self.input_pool} if self.input_pool != 1 else {}
+        options = {"input_pool": self.input_pool} if self.input_pool != 1 else {}
+        if self.scene_relations and self.relation_pool != 2:
+            options["relation_pool"] = self.relation_pool
+        return options
 
     def forward(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         z = self.score_maps(images, holding)
@@ -304,13 +309,18 @@ class DRNClassifier(TorchClassifier):
         scene_attention: one self-attention block over the feature positions before the head
             (module docstring; beyond the thesis; with ``drn_context``'s options the kind
             ``drn_context_attention``).
+        scene_relations: pairwise relations over the pooled feature positions as further
+            context-layer inputs (module docstring; beyond the thesis; with ``drn_context``'s
+            options the kind ``drn_context_relation``); needs ``global_context``.
+        relation_pool: the relations' pooling of the feature positions (2: ``R/8 x R/8`` cells;
+            1: every ``R/4`` position, the kind ``drn_context_relation_fine``, 16x the pairs).
     """
 
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
                  channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
                  global_context: bool = False, symmetric: bool = False, input_pool: int = 1,
                  context_products: bool = False, scene_attention: bool = False,
-                 scene_relations: bool = False) -> None:
+                 scene_relations: bool = False, relation_pool: int = 2) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
         if symmetric:
@@ -328,6 +338,7 @@ class DRNClassifier(TorchClassifier):
         self.context_products = context_products
         self.scene_attention = scene_attention
         self.scene_relations = scene_relations
+        self.relation_pool = int(relation_pool)
         self.input_pool = int(input_pool)
 
     @classmethod
@@ -362,4 +373,5 @@ class DRNClassifier(TorchClassifier):
                    context_products=self.__dict__.get("context_products", False),
                    scene_attention=self.__dict__.get("scene_attention", False),
                    scene_relations=self.__dict__.get("scene_relations", False),
+                   relation_pool=self.__dict__.get("relation_pool", 2),
                    input_pool=self.__dict__.get("input_pool", 1))

@@ -263,6 +263,11 @@ register_classifier("drn_context_relation",
                     applies=has_pixel_actions,
                     description="drn_context whose context layers also see pairwise relations over the pooled "
                                 "feature positions (beyond the thesis)")
+register_classifier("drn_context_relation_fine",
+                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
+                                  scene_relations=True, relation_pool=1),
+                    applies=has_pixel_actions,
+                    description="drn_context_relation over every R/4 feature position, unpooled (beyond the thesis)")
 register_classifier("drn_context_pool2",
                     torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
                                   input_pool=2),
