@@ -133,6 +133,8 @@ class Variant:
     lr_drops: tuple[float, ...] | None = None
     """Beyond the thesis: the fractions of each fit at which the learning rate drops tenfold
     (``TrainConfig.thesis_drn``'s ``lr_drops``); None: the thesis's thirds."""
+    focal_gamma: float = 0.0
+    """Beyond the thesis: ``TrainConfig.focal_gamma`` (the focal loss's exponent); 0: plain cross entropy."""
 
     @property
     def name(self) -> str:
@@ -150,11 +152,16 @@ class Variant:
             parts.append(f"aug={self.augment}")
         if self.lr_drops is not None:
             parts.append("lr_drops=" + "/".join(f"{f:g}" for f in self.lr_drops))
+        if self.focal_gamma:
+            parts.append(f"focal={self.focal_gamma:g}")
         return ",".join(parts)
 
     def to_dict(self) -> dict[str, Any]:
-        """The fields as a dict, ``lr_drops`` left out when None (as files before the field)."""
+        """The fields as a dict, ``lr_drops`` left out when None and ``focal_gamma`` when 0 (as
+        files before the fields)."""
         out = dataclasses.asdict(self)
+        if not self.focal_gamma:
+            del out["focal_gamma"]
         if self.lr_drops is None:
             del out["lr_drops"]
         else:
@@ -998,7 +1005,8 @@ def train_g(data: Dataset, reference: Reference, env: Any, steps: int, variant: 
                                    lr_drops=variant.lr_drops, batch_size=config.batch_size, device="cpu",
                                    precision=config.precision, deduplicate=variant.deduplicate,
                                    selection=variant.selection, max_eval_pairs=variant.max_eval_pairs,
-                                   patience=variant.patience, augment=variant.augment, **extra)
+                                   patience=variant.patience, augment=variant.augment,
+                                   focal_gamma=variant.focal_gamma, **extra)
     clf = make_classifier(variant.classifier, env, train)
     previous_cpu = None
     if variant.warm_from is not None:
@@ -1360,6 +1368,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--lr-drops", type=_floats,
                    help="beyond the thesis: fractions of each fit at which the learning rate drops tenfold "
                         "(default the thesis's 1/3,2/3), e.g. 0.667,0.833")
+    p.add_argument("--focal-gamma", type=float,
+                   help="beyond the thesis: the focal loss's exponent (TrainConfig.focal_gamma; default 0, plain "
+                        "cross entropy)")
     p.add_argument("--augment", type=_strs, help="TrainConfig.augment values to train with: none,d4")
     p.add_argument("--confidence-rules", type=_strs, help=f"of {CONFIDENCE_RULES} (default ours,original)")
     p.add_argument("--thresholds", type=_floats, help="T_c values of the scores (default 0.5,0.9,0.99)")
@@ -1439,6 +1450,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
         base = dataclasses.replace(base, warm_from=a.warm_from)
     if a.lr_drops is not None:
         base = dataclasses.replace(base, lr_drops=tuple(a.lr_drops))
+    if a.focal_gamma is not None:
+        if not a.focal_gamma >= 0:
+            p.error(f"--focal-gamma must be >= 0, got {a.focal_gamma}")
+        base = dataclasses.replace(base, focal_gamma=a.focal_gamma)
     for area in config.policy_block_areas or ():
         if area < 1:
             p.error(f"--policy-block-areas must be >= 1, got {area}")

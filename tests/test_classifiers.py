@@ -6,6 +6,7 @@ import gymnasium
 import numpy as np
 import pytest
 import torch
+from torch.nn import functional as F
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -446,3 +447,24 @@ def test_an_ensemble_averages_its_members_probabilities_and_fits_each_from_its_o
     assert all(m.coord_channels and m.global_context for m in context3.members)
     with pytest.raises(ClassifierError, match="at least one member"):
         EnsembleClassifier([])
+
+
+def test_the_focal_loss_weighs_down_the_pairs_g_gets_right_and_keeps_old_keys() -> None:
+    """Beyond the thesis (``TrainConfig.focal_gamma``): gamma 0 is plain cross entropy; gamma > 0
+    weighs each pair by (1 - p_true)^gamma, so a confident right pair adds almost nothing and a
+    wrong one nearly its whole cross entropy; the field at its default stays out of the config's
+    values (the fingerprints of records made before it); a negative gamma is refused by name."""
+    from abstraction.classifiers.training import pair_loss
+    from sim.config_fields import config_values
+
+    logits = torch.tensor([[4.0, 0.0], [0.0, 4.0]])
+    labels = torch.tensor([0, 0])  # the first pair right and confident, the second wrong
+    ce = F.cross_entropy(logits, labels, reduction="none")
+    torch.testing.assert_close(pair_loss(logits, labels), ce.mean())
+    focal = pair_loss(logits, labels, 2.0)
+    p = torch.exp(-ce)
+    torch.testing.assert_close(focal, ((1 - p) ** 2 * ce).mean())
+    assert (1 - p[0]) ** 2 * ce[0] < 1e-3 * ce[0] and (1 - p[1]) ** 2 > 0.96
+    assert "focal_gamma" not in config_values(TrainConfig()) and config_values(TrainConfig(focal_gamma=2.0))["focal_gamma"] == 2.0
+    with pytest.raises(TrainingError, match="focal_gamma must be >= 0, got -1"):
+        TrainConfig(focal_gamma=-1.0)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ import torch
 
 from abstraction.classifiers.base import ClassifierError
 from sim.atomic import atomic_path
+from sim.config_fields import config_values
 from sim.file_header import check_header
 
 FIT_PROGRESS_FORMAT = "fit-progress"
@@ -146,7 +147,7 @@ def fit_key(model: torch.nn.Module, images: torch.Tensor, holding: torch.Tensor,
     _update_array(h, holding.detach().cpu().numpy())
     for arr in (state_index, actions, labels):
         _update_array(h, np.asarray(arr, dtype=np.int64))
-    h.update(repr(sorted(asdict(config).items())).encode())
+    h.update(repr(sorted(config_values(config).items())).encode())  # new fields at their defaults keep old keys
     h.update(str((int(seed), torch.__version__, torch.get_num_threads())).encode())
     return h.hexdigest()
 

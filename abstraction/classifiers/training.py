@@ -58,6 +58,7 @@ from abstraction.compute import (
 )
 from abstraction.optim import check_optimizer, make_optimizer
 from abstraction.transitions import StateBatch, num_states
+from sim.config_fields import OMIT_AT_DEFAULT
 from sim.heights import to_metres
 from sim.seeding import make_rng
 from sim.symmetry import D4
@@ -136,6 +137,11 @@ class TrainConfig:
     recorded frame, so one pair teaches its eight images; model selection and calibration see
     the pairs as recorded. ``"none"``: the pairs as collected (the thesis). Pixel-action
     classifiers only (the logits must be an R x R map)."""
+    focal_gamma: float = field(default=0.0, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis: the focal loss's focusing exponent (Lin et al. 2017): each pair's cross
+    entropy is weighted by ``(1 - p)^gamma``, ``p`` its true block's probability, so the pairs g
+    already gets right weigh less and the ones near a block's boundary more; 0: plain cross
+    entropy (the thesis)."""
     warm_steps: int | None = None
     """Beyond the thesis: a refit of a classifier that was fitted before (OPI's next iteration)
     starts from its weights (every tensor whose shape still fits: the head is new when the number
@@ -145,6 +151,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.steps < 1:
             raise TrainingError(f"steps must be >= 1, got {self.steps}")
+        if not self.focal_gamma >= 0:
+            raise TrainingError(f"focal_gamma must be >= 0, got {self.focal_gamma!r}")
         if self.batch_size < 1:
             raise TrainingError(f"batch_size must be >= 1, got {self.batch_size}")
         try:
@@ -431,6 +439,15 @@ def copy_fitting_weights(source: nn.Module, target: nn.Module) -> int:
     return len(fitting)
 
 
+def pair_loss(logits: torch.Tensor, labels: torch.Tensor, focal_gamma: float = 0.0) -> torch.Tensor:
+    """Mean cross entropy of ``(B, K)`` logits, each term weighted by ``(1 - p_true)^focal_gamma``
+    (the focal loss; 0: plain cross entropy)."""
+    if focal_gamma == 0:
+        return F.cross_entropy(logits, labels)
+    ce = F.cross_entropy(logits, labels, reduction="none")
+    return ((1.0 - torch.exp(-ce)).pow(focal_gamma) * ce).mean()
+
+
 def train_pairs(
     model: nn.Module,
     images: torch.Tensor,
@@ -520,7 +537,7 @@ def train_pairs(
         symmetry = int(rng.integers(8)) if config.augment == "d4" else 0
         with autocast(precision, device):
             logits = pair_logits(model, images, holding, st_all[batch], act_all[batch], symmetry)
-        loss = F.cross_entropy(logits.float(), lab_all[batch])
+        loss = pair_loss(logits.float(), lab_all[batch], config.focal_gamma)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
