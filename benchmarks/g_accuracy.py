@@ -103,7 +103,7 @@ from sim.tasks import COMPONENT_GAP
 RESULTS = Path(__file__).resolve().parent / "results" / "g_accuracy.json"
 GAMMA = 0.9
 GOAL_REWARD = 10.0
-PAIR_KINDS = ("designed", "experience")
+PAIR_KINDS = ("designed", "experience", "boundary")
 """How training pairs are drawn (``GBenchConfig.pairs``)."""
 EVAL_BATCH = 16
 """States per predict_proba call when scoring held-out states."""
@@ -192,7 +192,10 @@ class GBenchConfig:
     """Training pairs: designed (``pairs_per_state`` per state, half uniform pixels, half drawn block
     by block so every block occurs) or experience (one per state, the action its generating episode
     took, as OPI's dataset holds; whole episodes are scripted, as the campaigns' collection plays
-    them, so g can learn a goal-able state's visits instead of its pixels)."""
+    them, so g can learn a goal-able state's visits instead of its pixels) or boundary (beyond the
+    thesis, a diagnostic: the designed pairs plus ``pairs_per_state // 2`` more per state drawn
+    among the pixels whose block changes when the pucks move any of ``boundary_jitters`` but the
+    largest, :func:`boundary_classes`; needs two or more jitters)."""
     scripted_epsilon: float = 0.0
     """With ``pairs="experience"``: in the scripted episodes a uniformly random pixel with this
     probability instead of the solver's action (the campaigns' ``--scripted-epsilon``)."""
@@ -250,6 +253,8 @@ class GBenchConfig:
         for name in ("scripted_prob", "scripted_epsilon"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if self.pairs == "boundary" and len(self.boundary_jitters) < 2:
+            raise ValueError(f"pairs='boundary' needs two or more boundary_jitters, got {list(self.boundary_jitters)}")
         if self.scripted_epsilon and self.pairs != "experience":
             raise ValueError(f"scripted_epsilon {self.scripted_epsilon!r} needs pairs='experience'")
         # refused here, not after the labelling (minutes at 56 px, more at 112)
@@ -652,8 +657,10 @@ class Dataset:
 
 def make_dataset(reference: Reference, train: list[StateRecord], held: list[StateRecord],
                  pairs_per_state: int, duplicate_fraction: float, rng: np.random.Generator,
-                 pairs: str = "designed") -> Dataset:
-    """The labelled training pairs (``pairs``: see :attr:`GBenchConfig.pairs`) and the held-out states."""
+                 pairs: str = "designed", near: np.ndarray | None = None) -> Dataset:
+    """The labelled training pairs (``pairs``: see :attr:`GBenchConfig.pairs`) and the held-out
+    states; ``near``: with ``pairs="boundary"``, the ``(len(train), A)`` mask of the pixels near a
+    change of block."""
     rows, acts, labs = [], [], []
     for i, rec in enumerate(train):
         lab = reference.labels(rec)
@@ -673,6 +680,10 @@ def make_dataset(reference: Reference, train: list[StateRecord], held: list[Stat
             b = present[rng.integers(len(present))]
             cand = np.flatnonzero(lab == b)
             chosen.append(cand[rng.integers(len(cand))])
+        if pairs == "boundary":
+            close = np.flatnonzero(near[i] & (lab >= 0))
+            if close.size:
+                chosen.extend(close[rng.integers(len(close), size=pairs_per_state // 2)])
         for a in chosen:
             rows.append(i)
             acts.append(int(a))
@@ -921,13 +932,19 @@ def boundary_classes(env: Any, reference: Reference, data: Dataset, config: GBen
     pucks (component's picks: whether the two pucks left can be joined) changes only where that
     distance is near its threshold. g's errors by class tell a boundary it draws in the wrong
     place by a pixel or two from one it has not learned."""
+    return boundary_classes_of(env, reference, data.held, data.held_labels, config,
+                               make_rng(config.seed * 1000 + 5))
+
+
+def boundary_classes_of(env: Any, reference: Reference, records: list[StateRecord], labels: np.ndarray,
+                        config: GBenchConfig, rng: np.random.Generator) -> np.ndarray:
+    """:func:`boundary_classes` of any recorded states with their true blocks ``labels`` (R, A)."""
     u = env.unwrapped
-    rng = make_rng(config.seed * 1000 + 5)
     stable = len(config.boundary_jitters)
-    out = np.full(data.held_labels.shape, stable, np.int8)
-    out[data.held_labels < 0] = -1
-    for h, rec in enumerate(data.held):
-        truth = data.held_labels[h]
+    out = np.full(labels.shape, stable, np.int8)
+    out[labels < 0] = -1
+    for h, rec in enumerate(records):
+        truth = labels[h]
         changed = np.zeros(len(truth), bool)
         for k, jitter in enumerate(config.boundary_jitters):
             for moved in moved_pucks(rec.world, u.workspace, rng, jitter * u.workspace.pixel_size,
@@ -1062,8 +1079,13 @@ def prepare(task: str, resolution: int,
     train = generate_states(env, config.train_states, rng_train, desc, config.scripted_prob, **policy)
     held = generate_states(env, config.heldout_states, rng_held, desc, config.scripted_prob, **policy)
     reference, added = build_reference(env, train + held, desc)
+    near = None
+    if config.pairs == "boundary":
+        labels = np.stack([reference.labels(r) for r in train])
+        near = boundary_classes_of(env, reference, train, labels, config, make_rng(config.seed * 1000 + 6))
+        near = (near >= 0) & (near < len(config.boundary_jitters) - 1)
     data = make_dataset(reference, train, held, config.pairs_per_state, config.duplicate_fraction,
-                        make_rng(config.seed * 1000 + 3), config.pairs)
+                        make_rng(config.seed * 1000 + 3), config.pairs, near)
     info = {"task": task, "env_id": spec.env_id, "resolution": resolution, "num_pucks": config.num_pucks,
             "num_descriptors": reference.num_descriptors, "num_sa_blocks": reference.num_blocks,
             "num_state_blocks": reference.minimization.num_state_blocks,
@@ -1343,8 +1365,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[GBenchConfig | None, Path
     p.add_argument("--heldout-states", type=int)
     p.add_argument("--pairs-per-state", type=int)
     p.add_argument("--pairs", choices=PAIR_KINDS,
-                   help="training pairs: designed (default: per state, half uniform, half block by block) or "
-                        "experience (the action each generating episode took; whole episodes scripted)")
+                   help="training pairs: designed (default: per state, half uniform, half block by block), "
+                        "experience (the action each generating episode took; whole episodes scripted) or "
+                        "boundary (designed plus pairs near a change of block; needs --boundary-jitters)")
     p.add_argument("--scripted-prob", type=float, help="share of scripted steps, or episodes with --pairs experience (0.5)")
     p.add_argument("--scripted-epsilon", type=float,
                    help="with --pairs experience: a uniform random pixel in scripted episodes with this probability")

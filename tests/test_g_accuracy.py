@@ -467,3 +467,18 @@ def test_boundary_classes_find_rims_and_count_g_errors_per_class(capsys) -> None
     with pytest.raises(ValueError, match="positive and increasing"):
         dataclasses.replace(TINY, boundary_jitters=(2.0, 1.0))
     env.close()
+
+
+def test_boundary_pairs_add_pairs_near_a_change_of_block() -> None:
+    """``--pairs boundary`` (a diagnostic): the designed pairs plus ``pairs_per_state // 2`` per
+    state among the pixels whose block changes within the smaller jitters; the held-out states are
+    the designed run's; one jitter is refused by name."""
+    base = dataclasses.replace(TINY, variants=(), oracle=False, boundary_jitters=(0.5, 2.0), boundary_draws=2)
+    _, _, designed, _ = prepare("stack", RES, base)
+    env, reference, near_data, _ = prepare("stack", RES, dataclasses.replace(base, pairs="boundary"))
+    extra = len(near_data.labels) - len(designed.labels)
+    assert 0 < extra <= len(designed.train_records) * (base.pairs_per_state // 2) * (1 + base.duplicate_fraction) + 1
+    assert [r.world.positions.tolist() for r in near_data.held] == [r.world.positions.tolist() for r in designed.held]
+    with pytest.raises(ValueError, match="two or more boundary_jitters"):
+        dataclasses.replace(TINY, pairs="boundary", boundary_jitters=(1.0,))
+    env.close()
