@@ -204,7 +204,7 @@ def finite_q_values(
     return np.where(adm, reward + gamma * v[nxt], np.nan)
 
 
-ACTING_RULES = ("proportional", "most_confident", "region_centre", "neighbour_agreement")
+ACTING_RULES = ("proportional", "most_confident", "region_centre", "neighbour_agreement", "deepest")
 """How the quotient policy picks an action of its chosen block: ``proportional`` samples the
 block's (confident) actions in proportion to confidence (this project's rule); ``most_confident``
 takes the most confident one (the original's default ``select_action``); ``region_centre``
@@ -212,7 +212,14 @@ takes the most confident one (the original's default ``select_action``); ``regio
 confident pixels nearest that region's centroid, so a few stray confident-and-wrong pixels are
 never chosen; ``neighbour_agreement`` (beyond the thesis; pixel actions) samples, in proportion to
 confidence, among the block's pixels whose 3 x 3 neighbourhood holds the most pixels of the same
-block, so the action lies inside the block where g agrees with itself."""
+block, so the action lies inside the block where g agrees with itself; ``deepest`` (beyond the
+thesis; pixel actions) samples, in proportion to confidence, among the block's pixels farthest
+(Euclidean, in pixels) from any pixel outside the block, so the action keeps away from the block's
+boundary, where g's errors lie, on discs (a puck: its centre) and rings (a place beside a puck:
+the middle of the ring) alike."""
+
+PIXEL_RULES = ("region_centre", "neighbour_agreement", "deepest")
+"""The acting rules that read the block's pixels as an image (pixel actions only)."""
 
 NEIGHBOURHOOD = 3
 """Side in pixels of the window ``neighbour_agreement`` counts agreeing pixels in."""
@@ -277,11 +284,15 @@ class QuotientPolicy:
         if self.acting_rule == "most_confident":
             return np.where(chosen.any(axis=1), np.where(chosen, conf, -1.0).argmax(axis=1), sampled).astype(np.int64)
         side = int(round(np.sqrt(num_a)))
-        if self.acting_rule in ("region_centre", "neighbour_agreement") and side * side == num_a:
+        if self.acting_rule in PIXEL_RULES and side * side == num_a:
             for i in np.flatnonzero(chosen.any(axis=1)):
                 block_pixels = chosen[i].reshape(side, side)
-                sampled[i] = (region_centre(block_pixels) if self.acting_rule == "region_centre" else
-                              agreeing_pixel(block_pixels, conf[i].reshape(side, side), rng))
+                if self.acting_rule == "region_centre":
+                    sampled[i] = region_centre(block_pixels)
+                elif self.acting_rule == "neighbour_agreement":
+                    sampled[i] = agreeing_pixel(block_pixels, conf[i].reshape(side, side), rng)
+                else:
+                    sampled[i] = deepest_pixel(block_pixels, conf[i].reshape(side, side), rng)
         return sampled
 
     def abstract_states(self, proba: np.ndarray, action_mask: np.ndarray | None = None) -> np.ndarray:
@@ -324,6 +335,22 @@ def agreeing_pixel(pixels: np.ndarray, confidence: np.ndarray, rng: np.random.Ge
     counts = ndimage.uniform_filter(pixels.astype(np.float64), size=window, mode="constant") * window * window
     counts = np.where(pixels, np.rint(counts), -1.0)
     best = counts == counts.max()
+    weights = np.where(best, np.maximum(confidence, 0.0), 0.0).ravel()
+    if weights.sum() <= 0:
+        weights = best.ravel().astype(np.float64)
+    return int(rng.choice(weights.size, p=weights / weights.sum()))
+
+
+def deepest_pixel(pixels: np.ndarray, confidence: np.ndarray, rng: np.random.Generator) -> int:
+    """The row-major index of a pixel of ``pixels`` (R, R) bool at the largest Euclidean distance
+    [px] from every pixel outside ``pixels`` (beyond the image's edge counts as outside), drawn
+    among the deepest in proportion to ``confidence`` (R, R)."""
+    from scipy import ndimage
+
+    if not pixels.any():
+        raise QuotientError("deepest_pixel needs at least one pixel")
+    depth = ndimage.distance_transform_edt(np.pad(pixels, 1))[1:-1, 1:-1]
+    best = pixels & (depth == depth.max())
     weights = np.where(best, np.maximum(confidence, 0.0), 0.0).ravel()
     if weights.sum() <= 0:
         weights = best.ravel().astype(np.float64)

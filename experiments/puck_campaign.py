@@ -86,7 +86,8 @@ class PuckCampaignConfig(CampaignConfig):
     """How the quotient policy (and an option) picks an action of its chosen block: proportional
     (to confidence: ours), most_confident (the original's default), region_centre (beyond the
     thesis: the centre of the block's largest connected region of confident pixels) or
-    neighbour_agreement (beyond the thesis: among the block's pixels whose 3 x 3 neighbours agree most)."""
+    neighbour_agreement (beyond the thesis: among the block's pixels whose 3 x 3 neighbours agree most)
+    or deepest (beyond the thesis: among the block's pixels farthest from its edge)."""
     confidence_rule: str = "ours"
     """OPI's T_c rule: ours (predictions below T_c leave a state's block set: the thesis's text),
     original (the original code: T_c gates only the counting toward T_a) or original_exclude."""

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from abstraction.classifiers import NearestNeighborClassifier
 from abstraction.exact import figure_2_1_mdp, minimize
@@ -113,8 +115,8 @@ def test_the_quotient_agent_acts_by_the_partition_s_confidence_rule():
 
 def test_acting_rules_pick_an_action_of_the_chosen_block():
     """proportional samples the block's pixels, most_confident takes the top one, region_centre the
-    centre of the block's largest region and neighbour_agreement the pixel with the most agreeing
-    neighbours: never a stray pixel."""
+    centre of the block's largest region, neighbour_agreement the pixel with the most agreeing
+    neighbours and deepest the pixel farthest from the block's edge: never a stray pixel."""
     side = 8
     membership = np.array([[True, True], [False, False]])
     quotient = QuotientMDP(membership, np.array([False, True]), block_next=np.array([0, 1]),
@@ -128,7 +130,7 @@ def test_acting_rules_pick_an_action_of_the_chosen_block():
     proba[0, stray] = [0.0, 1.0]
     rng = np.random.default_rng(0)
     for rule, expect in (("most_confident", {stray}), ("region_centre", {5 * side + 5}),
-                         ("neighbour_agreement", {5 * side + 5})):
+                         ("neighbour_agreement", {5 * side + 5}), ("deepest", {5 * side + 5})):
         policy = QuotientPolicy(quotient, values, acting_rule=rule)
         assert {int(policy.act(proba, rng)[0]) for _ in range(20)} == expect
     proportional = QuotientPolicy(quotient, values)
@@ -154,3 +156,42 @@ def test_neighbour_agreement_samples_among_the_best_supported_pixels_by_confiden
     assert 0.65 < draws.count(2 * side + 2) / len(draws) < 0.85  # 0.9 / (0.9 + 0.3) = 0.75
     with pytest.raises(QuotientError, match="at least one pixel"):
         agreeing_pixel(np.zeros((side, side), dtype=bool), confidence, rng)
+
+
+def test_deepest_pixel_takes_the_middle_of_a_ring_not_its_hole_or_edge():
+    """A ring 3 px wide around a hole (a place beside a puck): region_centre's centroid is the
+    hole, so it returns the ring's inner edge; deepest returns a pixel of the ring's middle circle,
+    drawn among those in proportion to confidence."""
+    from abstraction.quotient import deepest_pixel, region_centre
+
+    side = 21
+    rows, cols = np.mgrid[:side, :side]
+    radius = np.hypot(rows - 10, cols - 10)
+    ring = (radius >= 4) & (radius < 7)
+    confidence = np.where(ring, 0.9, 0.0)
+    rng = np.random.default_rng(0)
+    draws = {deepest_pixel(ring, confidence, rng) for _ in range(200)}
+    middle = {int(i) for i in np.flatnonzero(ring & (radius >= 4.9) & (radius < 6.1))}
+    assert draws and draws <= middle
+    centre = region_centre(ring)
+    assert radius.ravel()[centre] < 4.5  # the inner edge, next to the hole
+    with pytest.raises(QuotientError, match="at least one pixel"):
+        deepest_pixel(np.zeros((side, side), dtype=bool), confidence, rng)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_deepest_pixel_is_a_block_pixel_at_the_largest_distance_to_the_outside(seed):
+    from scipy import ndimage
+
+    from abstraction.quotient import deepest_pixel
+
+    rng = np.random.default_rng(seed)
+    side = int(rng.integers(3, 16))
+    pixels = rng.random((side, side)) < rng.uniform(0.1, 0.9)
+    pixels[rng.integers(side), rng.integers(side)] = True
+    confidence = rng.random((side, side))
+    index = deepest_pixel(pixels, confidence, rng)
+    depth = ndimage.distance_transform_edt(np.pad(pixels, 1))[1:-1, 1:-1]
+    assert pixels.ravel()[index]
+    assert depth.ravel()[index] == depth[pixels].max()
