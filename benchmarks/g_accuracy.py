@@ -782,28 +782,41 @@ def evaluate_policy(clf: StateActionClassifier, env: Any, reference: Reference, 
                     precision: str | None = None, oracle: OracleClassifier | None = None,
                     acting_rule: str = "proportional") -> dict[str, Any]:
     """The reference quotient MDP's policy acting through ``clf`` (``oracle``: ``clf`` is an oracle
-    whose labels are registered before each step)."""
+    whose labels are registered before each step).
+
+    Besides the success rate, each step is read against the reference: ``wrong_block_share``, the
+    steps whose action's true block is not g's (g wrong where it acted), and
+    ``suboptimal_share``, the steps whose action's true block has a lower quotient value than the
+    best block the state truly offers; of those, ``missed_best_share`` counts the ones where g was
+    right where it acted, so the policy chose another block because g did not show the best one
+    (at ``threshold``, under ``confidence_rule``)."""
     policy = QuotientPolicy(reference.quotient, reference.values, threshold, min_block_area, confidence_rule,
                             acting_rule)
+    block_q = reference.values.block_q
     rng = make_rng(seed)
-    successes, steps, mismatched, unknown = 0, 0, 0, 0
+    successes, steps, mismatched, unknown, suboptimal, missed = 0, 0, 0, 0, 0, 0
     with clf.inference_precision(precision):
         for reset_seed in evaluation_seeds(seed, episodes):
             obs, _ = env.reset(seed=reset_seed)
             while True:
                 state = env.unwrapped.state
                 batch = obs_batch([obs])
+                truth = reference.label_map(state)
                 if oracle is not None:
-                    oracle.register(batch["heightmap"][0], int(batch["holding"][0]),
-                                    reference.label_map(state))
+                    oracle.register(batch["heightmap"][0], int(batch["holding"][0]), truth)
                 proba = clf.predict_proba(batch)
                 action = int(policy.act(proba, rng)[0])
                 true = reference.label_of(state, action)
                 steps += 1
+                g_right = true >= 0 and true == int(proba[0, action].argmax())
                 if true < 0:
                     unknown += 1
-                elif true != int(proba[0, action].argmax()):
+                elif not g_right:
                     mismatched += 1
+                offered = truth[truth >= 0]
+                if true >= 0 and offered.size and block_q[true] < block_q[offered].max() - 1e-9:
+                    suboptimal += 1
+                    missed += int(g_right)
                 obs, _, terminated, truncated, _ = env.step(action)
                 if terminated:
                     successes += 1
@@ -812,7 +825,8 @@ def evaluate_policy(clf: StateActionClassifier, env: Any, reference: Reference, 
     return {"confidence_rule": confidence_rule, "acting_rule": acting_rule, "T_c": threshold,
             "min_block_area": min_block_area, "episodes": episodes,
             "success_rate": successes / episodes, "steps": steps,
-            "wrong_block_share": mismatched / max(steps, 1), "unknown_outcome_share": unknown / max(steps, 1)}
+            "wrong_block_share": mismatched / max(steps, 1), "unknown_outcome_share": unknown / max(steps, 1),
+            "suboptimal_share": suboptimal / max(steps, 1), "missed_best_share": missed / max(steps, 1)}
 
 
 def policy_runs(config: GBenchConfig) -> list[tuple[str, float, str, int]]:

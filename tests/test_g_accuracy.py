@@ -127,6 +127,7 @@ def test_the_oracle_scores_one(tiny) -> None:
     for run in oracle["policy"][:2]:
         assert run["success_rate"] == 1.0
         assert run["wrong_block_share"] == 0.0 and run["unknown_outcome_share"] == 0.0
+        assert run["suboptimal_share"] == 0.0 and run["missed_best_share"] == 0.0  # every step the best block
 
 
 def test_a_trained_g_has_numbers_in_range(tiny) -> None:
@@ -148,6 +149,7 @@ def test_a_trained_g_has_numbers_in_range(tiny) -> None:
         for run in r["policy"]:
             assert 0.0 <= run["success_rate"] <= 1.0 and run["steps"] >= run["episodes"]
             assert 0.0 <= run["wrong_block_share"] + run["unknown_outcome_share"] <= 1.0
+            assert 0.0 <= run["missed_best_share"] <= run["suboptimal_share"] <= 1.0
     dedup_on, dedup_off, ensemble, warm = results
     assert ensemble["train"]["members"] == 3 and len(ensemble["train"]["temperature"]) == 3
     assert dedup_on["train"]["previous_fit_core_seconds"] is None
@@ -176,7 +178,29 @@ def test_policy_of_an_oracle_matches_the_quotient_values_on_stairs() -> None:
     oracle = OracleClassifier(RES * RES, reference.num_blocks)
     run = evaluate_policy(oracle, env, reference, episodes=3, seed=1, confidence_rule="ours", threshold=0.9,
                           oracle=oracle)
-    assert run["success_rate"] == 1.0 and run["wrong_block_share"] == 0.0
+    assert run["success_rate"] == 1.0 and run["wrong_block_share"] == 0.0 and run["suboptimal_share"] == 0.0
+    env.close()
+
+
+def test_a_policy_that_misses_the_best_block_is_read_as_missing_it() -> None:
+    """An oracle that never shows the goal block (its pixels read as the least valuable block's):
+    where the goal is on offer the policy takes a worse block while g is right where it acts."""
+    config = GBenchConfig.quick(tasks=("stack",), resolutions=(RES,), train_states=16, heldout_states=2)
+    env, reference, data, info = prepare("stack", RES, config)
+    goal = int(np.argmax(reference.values.block_q))
+
+    class HidingOracle(OracleClassifier):
+        def register(self, heightmap, holding, labels):
+            labels = np.asarray(labels).copy()
+            other = int(np.argmin(reference.values.block_q))
+            labels[labels == goal] = other
+            super().register(heightmap, holding, labels)
+
+    oracle = HidingOracle(RES * RES, reference.num_blocks)
+    run = evaluate_policy(oracle, env, reference, episodes=3, seed=1, confidence_rule="ours", threshold=0.9,
+                          oracle=oracle)
+    assert run["success_rate"] < 1.0
+    assert run["missed_best_share"] > 0.0
     env.close()
 
 
