@@ -336,3 +336,24 @@ def test_the_plan_lists_what_a_run_would_make_and_estimates_it_from_finished_rec
     assert narrowed.missing == ("record/0",) and narrowed.values == ("square/0",)
     with pytest.raises(CampaignError, match="'trial/\\*' matches no record job"):
         plan_jobs(_costed_graph(tmp_path), _ledger(tmp_path), only=("trial/*",))
+
+
+def test_opi_checkpoints_are_committed_with_the_records_and_the_other_checkpoints_stay_local():
+    """A partition longer than a session resumes on a fresh clone only if its ``.opi`` file is in
+    git; a trial's DQN checkpoint, g's per-minute progress and the fit cache are too big to be."""
+    from experiments.campaign import checkpoint_path
+    from experiments.campaign.engine import fit_cache_beside
+
+    repo = Path(__file__).resolve().parents[1]
+    out = Path("benchmarks/results/some_campaign")
+    opi = checkpoint_path(out, "partition/stack3/t4", "0af1e24bb62a", ".opi")
+    local = [checkpoint_path(out, "trial/dqn/stack3/t0", "fp", ".pt"), Path(f"{opi}.fit-71936e921c8b9bc3"),
+             fit_cache_beside(opi) / "0123abcd.fit"]
+
+    def ignored(path: Path) -> bool:
+        done = subprocess.run(["git", "check-ignore", "--no-index", "-q", str(path)], cwd=repo)
+        assert done.returncode in (0, 1), f"git check-ignore failed on {path} in {repo}"
+        return done.returncode == 0
+
+    assert not ignored(opi)
+    assert all(ignored(path) for path in local), [str(p) for p in local if not ignored(p)]

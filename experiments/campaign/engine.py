@@ -26,8 +26,11 @@ from experiments.campaign.config import CampaignError
 from experiments.campaign.ledger import Ledger
 
 CHECKPOINT_DIR = "checkpoints"
-"""Inside a campaign's ``OUT``: the running jobs' checkpoints (not committed), so that a job
-stopped with its session resumes where it was; a job removes its file when it finishes."""
+"""Inside a campaign's ``OUT``: the running jobs' checkpoints, so that a job stopped with its
+session resumes where it was; a job removes its file when it finishes. OPI's (``*.opi``, written
+after every fit of g) are committed with the records, so a partition resumes from its last fit on a
+fresh clone too; the rest (a trial's DQN and replay, g's per-minute fit progress, the fit cache)
+stays local (``.gitignore``)."""
 
 
 FIT_CACHE_DIR = "fits"
