@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledg
     fit_cache_beside, \
     jsonable, make_runner, resolve, run_jobs
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
+from sim.config_fields import OMIT_AT_DEFAULT
 
 EXPERIMENT_NAME = "figure_4_5"
 PROTOCOL = 2
@@ -61,6 +62,12 @@ class SweepConfig(PuckCampaignConfig):
     selection_seed: int | None = None
     """A seed run beside the reported ones whose cells alone choose the reported cell per task and
     projection (so the cell is not chosen on the seeds it is reported on); None: no such choice."""
+    extra_policies: tuple[str, ...] = field(default=(), metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis, a diagnostic: further quotient policies each cell also scores on its own
+    evaluation episodes, through the same partition and g, each ``ACTING_RULE`` or
+    ``ACTING_RULE/CONFIDENCE_RULE`` (``deepest/original``: T_c does not gate acting, as in the
+    original's agent). Recorded beside the cell's reward (``extra_policies``); they enter neither
+    its fingerprint nor the choice of cell."""
 
     def check(self) -> None:
         super().check()
@@ -78,6 +85,8 @@ class SweepConfig(PuckCampaignConfig):
                 raise CampaignError(f"min_block_area must be an integer >= 1, got {area!r}")
         if self.eval_episodes < 1:
             raise CampaignError(f"eval_episodes must be >= 1, got {self.eval_episodes!r}")
+        for spec in self.extra_policies:
+            policy_variant(spec, self.confidence_rule)  # raises CampaignError naming spec
         if self.selection_seed is not None and self.selection_seed in self.seed_values():
             raise CampaignError(f"selection_seed {self.selection_seed} is also a reported seed "
                                 f"({self.seed_values()[0]}..{self.seed_values()[-1]}); choose one outside them")
@@ -178,6 +187,20 @@ class CellKey:
                 f"/area{self.min_block_area}")
 
 
+def policy_variant(spec: str, confidence_rule: str) -> tuple[str, str]:
+    """``(acting_rule, confidence_rule)`` of an :attr:`SweepConfig.extra_policies` entry
+    (``ACTING_RULE``, with the sweep's ``confidence_rule``, or ``ACTING_RULE/CONFIDENCE_RULE``)."""
+    from abstraction.opi import CONFIDENCE_RULES
+    from abstraction.quotient import ACTING_RULES
+
+    acting, _, rule = str(spec).partition("/")
+    rule = rule or confidence_rule
+    if acting not in ACTING_RULES or rule not in CONFIDENCE_RULES:
+        raise CampaignError(f"extra policy {spec!r} is not ACTING_RULE[/CONFIDENCE_RULE] with an acting rule "
+                            f"of {', '.join(ACTING_RULES)} and a confidence rule of {', '.join(CONFIDENCE_RULES)}")
+    return acting, rule
+
+
 def _pair(env_id: str, seed: int) -> str:
     return f"{env_id.split('/')[-1]}/s{seed}"
 
@@ -245,10 +268,13 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
     evaluation: the cell's record. OPI checkpoints to ``checkpoint`` (None: not at all) after every
     fit and resumes there; ``core_s`` and ``wall_s`` then count the earlier sessions' OPI too. A
     fit of g another cell of the dataset already made comes from the campaign's fit cache
-    (:func:`~experiments.campaign.fit_cache_beside`); the record counts it in ``reused_fits``."""
+    (:func:`~experiments.campaign.fit_cache_beside`); the record counts it in ``reused_fits``.
+    Each of ``config.extra_policies`` then plays the same episodes through the same partition and g
+    (``extra_policies`` in the record, their CPU time in ``extra_policies_core_s``)."""
     from abstraction.compute import set_threads
     from abstraction.opi import OPIConfig
-    from experiments.pipeline import PartitionConfig, partition
+    from agents.quotient_agent import evaluate_quotient_agent
+    from experiments.pipeline import PartitionConfig, lockstep_copies, partition
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     set_threads(config.threads)
@@ -263,6 +289,15 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
         acting_rule=config.acting_rule)
     res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit), checkpoint_path=checkpoint,
                     fit_cache=fit_cache_beside(checkpoint))
+    extras, extras_cpu0 = {}, time.process_time()
+    for spec in config.extra_policies:
+        acting, rule = policy_variant(spec, config.confidence_rule)
+        agent = dataclasses.replace(res.agent, acting_rule=acting, confidence_rule=rule)
+        log = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=cell.seed,
+                                      lockstep_envs=lockstep_copies(env, pc.eval_lockstep))
+        extras[spec] = {"mean_reward": log.mean_reward, "success_rate": log.success_rate,
+                        "mean_length": log.mean_length}
+    extras_core_s = time.process_time() - extras_cpu0
     env.close()
     q = res.summary["quotient"]
     ev = res.evaluation
@@ -274,6 +309,7 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
             "num_transitions": len(data), "goal_transitions": int(np.asarray(data.dones).sum()),
             "g_balanced_accuracy": None if report is None else float(report.best_balanced_accuracy),
             "g_last_fit_core_s": _core_seconds(report), "g_fits": res.opi.fits, "reused_fits": res.opi.reused_fits,
+            **({"extra_policies": extras, "extra_policies_core_s": extras_core_s} if extras else {}),
             "wall_s": time.perf_counter() - t0 + res.opi.earlier_wall_seconds,
             "core_s": time.process_time() - cpu0 + res.opi.earlier_core_seconds}
 

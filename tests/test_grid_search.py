@@ -102,6 +102,8 @@ def test_other_settings_refuse_the_results_file(tiny_run):
     (["--confidence-thresholds", "-0.1"], "-0.1"),
     (["--confidence-rule", "nope"], "nope"),
     (["--classifier", "nope"], "nope"),
+    (["--extra-policies", "deepest/nope"], "deepest/nope"),
+    (["--extra-policies", "widest"], "widest"),
 ])
 def test_bad_input_names_the_value(tmp_path, capsys, argv, needle):
     with pytest.raises(SystemExit) as exc:
@@ -367,3 +369,22 @@ def test_a_cell_stopped_in_opi_resumes_from_its_checkpoint_to_the_same_record(tm
     for key, value in resumed.items():
         if not key.endswith(("wall_s", "core_s", "reused_fits")):  # how it was computed differs run to run
             assert whole[key] == jsonable(value), key
+
+
+def test_extra_policies_play_the_cells_episodes_through_the_same_partition(tmp_path):
+    """An extra policy with the cell's own rules replays the cell's reward exactly; the others are
+    recorded beside it, and none changes what the cell is (its fingerprint) or which cell is chosen."""
+    stats = _run(tmp_path, "--extra-policies", "proportional,deepest/original")
+    assert stats.new == 2
+    for cell in _cells(tmp_path / LEDGER_FILE):
+        extras = cell["extra_policies"]
+        assert set(extras) == {"proportional", "deepest/original"}
+        assert extras["proportional"]["mean_reward"] == cell["mean_reward"]
+        assert 0.0 <= extras["deepest/original"]["mean_reward"] <= 10.0
+        assert cell["extra_policies_core_s"] > 0
+    plain, extra = SweepConfig.tiny(), SweepConfig.tiny(extra_policies=("deepest/original",))
+    assert plain.cell_fingerprint("stack") == extra.cell_fingerprint("stack")
+    assert "extra_policies" not in jsonable(plain)
+    doc = json.loads((tmp_path / "grid_search.json").read_text())
+    for cell in doc["tasks"]["stack"]["cells"]:
+        assert cell["extra_policies"]["proportional"]["rewards"] == cell["rewards"]

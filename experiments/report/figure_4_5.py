@@ -68,7 +68,13 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "g_last_fit_core_s": [r.get("g_last_fit_core_s") for r in sel],
                     "selection_reward": None if chooser is None else float(chooser["mean_reward"]),
                     "selection_wall_s": None if chooser is None else float(chooser["wall_s"]),
-                    "selection_core_s": None if chooser is None else chooser.get("core_s")})
+                    "selection_core_s": None if chooser is None else chooser.get("core_s"),
+                    # beyond the thesis: the other quotient policies' rewards on the same episodes
+                    # (None where a record was made without them)
+                    **({"extra_policies": {spec: {"rewards": [_extra_reward(r, spec) for r in sel],
+                                                  "selection_reward": None if chooser is None
+                                                  else _extra_reward(chooser, spec)}
+                                           for spec in config.extra_policies}} if config.extra_policies else {})})
         best_cells, chosen_cells = {}, {}
         keep = ("size_threshold", "confidence_threshold", "min_block_area", "mean_reward", "std_reward", "n",
                 "rewards", "selection_reward")
@@ -87,6 +93,12 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
     return {"metric": "mean reward per episode of the quotient-MDP policy (goal = 10, max 10)",
             "spread": f"std_reward: {SPREAD} over the reported seeds (null with one)",
             "scale": config.scale(), "tasks": tasks}
+
+
+def _extra_reward(record: dict[str, Any], spec: str) -> float | None:
+    """The reward of extra policy ``spec`` in a cell record (None: not scored there)."""
+    score = record.get("extra_policies", {}).get(spec)
+    return None if score is None else float(score["mean_reward"])
 
 
 def plot_grid(path: Path, config: SweepConfig, summary: dict[str, Any]) -> Path:
