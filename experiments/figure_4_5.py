@@ -290,14 +290,16 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
     res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit), checkpoint_path=checkpoint,
                     fit_cache=fit_cache_beside(checkpoint))
     extras, extras_cpu0 = {}, time.process_time()
+    copies = lockstep_copies(env, pc.eval_lockstep) if config.extra_policies else None
     for spec in config.extra_policies:
         acting, rule = policy_variant(spec, config.confidence_rule)
         agent = dataclasses.replace(res.agent, acting_rule=acting, confidence_rule=rule)
-        log = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=cell.seed,
-                                      lockstep_envs=lockstep_copies(env, pc.eval_lockstep))
+        log = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=cell.seed, lockstep_envs=copies)
         extras[spec] = {"mean_reward": log.mean_reward, "success_rate": log.success_rate,
                         "mean_length": log.mean_length}
     extras_core_s = time.process_time() - extras_cpu0
+    for copy in copies or ():
+        copy.close()
     env.close()
     q = res.summary["quotient"]
     ev = res.evaluation
