@@ -16,7 +16,10 @@ for choosing actions; only a state whose admissible predictions are all below T_
 to a uniformly random admissible action. Under the original confidence rules
 (``confidence_rule="original"`` or ``"original_exclude"``, :mod:`abstraction.opi`) the policy
 acts as the original's ``QuotientMDPAgent`` with proportional selection: T_c is not applied, every
-admissible action's argmax block competes. :meth:`QuotientPolicy.abstract_states` (for options) maps an
+admissible action's argmax block competes. ``acting_confidence_rule`` acts by another rule than the
+partition's: ``"original"`` under a partition made with ``"ours"`` keeps T_c for projecting a
+state (:meth:`QuotientPolicy.abstract_states`) and drops it for choosing the block (beyond the
+thesis). :meth:`QuotientPolicy.abstract_states` (for options) maps an
 unseen block set to the known abstract state with the highest Jaccard similarity (ties: lowest
 id), terminal states excluded.
 """
@@ -231,6 +234,7 @@ class QuotientPolicy:
     def __init__(
         self, quotient: QuotientMDP, values: QuotientValues, confidence_threshold: float = 0.0,
         min_block_area: int = 1, confidence_rule: str = "ours", acting_rule: str = "proportional",
+        acting_confidence_rule: str | None = None,
     ) -> None:
         if acting_rule not in ACTING_RULES:
             raise QuotientError(f"acting_rule must be one of {ACTING_RULES}, got {acting_rule!r}")
@@ -242,11 +246,14 @@ class QuotientPolicy:
         if min_block_area < 1:
             raise QuotientError(f"min_block_area must be >= 1, got {min_block_area}")
         check_confidence_rule(confidence_rule)
+        if acting_confidence_rule is not None:
+            check_confidence_rule(acting_confidence_rule)
         self.quotient = quotient
         self.values = values
         self.confidence_threshold = confidence_threshold
         self.min_block_area = min_block_area
         self.confidence_rule = confidence_rule
+        self.acting_confidence_rule = confidence_rule if acting_confidence_rule is None else acting_confidence_rule
 
     def _check(self, proba: np.ndarray, action_mask: np.ndarray | None) -> np.ndarray:
         proba = np.asarray(proba)
@@ -266,7 +273,7 @@ class QuotientPolicy:
         """One action per state from ``proba[N, A, K]`` (see the module docstring)."""
         mask = self._check(proba, action_mask)
         n, num_a, _ = proba.shape
-        threshold = 0.0 if self.confidence_rule in ORIGINAL_RULES else self.confidence_threshold
+        threshold = 0.0 if self.acting_confidence_rule in ORIGINAL_RULES else self.confidence_threshold
         pred, conf, valid, _ = confident_predictions(proba, mask, threshold, self.min_block_area)
         q_of_action = np.where(valid, self.values.block_q[pred], -np.inf)
         best_q = q_of_action.max(axis=1)

@@ -50,6 +50,8 @@ class QuotientAgent:
         confidence_rule: OPI's T_c rule the partition was made with (``ours``, ``original``,
             ``original_exclude``; see :mod:`abstraction.opi`): the policy projects and acts by it.
         acting_rule: how an action of the chosen block is picked (:data:`abstraction.quotient.ACTING_RULES`).
+        acting_confidence_rule: the T_c rule the policy chooses its block by (None: ``confidence_rule``;
+            ``original`` under an ``ours`` partition: T_c projects and does not gate acting).
     """
 
     classifier: StateActionClassifier
@@ -60,23 +62,25 @@ class QuotientAgent:
     min_block_area: int = 1
     confidence_rule: str = "ours"
     acting_rule: str = "proportional"
+    acting_confidence_rule: str | None = None
     policy: QuotientPolicy = field(init=False)
     rng: np.random.Generator = field(init=False)
 
     def __post_init__(self) -> None:
         self.policy = QuotientPolicy(self.quotient, self.values, self.confidence_threshold, self.min_block_area,
-                                     self.confidence_rule, self.acting_rule)
+                                     self.confidence_rule, self.acting_rule, self.acting_confidence_rule)
         self.rng = make_rng(self.seed)
 
     @classmethod
     def from_opi(cls, result: OPIResult, rewards: np.ndarray, *, gamma: float = 0.9,
                  confidence_threshold: float = 0.0, seed: int = 0, min_block_area: int = 1,
-                 confidence_rule: str = "ours", acting_rule: str = "proportional") -> "QuotientAgent":
+                 confidence_rule: str = "ours", acting_rule: str = "proportional",
+                 acting_confidence_rule: str | None = None) -> "QuotientAgent":
         """Quotient of ``result`` (``rewards`` of the partitioned transitions), solved with ``gamma``."""
         quotient = QuotientMDP.from_opi(result, rewards)
         values = quotient.value_iteration(gamma)
         return cls(result.classifier, quotient, values, confidence_threshold, seed, min_block_area, confidence_rule,
-                   acting_rule)
+                   acting_rule, acting_confidence_rule)
 
     def proba(self, obs: dict[str, Any]) -> np.ndarray:
         """``(A, K)`` block probabilities of every action of ``obs`` (one classifier call)."""

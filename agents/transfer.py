@@ -109,15 +109,17 @@ class Option:
 
 def make_options(quotient: QuotientMDP, gamma: float = 0.9, confidence_threshold: float = 0.0,
                  kind: str = "state", confidence_rule: str = "ours",
-                 acting_rule: str = "proportional") -> list[Option]:
+                 acting_rule: str = "proportional", acting_confidence_rule: str | None = None) -> list[Option]:
     """One option per abstract state of ``quotient`` (states no block leads to are skipped), or
     with ``kind="block"`` one per state-action block that leads to a known abstract state. The
     options project and act by OPI's T_c rule ``confidence_rule`` (that of the partition) and
-    pick an action of a block by ``acting_rule`` (:data:`abstraction.quotient.ACTING_RULES`)."""
+    pick an action of a block by ``acting_rule`` (:data:`abstraction.quotient.ACTING_RULES`);
+    ``acting_confidence_rule`` (None: ``confidence_rule``) is the T_c rule they choose blocks by."""
     if kind not in OPTION_KINDS:
         raise TransferError(f"option kind must be one of {OPTION_KINDS}, got {kind!r}")
     base = QuotientPolicy(quotient, quotient.value_iteration(gamma), confidence_threshold,
-                          confidence_rule=confidence_rule, acting_rule=acting_rule)
+                          confidence_rule=confidence_rule, acting_rule=acting_rule,
+                          acting_confidence_rule=acting_confidence_rule)
     reaching: dict[int, QuotientPolicy] = {}
 
     def reach(m: int) -> QuotientPolicy:
@@ -127,7 +129,7 @@ def make_options(quotient: QuotientMDP, gamma: float = 0.9, confidence_threshold
             goal = dataclasses.replace(quotient, terminal=quotient.terminal | (np.arange(quotient.num_states) == m))
             values = goal.value_iteration(gamma, block_reward=leads_here.astype(np.float64))
             reaching[m] = QuotientPolicy(goal, values, confidence_threshold, confidence_rule=confidence_rule,
-                                         acting_rule=acting_rule)
+                                         acting_rule=acting_rule, acting_confidence_rule=acting_confidence_rule)
         return reaching[m]
 
     if kind == "block":

@@ -86,7 +86,7 @@ class SweepConfig(PuckCampaignConfig):
         if self.eval_episodes < 1:
             raise CampaignError(f"eval_episodes must be >= 1, got {self.eval_episodes!r}")
         for spec in self.extra_policies:
-            policy_variant(spec, self.confidence_rule)  # raises CampaignError naming spec
+            policy_variant(spec, self.acting_confidence_rule or self.confidence_rule)  # raises CampaignError naming spec
         if self.selection_seed is not None and self.selection_seed in self.seed_values():
             raise CampaignError(f"selection_seed {self.selection_seed} is also a reported seed "
                                 f"({self.seed_values()[0]}..{self.seed_values()[-1]}); choose one outside them")
@@ -151,7 +151,9 @@ class SweepConfig(PuckCampaignConfig):
                             "max_iterations": self.max_iterations, "eval_episodes": self.eval_episodes,
                             "confidence_rule": self.confidence_rule, "acting_rule": self.acting_rule,
                             **({"merge_confused": True} if self.merge_confused else {}),
-                            **({"prior_correction": True} if self.prior_correction else {})})
+                            **({"prior_correction": True} if self.prior_correction else {}),
+                            **({"acting_confidence_rule": self.acting_confidence_rule}
+                               if self.acting_confidence_rule else {})})
 
     def scale(self) -> dict[str, Any]:
         """The scale a result was produced at (reported beside every number)."""
@@ -188,8 +190,9 @@ class CellKey:
 
 
 def policy_variant(spec: str, confidence_rule: str) -> tuple[str, str]:
-    """``(acting_rule, confidence_rule)`` of an :attr:`SweepConfig.extra_policies` entry
-    (``ACTING_RULE``, with the sweep's ``confidence_rule``, or ``ACTING_RULE/CONFIDENCE_RULE``)."""
+    """``(acting_rule, acting_confidence_rule)`` of an :attr:`SweepConfig.extra_policies` entry
+    (``ACTING_RULE``, acting by ``confidence_rule``, the sweep's, or ``ACTING_RULE/CONFIDENCE_RULE``;
+    the partition's projection keeps the sweep's rule either way)."""
     from abstraction.opi import CONFIDENCE_RULES
     from abstraction.quotient import ACTING_RULES
 
@@ -286,14 +289,14 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
                       min_block_area=cell.min_block_area, confidence_rule=config.confidence_rule,
                       merge_confused=config.merge_confused, prior_correction=config.prior_correction),
         train=config.train_config(), eval_episodes=config.eval_episodes, precision=config.precision,
-        acting_rule=config.acting_rule)
+        acting_rule=config.acting_rule, acting_confidence_rule=config.acting_confidence_rule)
     res = partition(data, env, pc, seed=cell.seed, reward_fit=resolve(reward_fit), checkpoint_path=checkpoint,
                     fit_cache=fit_cache_beside(checkpoint))
     extras, extras_cpu0 = {}, time.process_time()
     copies = lockstep_copies(env, pc.eval_lockstep) if config.extra_policies else None
     for spec in config.extra_policies:
-        acting, rule = policy_variant(spec, config.confidence_rule)
-        agent = dataclasses.replace(res.agent, acting_rule=acting, confidence_rule=rule)
+        acting, rule = policy_variant(spec, config.acting_confidence_rule or config.confidence_rule)
+        agent = dataclasses.replace(res.agent, acting_rule=acting, acting_confidence_rule=rule)
         log = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=cell.seed, lockstep_envs=copies)
         extras[spec] = {"mean_reward": log.mean_reward, "success_rate": log.success_rate,
                         "mean_length": log.mean_length}

@@ -264,6 +264,8 @@ class PartitionConfig:
     """Classifier g's forward passes: 'auto', 'fp32' or 'bf16' (abstraction.compute)."""
     acting_rule: str = "proportional"
     """How the quotient policy picks an action of its chosen block (abstraction.quotient.ACTING_RULES)."""
+    acting_confidence_rule: str | None = None
+    """The T_c rule the quotient policy chooses its block by (None: OPI's ``confidence_rule``)."""
     eval_lockstep: int = 10
     """Evaluation envs stepped in lockstep, one classifier call a step for all (1: one env at a
     time; used only for rule-exact executors and without a step hook)."""
@@ -321,7 +323,7 @@ def format_quotient(summary: dict[str, Any]) -> str:
 
 def fit_partition(data: Transitions, classifier: StateActionClassifier, opi: OPIConfig, *, seed: int,
                   gamma: float = 0.9, fitted_on_rewards: bool = False,
-                  acting_rule: str = "proportional",
+                  acting_rule: str = "proportional", acting_confidence_rule: str | None = None,
                   checkpoint_path: str | os.PathLike[str] | None = None,
                   fit_cache: str | os.PathLike[str] | None = None) -> tuple[OPIResult, QuotientAgent]:
     """OPI on ``data`` with ``classifier`` as g, then the quotient MDP's agent: the one
@@ -329,7 +331,8 @@ def fit_partition(data: Transitions, classifier: StateActionClassifier, opi: OPI
 
     ``fitted_on_rewards``: ``classifier`` was already fitted on ``data``'s reward partition with
     this ``seed`` (:func:`abstraction.opi.fit_on_rewards`); OPI continues from it. The agent
-    acts with OPI's confidence threshold, rule and projection (``min_block_area``).
+    acts with OPI's confidence threshold, rule and projection (``min_block_area``), or chooses its
+    block by ``acting_confidence_rule`` where that is given.
     ``checkpoint_path``: OPI's resumable checkpoint; ``fit_cache``: a folder of g's finished fits
     that runs on the same data share (both: see :func:`~abstraction.opi.online_partition_iteration`).
     """
@@ -338,7 +341,7 @@ def fit_partition(data: Transitions, classifier: StateActionClassifier, opi: OPI
                                         checkpoint_path=checkpoint_path, fit_cache=fit_cache)
     agent = QuotientAgent.from_opi(result, data.rewards, gamma=gamma, confidence_threshold=opi.confidence_threshold,
                                    seed=seed, min_block_area=opi.min_block_area, confidence_rule=opi.confidence_rule,
-                                   acting_rule=acting_rule)
+                                   acting_rule=acting_rule, acting_confidence_rule=acting_confidence_rule)
     return result, agent
 
 
@@ -362,6 +365,7 @@ def partition(data: Transitions, env: gymnasium.Env, config: PartitionConfig, *,
     classifier = make_classifier(env, config.train, config.precision) if reward_fit is None else reward_fit
     result, agent = fit_partition(data, classifier, config.opi, seed=seed, gamma=config.gamma,
                                   fitted_on_rewards=reward_fit is not None, acting_rule=config.acting_rule,
+                                  acting_confidence_rule=config.acting_confidence_rule,
                                   checkpoint_path=checkpoint_path, fit_cache=fit_cache)
     evaluation = evaluate_quotient_agent(agent, env, episodes=config.eval_episodes, seed=seed,
                                          hook=hook, progress=progress,

@@ -91,6 +91,10 @@ class PuckCampaignConfig(CampaignConfig):
     confidence_rule: str = "ours"
     """OPI's T_c rule: ours (predictions below T_c leave a state's block set: the thesis's text),
     original (the original code: T_c gates only the counting toward T_a) or original_exclude."""
+    acting_confidence_rule: str | None = field(default=None, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis: the T_c rule the quotient policy and the options choose their block by,
+    where it differs from ``confidence_rule`` (original under ours: T_c projects states and does not
+    gate acting); None: ``confidence_rule``, as the thesis."""
     merge_confused: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
     """Beyond the thesis: after each OPI split, merge the same-reward blocks g cannot tell apart
     (:mod:`abstraction.merging`); False: OPI only splits, the thesis."""
@@ -152,9 +156,10 @@ class PuckCampaignConfig(CampaignConfig):
 
         if self.acting_rule not in ACTING_RULES:
             raise CampaignError(f"unknown acting_rule {self.acting_rule!r}; expected one of {', '.join(ACTING_RULES)}")
-        if self.confidence_rule not in CONFIDENCE_RULES:
-            raise CampaignError(f"unknown confidence_rule {self.confidence_rule!r}; expected one of "
-                                f"{', '.join(CONFIDENCE_RULES)}")
+        for name in ("confidence_rule", "acting_confidence_rule"):
+            value = getattr(self, name)
+            if value not in CONFIDENCE_RULES and not (name == "acting_confidence_rule" and value is None):
+                raise CampaignError(f"unknown {name} {value!r}; expected one of {', '.join(CONFIDENCE_RULES)}")
 
         if self.classifier not in classifier_kinds():
             raise CampaignError(f"unknown classifier {self.classifier!r}; expected one of "
@@ -233,6 +238,7 @@ class PuckCampaignConfig(CampaignConfig):
                 "selection": self.selection, "warm_steps": self.warm_steps, "acting_rule": self.acting_rule,
                 "augment": self.augment, **({"merge_confused": True} if self.merge_confused else {}),
                 **({"prior_correction": True} if self.prior_correction else {}),
+                **({"acting_confidence_rule": self.acting_confidence_rule} if self.acting_confidence_rule else {}),
                 **({"drn_lr_drops": list(self.train_lr_drops)} if self.train_lr_drops is not None else {})}
 
     def to_dict(self) -> dict[str, Any]:

@@ -278,6 +278,8 @@ class TableConfig(PuckCampaignConfig):
         if trial.method in OPTION_METHODS:
             keys["partition"] = self.partition_fingerprint(row)
             keys["acting_rule"] = self.acting_rule
+            if self.acting_confidence_rule is not None:
+                keys["acting_confidence_rule"] = self.acting_confidence_rule
         else:
             for name in ("alpha", "option_epsilon", "option_step_cap", "option_place_steps", "option_kind"):
                 transfer.pop(name)
@@ -396,7 +398,7 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
         partition = resolve(inputs[0])
         classifier = partition["classifier"]
         options = make_options(partition["quotient"], tc.gamma, config.confidence_threshold, tc.option_kind,
-                               config.confidence_rule, config.acting_rule)
+                               config.confidence_rule, config.acting_rule, config.acting_confidence_rule)
         quotient = {k: partition["summary"][k] for k in ("num_states", "num_blocks", "iterations", "stop_reason")}
     elif trial.method == "dqn_shared_weights":
         weights = resolve(inputs[0])

@@ -371,14 +371,14 @@ def test_a_cell_stopped_in_opi_resumes_from_its_checkpoint_to_the_same_record(tm
             assert whole[key] == jsonable(value), key
 
 
-def test_extra_policies_play_the_cells_episodes_through_the_same_partition(tmp_path):
+def test_extra_policies_play_the_cells_episodes_through_the_same_partition(tmp_path, monkeypatch):
     """An extra policy with the cell's own rules replays the cell's reward exactly; the others are
     recorded beside it, and none changes what the cell is (its fingerprint) or which cell is chosen."""
-    stats = _run(tmp_path, "--extra-policies", "proportional,deepest/original")
+    stats = _run(tmp_path, "--extra-policies", "proportional,deepest/original,proportional/original")
     assert stats.new == 2
     for cell in _cells(tmp_path / LEDGER_FILE):
         extras = cell["extra_policies"]
-        assert set(extras) == {"proportional", "deepest/original"}
+        assert set(extras) == {"proportional", "deepest/original", "proportional/original"}
         assert extras["proportional"]["mean_reward"] == cell["mean_reward"]
         assert 0.0 <= extras["deepest/original"]["mean_reward"] <= 10.0
         assert cell["extra_policies_core_s"] > 0
@@ -388,3 +388,28 @@ def test_extra_policies_play_the_cells_episodes_through_the_same_partition(tmp_p
     doc = json.loads((tmp_path / "grid_search.json").read_text())
     for cell in doc["tasks"]["stack"]["cells"]:
         assert cell["extra_policies"]["proportional"]["rewards"] == cell["rewards"]
+    # a sweep that acts by the original rule scores what the extra policy of that rule scored
+    import experiments.pipeline as pipeline
+
+    acting_rules, partition = [], pipeline.partition
+
+    def spy(*args, **kwargs):
+        res = partition(*args, **kwargs)
+        acting_rules.append(res.agent.policy.acting_confidence_rule)
+        return res
+
+    monkeypatch.setattr(pipeline, "partition", spy)
+    _run(tmp_path / "ungated", "--acting-confidence-rule", "original")
+    assert acting_rules == ["original", "original"]
+    ungated = {c["key"]: c["mean_reward"] for c in _cells(tmp_path / "ungated" / LEDGER_FILE)}
+    assert ungated == {c["key"]: c["extra_policies"]["proportional/original"]["mean_reward"]
+                       for c in _cells(tmp_path / LEDGER_FILE)}
+
+
+def test_acting_by_another_t_c_rule_is_a_cell_setting_of_its_own():
+    plain, ungated = SweepConfig.tiny(), SweepConfig.tiny(acting_confidence_rule="original")
+    assert plain.cell_fingerprint("stack") != ungated.cell_fingerprint("stack")
+    assert plain.reward_fit_fingerprint("stack") == ungated.reward_fit_fingerprint("stack")  # g is the same
+    assert "acting_confidence_rule" not in jsonable(plain) and ungated.scale()["acting_confidence_rule"] == "original"
+    with pytest.raises(CampaignError, match="acting_confidence_rule 'loose'"):
+        SweepConfig.tiny(acting_confidence_rule="loose")

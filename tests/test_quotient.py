@@ -62,6 +62,28 @@ def test_policy_takes_best_block_and_samples_by_confidence() -> None:
     assert set(none.tolist()) == {0, 1, 2, 3}
 
 
+def test_acting_by_the_original_rule_keeps_t_c_for_projection_and_drops_it_for_the_block() -> None:
+    """Under an ``ours`` partition, ``acting_confidence_rule="original"`` lets the best block compete
+    where g is only 0.7 sure of it, while the state's block set (its projection) keeps T_c."""
+    q = chain_quotient()
+    values = q.value_iteration(0.5)
+    proba = np.zeros((1, 4, 3))
+    proba[0, 0] = [1.0, 0, 0]  # b0
+    proba[0, 1] = [0, 0.9, 0.1]  # b1, confident
+    proba[0, 2] = [0, 0.3, 0.7]  # b2, the best block, below T_c
+    proba[0, 3] = [0, 0.6, 0.4]  # b1
+    rng = np.random.default_rng(0)
+    gated = QuotientPolicy(q, values, confidence_threshold=0.8)
+    ungated = QuotientPolicy(q, values, confidence_threshold=0.8, acting_confidence_rule="original")
+    assert set(np.concatenate([gated.act(proba, rng) for _ in range(300)]).tolist()) == {1}
+    assert set(np.concatenate([ungated.act(proba, rng) for _ in range(300)]).tolist()) == {2}
+    assert ungated.confidence_rule == "ours" and ungated.acting_confidence_rule == "original"
+    assert gated.acting_confidence_rule == "ours"
+    np.testing.assert_array_equal(ungated.abstract_states(proba), gated.abstract_states(proba))
+    with pytest.raises(QuotientError, match="'loose'"):
+        QuotientPolicy(q, values, acting_confidence_rule="loose")
+
+
 def test_abstract_states_exact_and_nearest() -> None:
     q = chain_quotient()
     policy = QuotientPolicy(q, q.value_iteration(0.5))

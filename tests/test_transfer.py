@@ -41,6 +41,16 @@ def test_one_option_per_reachable_abstract_state() -> None:
     assert sorted(o.target for o in options) == [EMPTY, HOLDING, GOAL]
 
 
+def test_options_choose_blocks_by_their_acting_rule_and_project_by_the_partition_s() -> None:
+    for options in (make_options(stacking_quotient(), confidence_threshold=0.9, acting_confidence_rule="original"),
+                    make_options(stacking_quotient(), confidence_threshold=0.9, kind="block",
+                                 acting_confidence_rule="original")):
+        for option in options:
+            for policy in (option.policy, option.base):
+                assert (policy.confidence_rule, policy.acting_confidence_rule) == ("ours", "original")
+    assert {o.policy.acting_confidence_rule for o in make_options(stacking_quotient())} == {"ours"}
+
+
 def test_option_ends_when_its_abstract_state_is_reached(env) -> None:
     clf = OracleClassifier(GRID)
     options = make_options(stacking_quotient())

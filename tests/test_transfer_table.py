@@ -197,6 +197,19 @@ def test_g_switches_reach_the_partitions_and_their_fingerprints():
         TableConfig(selection="best")
 
 
+def test_acting_by_another_t_c_rule_changes_only_the_option_trials():
+    from experiments.table_4_1 import TrialKey
+
+    plain, ungated = TableConfig(), TableConfig(acting_confidence_rule="original")
+    options, dqn = TrialKey("stack2-stack3", 0, "options"), TrialKey("stack2-stack3", 0, "dqn")
+    assert plain.trial_fingerprint(options) != ungated.trial_fingerprint(options)
+    assert plain.trial_fingerprint(dqn) == ungated.trial_fingerprint(dqn)
+    assert plain.partition_fingerprint(TABLE_4_1[0]) == ungated.partition_fingerprint(TABLE_4_1[0])
+    assert "acting_confidence_rule" not in jsonable(plain)
+    with pytest.raises(CampaignError, match="acting_confidence_rule 'loose'"):
+        TableConfig(acting_confidence_rule="loose")
+
+
 @pytest.mark.parametrize("method", ["dqn", "dqn_shared_weights"])
 def test_a_stopped_dqn_trial_resumes_from_its_checkpoint_to_the_same_record(tmp_path, method) -> None:
     """A DQN-baseline trial cut short (its session ended) leaves a checkpoint; the next run of the
