@@ -264,7 +264,7 @@ class PartitionConfig:
     """Classifier g's forward passes: 'auto', 'fp32' or 'bf16' (abstraction.compute)."""
     acting_rule: str = "proportional"
     """How the quotient policy picks an action of its chosen block (abstraction.quotient.ACTING_RULES)."""
-    acting_confidence_rule: str | None = None
+    acting_confidence_rule: str | None = field(default=None, metadata={OMIT_AT_DEFAULT: True})
     """The T_c rule the quotient policy chooses its block by (None: OPI's ``confidence_rule``)."""
     eval_lockstep: int = 10
     """Evaluation envs stepped in lockstep, one classifier call a step for all (1: one env at a
