@@ -374,6 +374,8 @@ def test_a_cell_stopped_in_opi_resumes_from_its_checkpoint_to_the_same_record(tm
 def test_extra_policies_play_the_cells_episodes_through_the_same_partition(tmp_path, monkeypatch):
     """An extra policy with the cell's own rules replays the cell's reward exactly; the others are
     recorded beside it, and none changes what the cell is (its fingerprint) or which cell is chosen."""
+    from experiments.report.figure_4_5 import EXPERIMENT
+
     stats = _run(tmp_path, "--extra-policies", "proportional,deepest/original,proportional/original")
     assert stats.new == 2
     for cell in _cells(tmp_path / LEDGER_FILE):
@@ -382,6 +384,7 @@ def test_extra_policies_play_the_cells_episodes_through_the_same_partition(tmp_p
         assert extras["proportional"]["mean_reward"] == cell["mean_reward"]
         assert 0.0 <= extras["deepest/original"]["mean_reward"] <= 10.0
         assert cell["extra_policies_core_s"] > 0
+        assert f"deepest/original {extras['deepest/original']['mean_reward']:.1f}" in EXPERIMENT.describe(cell)
     plain, extra = SweepConfig.tiny(), SweepConfig.tiny(extra_policies=("deepest/original",))
     assert plain.cell_fingerprint("stack") == extra.cell_fingerprint("stack")
     assert "extra_policies" not in jsonable(plain)

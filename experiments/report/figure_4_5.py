@@ -177,8 +177,9 @@ def document(config: SweepConfig, stats: SweepStats, command: str, out: Path) ->
 def _describe(cell: dict[str, Any]) -> str | None:
     if cell.get("kind") != "cell":
         return None
+    extras = ", ".join(f"{spec} {score['mean_reward']:.1f}" for spec, score in cell.get("extra_policies", {}).items())
     return (f"{cell['env_id'].split('/')[-1]} s{cell['seed']} T_a={cell['size_threshold']} "
-            f"T_c={cell['confidence_threshold']:g}: {cell['mean_reward']:.1f}")
+            f"T_c={cell['confidence_threshold']:g}: {cell['mean_reward']:.1f}" + (f" ({extras})" if extras else ""))
 
 
 EXPERIMENT = Experiment(
