@@ -342,10 +342,7 @@ def agreeing_pixel(pixels: np.ndarray, confidence: np.ndarray, rng: np.random.Ge
     counts = ndimage.uniform_filter(pixels.astype(np.float64), size=window, mode="constant") * window * window
     counts = np.where(pixels, np.rint(counts), -1.0)
     best = counts == counts.max()
-    weights = np.where(best, np.maximum(confidence, 0.0), 0.0).ravel()
-    if weights.sum() <= 0:
-        weights = best.ravel().astype(np.float64)
-    return int(rng.choice(weights.size, p=weights / weights.sum()))
+    return _draw_by_confidence(best, confidence, rng)
 
 
 def deepest_pixel(pixels: np.ndarray, confidence: np.ndarray, rng: np.random.Generator) -> int:
@@ -358,7 +355,13 @@ def deepest_pixel(pixels: np.ndarray, confidence: np.ndarray, rng: np.random.Gen
         raise QuotientError("deepest_pixel needs at least one pixel")
     depth = ndimage.distance_transform_edt(np.pad(pixels, 1))[1:-1, 1:-1]
     best = pixels & (depth == depth.max())
-    weights = np.where(best, np.maximum(confidence, 0.0), 0.0).ravel()
+    return _draw_by_confidence(best, confidence, rng)
+
+
+def _draw_by_confidence(candidates: np.ndarray, confidence: np.ndarray, rng: np.random.Generator) -> int:
+    """The row-major index of one of ``candidates`` (R, R) bool, drawn in proportion to
+    ``confidence`` (R, R; uniformly where none of them has any)."""
+    weights = np.where(candidates, np.maximum(confidence, 0.0), 0.0).ravel()
     if weights.sum() <= 0:
-        weights = best.ravel().astype(np.float64)
+        weights = candidates.ravel().astype(np.float64)
     return int(rng.choice(weights.size, p=weights / weights.sum()))

@@ -156,9 +156,9 @@ class PuckCampaignConfig(CampaignConfig):
 
         if self.acting_rule not in ACTING_RULES:
             raise CampaignError(f"unknown acting_rule {self.acting_rule!r}; expected one of {', '.join(ACTING_RULES)}")
-        for name in ("confidence_rule", "acting_confidence_rule"):
-            value = getattr(self, name)
-            if value not in CONFIDENCE_RULES and not (name == "acting_confidence_rule" and value is None):
+        for name, value in (("confidence_rule", self.confidence_rule),
+                            ("acting_confidence_rule", self.acting_confidence_rule or self.confidence_rule)):
+            if value not in CONFIDENCE_RULES:
                 raise CampaignError(f"unknown {name} {value!r}; expected one of {', '.join(CONFIDENCE_RULES)}")
 
         if self.classifier not in classifier_kinds():
