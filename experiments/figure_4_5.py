@@ -29,7 +29,7 @@ import numpy as np
 from envs.task_table import TaskSpec
 from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
     fit_cache_beside, \
-    jsonable, make_runner, resolve, run_jobs
+    jsonable, make_runner, resolve, run_growing
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 from sim.config_fields import OMIT_AT_DEFAULT
 
@@ -37,6 +37,8 @@ EXPERIMENT_NAME = "figure_4_5"
 PROTOCOL = 2
 """Version of what a record means; 2: the campaign engine's records (references in the ledger)."""
 LEDGER_FILE = "cells.jsonl"
+REPORTED_CELLS = ("grid", "chosen")
+"""Values of :attr:`SweepConfig.reported_cells`."""
 """The append-only ledger inside ``OUT``."""
 
 
@@ -68,6 +70,11 @@ class SweepConfig(PuckCampaignConfig):
     ``ACTING_RULE/CONFIDENCE_RULE`` (``deepest/original``: T_c does not gate acting, as in the
     original's agent). Recorded beside the cell's reward (``extra_policies``); they enter neither
     its fingerprint nor the choice of cell."""
+    reported_cells: str = field(default="grid", metadata={OMIT_AT_DEFAULT: True})
+    """Which cells the reported seeds run: ``grid`` (every cell) or ``chosen`` (per task and
+    projection, the cell the selection seed chooses and its neighbours in T_a and in T_c, once the
+    selection seed's grid of that task and projection is complete; the run goes on with them).
+    ``chosen`` needs a selection seed; it changes no cell's result, so no fingerprint."""
 
     def check(self) -> None:
         super().check()
@@ -87,6 +94,10 @@ class SweepConfig(PuckCampaignConfig):
             raise CampaignError(f"eval_episodes must be >= 1, got {self.eval_episodes!r}")
         for spec in self.extra_policies:
             policy_variant(spec, self.acting_confidence_rule or self.confidence_rule)  # raises CampaignError naming spec
+        if self.reported_cells not in REPORTED_CELLS:
+            raise CampaignError(f"reported_cells must be one of {', '.join(REPORTED_CELLS)}, got {self.reported_cells!r}")
+        if self.reported_cells == "chosen" and self.selection_seed is None:
+            raise CampaignError("reported_cells 'chosen' needs a selection_seed to choose the cells")
         if self.selection_seed is not None and self.selection_seed in self.seed_values():
             raise CampaignError(f"selection_seed {self.selection_seed} is also a reported seed "
                                 f"({self.seed_values()[0]}..{self.seed_values()[-1]}); choose one outside them")
@@ -160,10 +171,22 @@ class SweepConfig(PuckCampaignConfig):
         return {**self.world_scale(), "episodes": self.eval_episodes}
 
     def cells(self) -> list[CellKey]:
-        """Every cell of the sweep, task-major."""
+        """Every cell of the sweep's grid, task-major (with ``reported_cells='chosen'`` the reported
+        seeds run a part of it: :func:`cells_to_run`)."""
         return [CellKey(TaskSpec(t).env_id, t, s, int(ta), float(tc), int(area)) for t in self.tasks
                 for s in self.all_seeds() for area in self.min_block_areas for ta in self.size_thresholds
                 for tc in self.confidence_thresholds]
+
+    def grid_neighbours(self, size_threshold: int, confidence_threshold: float) -> list[tuple[int, float]]:
+        """The cell ``(T_a, T_c)`` and its neighbours in the grid (the next T_a on either side at
+        this T_c, the next T_c on either side at this T_a), in grid order."""
+        tas = sorted(int(t) for t in self.size_thresholds)
+        tcs = sorted(float(t) for t in self.confidence_thresholds)
+        i, j = tas.index(int(size_threshold)), tcs.index(float(confidence_threshold))
+        near = {(tas[a], tcs[j]) for a in (i - 1, i, i + 1) if 0 <= a < len(tas)}
+        near |= {(tas[i], tcs[b]) for b in (j - 1, j + 1) if 0 <= b < len(tcs)}
+        return [(int(ta), float(tc)) for ta in self.size_thresholds for tc in self.confidence_thresholds
+                if (int(ta), float(tc)) in near]
 
 
 @dataclass(frozen=True)
@@ -202,6 +225,34 @@ def policy_variant(spec: str, confidence_rule: str) -> tuple[str, str]:
         raise CampaignError(f"extra policy {spec!r} is not ACTING_RULE[/CONFIDENCE_RULE] with an acting rule "
                             f"of {', '.join(ACTING_RULES)} and a confidence rule of {', '.join(CONFIDENCE_RULES)}")
     return acting, rule
+
+
+def choose_cell(rewards: list[tuple[Any, float]]) -> Any:
+    """The cell the selection seed chooses: the highest reward, ties to the first in grid order
+    (``rewards``: ``(cell, selection seed's reward)`` in grid order); None when empty."""
+    return max(rewards, key=lambda item: item[1])[0] if rewards else None
+
+
+def cells_to_run(config: SweepConfig, out: Path) -> list[CellKey]:
+    """The cells a run makes now, task-major: the whole grid; or, with ``reported_cells='chosen'``,
+    the selection seed's grid and, per (task, projection) whose selection grid the ledger holds in
+    full, the chosen cell and its :meth:`~SweepConfig.grid_neighbours` on the reported seeds."""
+    cells = config.cells()
+    if config.reported_cells == "grid":
+        return cells
+    selection = [c for c in cells if c.seed == config.selection_seed]
+    records = ledger(config, out).finished({c.key: config.cell_fingerprint(c.task) for c in selection})
+    keep: set[tuple[str, int, int, float]] = set()
+    for task in config.tasks:
+        for area in config.min_block_areas:
+            grid = [c for c in selection if c.task == task and c.min_block_area == int(area)]
+            if not all(c.key in records for c in grid):
+                continue  # the selection seed has not chosen yet: its reported cells wait
+            pick = choose_cell([(c, float(records[c.key]["mean_reward"])) for c in grid])
+            keep |= {(task, int(area), ta, tc)
+                     for ta, tc in config.grid_neighbours(pick.size_threshold, pick.confidence_threshold)}
+    return [c for c in cells if c.seed == config.selection_seed
+            or (c.task, c.min_block_area, c.size_threshold, c.confidence_threshold) in keep]
 
 
 def _pair(env_id: str, seed: int) -> str:
@@ -347,7 +398,7 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
         return Artifact.in_folder(out, path.relative_to(out), codec, config.reuse_from)
 
     by_pair: dict[tuple[str, int], list[CellKey]] = {}
-    for cell in config.cells():
+    for cell in cells_to_run(config, out):
         by_pair.setdefault((cell.task, cell.seed), []).append(cell)
     graph: list[Job] = []
     for seed in config.all_seeds():
@@ -363,7 +414,7 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
                              outputs={"reward_fit": cached(reward_fit_path(out, config, task, seed))}))
             graph.append(Job(f"reference/{pair}", reference_job, (config, task, seed),
                              fingerprint=config.reference_fingerprint(task)))
-            for cell in by_pair[(task, seed)]:
+            for cell in by_pair.get((task, seed), ()):
                 checkpoint = checkpoint_path(out, cell.key, config.cell_fingerprint(task), ".opi")
                 graph.append(Job(cell.key, cell_job, (config, cell, checkpoint), needs=(f"{dataset}:dataset", fit),
                                  fingerprint=config.cell_fingerprint(task)))
@@ -405,11 +456,12 @@ def finished_cells(config: SweepConfig, out: Path) -> int:
 def run_sweep(config: SweepConfig, out: Path, *, on_cell: Any = None) -> SweepStats:
     """Run the missing cells of ``config`` (and what they need), appending each as it finishes."""
     out = Path(out)
+    run: CampaignRun = run_growing(lambda: jobs(config, out), make_runner=lambda: make_runner(config),
+                                   ledger=ledger(config, out), ship_values=bool(config.ray_address),
+                                   run_nothing=config.report_only, only=config.only,
+                                   on_record=None if on_cell is None else
+                                   (lambda r: on_cell(r) if r.get("kind") == "cell" else None))
     graph = jobs(config, out)
-    run: CampaignRun = run_jobs(graph, runner=make_runner(config), ledger=ledger(config, out),
-                                ship_values=bool(config.ray_address), run_nothing=config.report_only, only=config.only,
-                                on_record=None if on_cell is None else
-                                (lambda r: on_cell(r) if r.get("kind") == "cell" else None))
     summaries: dict[tuple[str, int], dict[str, Any]] = {}
     for job in graph:
         if job.key.startswith("dataset/") and job.outputs["summary"].exists():

@@ -357,3 +357,24 @@ def test_opi_checkpoints_are_committed_with_the_records_and_the_other_checkpoint
 
     assert not ignored(opi)
     assert all(ignored(path) for path in local), [str(p) for p in local if not ignored(p)]
+
+
+def test_run_growing_runs_again_while_records_add_jobs_and_stops_when_none_come(tmp_path):
+    """Each pass's records may add jobs (x + 1 once x's record holds an even square); the run goes
+    on while the list grows, and a second call finds nothing to do."""
+    from experiments.campaign import run_growing
+
+    ledger = _ledger(tmp_path)
+
+    def make_jobs():
+        done = ledger.finished({f"plain/{x}": "v1" for x in range(10)})
+        xs = [0] + [int(k.split("/")[1]) + 1 for k, r in done.items() if r["x"] % 2 == 0]
+        return [Job(f"plain/{x}", _plain, (x,), fingerprint="v1") for x in sorted(set(xs))]
+
+    passes = []
+    run = run_growing(make_jobs, make_runner=lambda: passes.append(1) or make_runner(CampaignConfig(workers=0)),
+                      ledger=ledger)
+    assert run.new_keys == ["plain/0", "plain/1"] and len(passes) == 2  # 1 is odd: no third pass
+    assert sorted(run.records) == ["plain/0", "plain/1"]
+    again = run_growing(make_jobs, make_runner=lambda: make_runner(CampaignConfig(workers=0)), ledger=ledger)
+    assert again.new_keys == [] and sorted(again.records) == ["plain/0", "plain/1"]

@@ -11,6 +11,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from experiments.campaign import CampaignError, jsonable, read_records
 from experiments.figure_4_5 import LEDGER_FILE, SweepConfig
@@ -416,3 +418,53 @@ def test_acting_by_another_t_c_rule_is_a_cell_setting_of_its_own():
     assert "acting_confidence_rule" not in jsonable(plain) and ungated.scale()["acting_confidence_rule"] == "original"
     with pytest.raises(CampaignError, match="acting_confidence_rule 'loose'"):
         SweepConfig.tiny(acting_confidence_rule="loose")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 500), min_size=1, max_size=5, unique=True),
+       st.lists(st.sampled_from([0.0, 0.3, 0.5, 0.7, 0.9, 1.0]), min_size=1, max_size=4, unique=True), st.data())
+def test_grid_neighbours_are_the_cell_and_the_next_threshold_on_each_axis(tas, tcs, data):
+    config = SweepConfig.tiny(size_thresholds=tuple(tas), confidence_thresholds=tuple(tcs))
+    ta, tc = data.draw(st.sampled_from(tas)), data.draw(st.sampled_from(tcs))
+    near = config.grid_neighbours(ta, tc)
+    rank_a, rank_c = sorted(tas).index(ta), sorted(tcs).index(tc)
+    expected = {(ta, tc)} | {(sorted(tas)[r], tc) for r in (rank_a - 1, rank_a + 1) if 0 <= r < len(tas)} \
+        | {(ta, sorted(tcs)[r]) for r in (rank_c - 1, rank_c + 1) if 0 <= r < len(tcs)}
+    assert set(near) == expected and len(near) == len(expected)
+    grid_order = [(a, c) for a in tas for c in tcs]
+    assert near == sorted(near, key=grid_order.index)
+
+
+def test_choose_cell_takes_the_best_and_breaks_ties_by_grid_order():
+    from experiments.figure_4_5 import choose_cell
+
+    assert choose_cell([("a", 2.0), ("b", 9.0), ("c", 9.0)]) == "b"
+    assert choose_cell([]) is None
+
+
+def test_reported_cells_chosen_runs_the_chosen_cell_and_its_neighbours_after_the_selection_seed(tmp_path):
+    """One command: the selection seed's whole grid first, then on the reported seed only the cell
+    it chose and that cell's neighbours (the report chooses the same cell); a rerun does nothing."""
+    from experiments.figure_4_5 import cells_to_run
+
+    args = ("--seeds", "1", "--selection-seed", "100", "--size-thresholds", "0,5,10,20", "--reported-cells", "chosen")
+    stats = _run(tmp_path, *args)
+    cells = _cells(tmp_path / LEDGER_FILE)
+    selection = {c["size_threshold"]: c["mean_reward"] for c in cells if c["seed"] == 100}
+    assert sorted(selection) == [0, 5, 10, 20]
+    best = max(selection.values())
+    chosen = next(ta for ta in (0, 5, 10, 20) if selection[ta] == best)
+    neighbours = {ta for ta in (0, 5, 10, 20) if abs((0, 5, 10, 20).index(ta) - (0, 5, 10, 20).index(chosen)) <= 1}
+    assert {c["size_threshold"] for c in cells if c["seed"] == 0} == neighbours
+    assert stats.new == 4 + len(neighbours) < 8
+    doc = json.loads((tmp_path / "grid_search.json").read_text())
+    assert doc["tasks"]["stack"]["chosen_cell"]["1"]["size_threshold"] == chosen
+    assert _run(tmp_path, *args).new == 0
+    config = SweepConfig.tiny(seeds=1, selection_seed=100, size_thresholds=(0, 5, 10, 20), reported_cells="chosen")
+    assert len(cells_to_run(config, tmp_path / "elsewhere")) == 4  # nothing chosen yet: the selection seed alone
+    assert jsonable(config)["reported_cells"] == "chosen" and "reported_cells" not in jsonable(SweepConfig.tiny())
+    assert config.cell_fingerprint("stack") == SweepConfig.tiny().cell_fingerprint("stack")
+    with pytest.raises(CampaignError, match="needs a selection_seed"):
+        SweepConfig.tiny(reported_cells="chosen")
+    with pytest.raises(CampaignError, match="reported_cells must be one of grid, chosen, got 'best'"):
+        SweepConfig.tiny(selection_seed=100, reported_cells="best")

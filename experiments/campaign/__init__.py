@@ -14,12 +14,13 @@ config dataclass, its job functions, and one function listing its jobs.
 
 from experiments.campaign.artifacts import Artifact, resolve
 from experiments.campaign.config import CampaignConfig, CampaignError, ClusterError, deferred_checks
-from experiments.campaign.engine import CHECKPOINT_DIR, CampaignRun, Job, checkpoint_path, fit_cache_beside, run_jobs
+from experiments.campaign.engine import (CHECKPOINT_DIR, CampaignRun, Job, checkpoint_path, fit_cache_beside,
+                                         run_growing, run_jobs)
 from experiments.campaign.ledger import Ledger, fingerprint, jsonable, project_commit, read_records
 from experiments.campaign.runners import check_reachable, make_runner
 
 __all__ = [
     "CHECKPOINT_DIR", "Artifact", "CampaignConfig", "CampaignError", "CampaignRun", "ClusterError", "Job", "Ledger",
     "check_reachable", "checkpoint_path", "deferred_checks", "fingerprint", "fit_cache_beside", "jsonable", "make_runner", "project_commit", "read_records",
-    "resolve", "run_jobs",
+    "resolve", "run_growing", "run_jobs",
 ]

@@ -302,3 +302,26 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     order = {j.key: i for i, j in enumerate(jobs)}
     records = dict(sorted(records.items(), key=lambda kv: order.get(kv[0], len(order))))
     return CampaignRun(records, new_keys, ran, time.perf_counter() - t0)
+
+
+def run_growing(make_jobs: Callable[[], list[Job]], *, make_runner: Callable[[], Any], ledger: Ledger,
+                run_nothing: bool = False, **kwargs: Any) -> CampaignRun:
+    """:func:`run_jobs` on ``make_jobs()``, again while that list gains record jobs: for a
+    campaign whose later jobs follow from earlier records (Figure 4.5's reported cells from the
+    cells its selection seed chose). ``make_runner()`` gives each pass its runner; ``kwargs`` go
+    to :func:`run_jobs`. The returned run holds the last pass's records and every pass's new keys."""
+    t0 = time.perf_counter()
+    jobs = make_jobs()
+    new_keys: list[str] = []
+    ran: list[str] = []
+    while True:
+        run = run_jobs(jobs, runner=make_runner(), ledger=ledger, run_nothing=run_nothing, **kwargs)
+        new_keys += run.new_keys
+        ran += run.ran
+        if run_nothing or not run.new_keys:
+            break
+        grown = make_jobs()
+        if {j.key for j in grown if j.is_record} <= {j.key for j in jobs if j.is_record}:
+            break
+        jobs = grown
+    return CampaignRun(run.records, new_keys, ran, time.perf_counter() - t0)

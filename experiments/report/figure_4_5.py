@@ -11,8 +11,8 @@ import numpy as np
 from envs.task_table import TaskSpec
 from experiments.campaign.experiment import Experiment
 from experiments.campaign.plan import planner
-from experiments.figure_4_5 import (EXPERIMENT_NAME, LEDGER_FILE, SweepConfig, SweepStats, finished_cells, jobs, ledger,
-                                    run_sweep)
+from experiments.figure_4_5 import (EXPERIMENT_NAME, LEDGER_FILE, SweepConfig, SweepStats, choose_cell,
+                                    finished_cells, jobs, ledger, run_sweep)
 from experiments.report import Report, run_info
 from experiments.report.stats import SPREAD, plus_minus, sample_std
 
@@ -83,8 +83,8 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
             best = max(filled, key=lambda c: c["mean_reward"]) if filled else None
             best_cells[str(int(area))] = None if best is None else {k: best[k] for k in keep}
             # the cell the selection seed chooses (ties: the first in grid order), reported on the others
-            chosen = [c for c in grid if c["min_block_area"] == int(area) and c["selection_reward"] is not None]
-            pick = max(chosen, key=lambda c: c["selection_reward"]) if chosen else None
+            pick = choose_cell([(c, c["selection_reward"]) for c in grid
+                                if c["min_block_area"] == int(area) and c["selection_reward"] is not None])
             chosen_cells[str(int(area))] = None if pick is None else {k: pick[k] for k in keep}
         tasks[t] = {"env_id": env_id, "spec": config.task_spec(t).to_dict(), "cells": grid,
                     "best_cell": best_cells, "selection_seed": selection, "chosen_cell": chosen_cells,
