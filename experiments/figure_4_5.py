@@ -233,6 +233,21 @@ def choose_cell(rewards: list[tuple[Any, float]]) -> Any:
     return max(rewards, key=lambda item: item[1])[0] if rewards else None
 
 
+def selection_choices(config: SweepConfig, out: Path) -> dict[tuple[str, int], CellKey | None]:
+    """Per (task, projection): the selection seed's chosen cell, or None while the ledger lacks
+    some of that seed's cells of the task and projection (the choice waits for them)."""
+    selection = [c for c in config.cells() if c.seed == config.selection_seed]
+    records = ledger(config, out).finished({c.key: config.cell_fingerprint(c.task) for c in selection})
+    choices: dict[tuple[str, int], CellKey | None] = {}
+    for task in config.tasks:
+        for area in config.min_block_areas:
+            grid = [c for c in selection if c.task == task and c.min_block_area == int(area)]
+            complete = all(c.key in records for c in grid)
+            choices[(task, int(area))] = (choose_cell([(c, float(records[c.key]["mean_reward"])) for c in grid])
+                                          if complete else None)
+    return choices
+
+
 def cells_to_run(config: SweepConfig, out: Path) -> list[CellKey]:
     """The cells a run makes now, task-major: the whole grid; or, with ``reported_cells='chosen'``,
     the selection seed's grid and, per (task, projection) whose selection grid the ledger holds in
@@ -240,19 +255,20 @@ def cells_to_run(config: SweepConfig, out: Path) -> list[CellKey]:
     cells = config.cells()
     if config.reported_cells == "grid":
         return cells
-    selection = [c for c in cells if c.seed == config.selection_seed]
-    records = ledger(config, out).finished({c.key: config.cell_fingerprint(c.task) for c in selection})
-    keep: set[tuple[str, int, int, float]] = set()
-    for task in config.tasks:
-        for area in config.min_block_areas:
-            grid = [c for c in selection if c.task == task and c.min_block_area == int(area)]
-            if not all(c.key in records for c in grid):
-                continue  # the selection seed has not chosen yet: its reported cells wait
-            pick = choose_cell([(c, float(records[c.key]["mean_reward"])) for c in grid])
-            keep |= {(task, int(area), ta, tc)
-                     for ta, tc in config.grid_neighbours(pick.size_threshold, pick.confidence_threshold)}
+    keep = {(task, area, ta, tc) for (task, area), pick in selection_choices(config, out).items() if pick is not None
+            for ta, tc in config.grid_neighbours(pick.size_threshold, pick.confidence_threshold)}
     return [c for c in cells if c.seed == config.selection_seed
             or (c.task, c.min_block_area, c.size_threshold, c.confidence_threshold) in keep]
+
+
+def waiting_cells(config: SweepConfig, out: Path) -> list[str]:
+    """What the reported seeds wait for with ``reported_cells='chosen'`` (for ``--plan``): one line
+    per (task, projection) whose selection seed has not chosen yet."""
+    if config.reported_cells == "grid":
+        return []
+    return [f"{task} area {area}: the reported seeds' cells wait for the selection seed {config.selection_seed}'s "
+            f"{len(config.size_thresholds) * len(config.confidence_thresholds)} cells to choose"
+            for (task, area), pick in selection_choices(config, out).items() if pick is None]
 
 
 def _pair(env_id: str, seed: int) -> str:

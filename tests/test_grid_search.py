@@ -447,8 +447,15 @@ def test_reported_cells_chosen_runs_the_chosen_cell_and_its_neighbours_after_the
     it chose and that cell's neighbours (the report chooses the same cell); a rerun does nothing."""
     from experiments.figure_4_5 import cells_to_run
 
+    from experiments.report.figure_4_5 import EXPERIMENT
+
     args = ("--seeds", "1", "--selection-seed", "100", "--size-thresholds", "0,5,10,20", "--reported-cells", "chosen")
+    config = SweepConfig.tiny(seeds=1, selection_seed=100, size_thresholds=(0, 5, 10, 20), reported_cells="chosen")
+    before = EXPERIMENT.plan(config, tmp_path).lines()
+    assert "  later: stack area 1: the reported seeds' cells wait for the selection seed 100's 4 cells to choose" \
+        in before and before[0].startswith("plan: 0 of 6 records finished")  # 4 selection cells, 2 references
     stats = _run(tmp_path, *args)
+    assert not any("later:" in line for line in EXPERIMENT.plan(config, tmp_path).lines())
     cells = _cells(tmp_path / LEDGER_FILE)
     selection = {c["size_threshold"]: c["mean_reward"] for c in cells if c["seed"] == 100}
     assert sorted(selection) == [0, 5, 10, 20]
@@ -460,7 +467,6 @@ def test_reported_cells_chosen_runs_the_chosen_cell_and_its_neighbours_after_the
     doc = json.loads((tmp_path / "grid_search.json").read_text())
     assert doc["tasks"]["stack"]["chosen_cell"]["1"]["size_threshold"] == chosen
     assert _run(tmp_path, *args).new == 0
-    config = SweepConfig.tiny(seeds=1, selection_seed=100, size_thresholds=(0, 5, 10, 20), reported_cells="chosen")
     assert len(cells_to_run(config, tmp_path / "elsewhere")) == 4  # nothing chosen yet: the selection seed alone
     assert jsonable(config)["reported_cells"] == "chosen" and "reported_cells" not in jsonable(SweepConfig.tiny())
     assert config.cell_fingerprint("stack") == SweepConfig.tiny().cell_fingerprint("stack")

@@ -14,6 +14,7 @@ folders' logs included), where it has lines of their kind.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import statistics
@@ -87,6 +88,8 @@ class CampaignPlan:
     only: tuple[str, ...] = ()
     resuming: tuple[str, ...] = ()
     """Of the jobs to make, those with a checkpoint on disk (they continue from it)."""
+    waiting: tuple[str, ...] = ()
+    """Jobs not in the list yet, which later records will add (the driver's words, one a line)."""
 
     def lines(self) -> list[str]:
         """The plan as console lines."""
@@ -111,6 +114,7 @@ class CampaignPlan:
                           if unknown_values else ""))
         if self.missing:
             out.append(f"  next: {_listed(self.missing)}")
+        out.extend(f"  later: {line}" for line in self.waiting)
         return out
 
 
@@ -137,14 +141,14 @@ def _listed(keys: tuple[str, ...]) -> str:
     return shown + (f" and {len(keys) - SHOWN_KEYS} more" if len(keys) > SHOWN_KEYS else "")
 
 
-def planner(make_jobs: Callable[[Any, Path], list[Job]],
-            make_ledger: Callable[[Any, Path], Ledger]) -> Callable[[Any, Path], CampaignPlan]:
+def planner(make_jobs: Callable[[Any, Path], list[Job]], make_ledger: Callable[[Any, Path], Ledger],
+            waiting: Callable[[Any, Path], list[str]] | None = None) -> Callable[[Any, Path], CampaignPlan]:
     """A driver's ``plan(config, out)`` (:attr:`~experiments.campaign.experiment.Experiment.plan`)
     from its job list and ledger: :func:`plan_jobs` with the config's ``only`` and the checkpoints
-    in ``out``."""
+    in ``out``; ``waiting(config, out)``, where given, says which jobs later records will add."""
     def plan(config: Any, out: Path) -> CampaignPlan:
-        return plan_jobs(make_jobs(config, out), make_ledger(config, out), config.only,
-                         Path(out) / CHECKPOINT_DIR)
+        made = plan_jobs(make_jobs(config, out), make_ledger(config, out), config.only, Path(out) / CHECKPOINT_DIR)
+        return dataclasses.replace(made, waiting=tuple(waiting(config, out))) if waiting else made
     return plan
 
 

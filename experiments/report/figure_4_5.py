@@ -12,7 +12,7 @@ from envs.task_table import TaskSpec
 from experiments.campaign.experiment import Experiment
 from experiments.campaign.plan import planner
 from experiments.figure_4_5 import (EXPERIMENT_NAME, LEDGER_FILE, SweepConfig, SweepStats, choose_cell,
-                                    finished_cells, jobs, ledger, run_sweep)
+                                    finished_cells, jobs, ledger, run_sweep, waiting_cells)
 from experiments.report import Report, run_info
 from experiments.report.stats import SPREAD, plus_minus, sample_std
 
@@ -190,6 +190,6 @@ EXPERIMENT = Experiment(
     total=lambda config: len(config.cells()), finished=finished_cells, report=document,
     description="Grid search over OPI's block size threshold T_a and confidence threshold T_c (thesis Figure 4.5).",
     out_default="runs/grid_search", output_name=lambda config: "grid_search", unit="cells", describe=_describe,
-    plan=planner(jobs, ledger),
+    plan=planner(jobs, ledger, waiting_cells),
     legacy_flags={"--steps": "--collect-steps", "--transitions": "--num-transitions", "--episodes": "--eval-episodes"})
 """The Figure 4.5 driver (``python -m scripts.grid_search``, ``scripts.campaign figure_4_5``)."""
