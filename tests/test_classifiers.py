@@ -468,3 +468,33 @@ def test_the_focal_loss_weighs_down_the_pairs_g_gets_right_and_keeps_old_keys() 
     assert "focal_gamma" not in config_values(TrainConfig()) and config_values(TrainConfig(focal_gamma=2.0))["focal_gamma"] == 2.0
     with pytest.raises(TrainingError, match="focal_gamma must be >= 0, got -1"):
         TrainConfig(focal_gamma=-1.0)
+
+
+def test_drn_fine_head_draws_labels_per_pixel_where_the_thesis_head_cannot() -> None:
+    """Beyond the thesis (kind ``drn_context_fine``): every pixel is labelled by whether its own
+    pixel is occupied, on random pixel-sized noise. The thesis's head interpolates logits of
+    4 x 4-pixel cells and cannot draw such a label; the fine head refines with level 1's
+    full-resolution features and learns it, and its folded inference copy is the same function."""
+    r = 16
+    rng = np.random.default_rng(0)
+    maps = (rng.random((4, r, r)) < 0.5).astype(np.float32) * 0.02
+    states = {"heightmap": maps, "holding": np.zeros(4, np.int64)}
+    s_idx = np.repeat(np.arange(4), r * r)
+    acts = np.tile(np.arange(r * r), 4)
+    labels = (maps.reshape(-1) > 0).astype(np.int64)
+    config = TrainConfig(steps=80, batch_size=64, optimizer="adam", learning_rate=3e-3, eval_every=40,
+                         eval_batch_states=4, precision="fp32", deduplicate=False, balance=False)
+    env = gymnasium.make("pucks/Stack-v0", resolution=r)
+    accuracy = {}
+    for kind in ("drn_context", "drn_context_fine"):
+        clf = make_classifier(kind, env, config)
+        clf.fit(take(states, s_idx), acts, labels, 2, seed=0)
+        pred = clf.predict_proba(take(states, [0, 1, 2, 3])).argmax(-1).reshape(-1)
+        accuracy[kind] = float((pred == labels).mean())
+    assert clf.fine_head and clf.build_model(r, 2).head.in_channels == 16
+    assert accuracy["drn_context_fine"] >= 0.95 and accuracy["drn_context"] <= 0.8, accuracy
+    images = torch.from_numpy(maps[:2, None])
+    holding = torch.zeros(2, dtype=torch.long)
+    with torch.no_grad():
+        expected = clf.model.eval()(images, holding)
+        torch.testing.assert_close(fold_batch_norms(clf.model)(images, holding), expected, atol=1e-4, rtol=1e-4)

@@ -55,6 +55,13 @@ Beyond the thesis, ``input_pool`` averages the height map over ``p x p`` pixels 
 and upsamples the logits from ``R/(4p)`` straight back to ``R``: every pixel action is still
 scored, for about ``1/p^2`` of the compute. It is for worlds rendered finer than g needs (Table
 4.1's 112 px, where the same 1500 steps buy g less accuracy than at 56 px; REPRODUCTION.md).
+
+Beyond the thesis, ``fine_head`` scores every pixel at ``R``: the head's input, upsampled
+bilinearly from ``R/4``, is concatenated with level 1's full-resolution features and refined by one
+3x3 conv (16 channels) before the 1x1 head. The thesis's head interpolates logits of 4 x 4-pixel
+cells, so a block's edge (a puck's rim at 3-5 px radius) is drawn from a few cells; g's excess
+error over what the input allows lies within 1 px of where a block changes (REPRODUCTION.md,
+"The classifier g"). About 6% more compute at 56 px.
 """
 
 from __future__ import annotations
@@ -178,11 +185,12 @@ class DRN(nn.Module):
     scene_relations: bool = False
     relation_pool: int = 2
     input_pool: int = 1
+    fine_head: bool = False
 
     def __init__(self, num_classes: int, channels: int = MAX_CHANNELS, in_channels: int = 1,
                  coord_channels: bool = False, global_context: bool = False, input_pool: int = 1,
                  context_products: bool = False, scene_attention: bool = False,
-                 scene_relations: bool = False, relation_pool: int = 2) -> None:
+                 scene_relations: bool = False, relation_pool: int = 2, fine_head: bool = False) -> None:
         super().__init__()
         if int(input_pool) != input_pool or input_pool < 1:
             raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
@@ -194,6 +202,7 @@ class DRN(nn.Module):
         self.scene_relations = scene_relations
         self.relation_pool = int(relation_pool)
         self.input_pool = int(input_pool)
+        self.fine_head = fine_head
         if not 1 <= channels <= MAX_CHANNELS:
             raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
         if num_classes < 1:
@@ -215,7 +224,10 @@ class DRN(nn.Module):
         context_in = (3 if context_products else 2) * c + (2 * self.relations.hidden if scene_relations else 0)
         self.context = (nn.Sequential(_conv_bn_relu(context_in, c, k=1), _conv_bn_relu(c, c, k=1))
                         if global_context else nn.Identity())
-        self.head = nn.Conv2d(c, 2 * num_classes, 1)
+        # fine_head: the R/4 features upsampled and refined with level 1's full-resolution ones, so a
+        # block's edge is drawn per pixel rather than by interpolating 4 x 4-pixel cells
+        self.refine: nn.Module = _conv_bn_relu(c + c1, c1) if fine_head else nn.Identity()
+        self.head = nn.Conv2d(c1 if fine_head else c, 2 * num_classes, 1)
 
     def score_maps(self, images: torch.Tensor, holding: torch.Tensor) -> torch.Tensor:
         """``(B, K, R, R)`` logit maps of the state's hand state."""
@@ -232,8 +244,8 @@ class DRN(nn.Module):
             grid = torch.stack(torch.meshgrid(ys, xs, indexing="ij")).expand(b, 2, pr, pw)
             images = torch.cat([images, grid], dim=1)
         x = self.stem(images)
-        for level in (self.level1, self.level2, self.level3, self.level4,
-                      self.level5, self.level6, self.level7, self.level8):
+        x = full = self.level1(x)
+        for level in (self.level2, self.level3, self.level4, self.level5, self.level6, self.level7, self.level8):
             x = level(x)
         if self.scene_attention:
             x = self.attention(x)
@@ -243,9 +255,12 @@ class DRN(nn.Module):
             if self.scene_relations:
                 parts.append(self.relations(x))
             x = self.context(torch.cat(parts, dim=1))
+        if self.fine_head:
+            x = F.interpolate(x, size=full.shape[-2:], mode="bilinear", align_corners=False)
+            x = self.refine(torch.cat([x, full], dim=1))
         z = self.head(x).view(b, 2, self.num_classes, x.shape[-2], x.shape[-1])
-        z = z[torch.arange(b, device=z.device), holding.long()]  # (B, K, R/4, R/4)
-        return F.interpolate(z, size=(r, w), mode="bilinear", align_corners=False)
+        z = z[torch.arange(b, device=z.device), holding.long()]  # (B, K, R/4, R/4), or (B, K, R, R) fine
+        return z if z.shape[-2:] == (r, w) else F.interpolate(z, size=(r, w), mode="bilinear", align_corners=False)
 
     def fit_key_options(self) -> dict[str, int]:
         """What the fit cache's key needs beyond the weights: ``input_pool`` changes the function
@@ -314,13 +329,17 @@ class DRNClassifier(TorchClassifier):
             options the kind ``drn_context_relation``); needs ``global_context``.
         relation_pool: the relations' pooling of the feature positions (2: ``R/8 x R/8`` cells;
             1: every ``R/4`` position, the kind ``drn_context_relation_fine``, 16x the pairs).
+        fine_head: score every pixel from the ``R/4`` features upsampled and refined with the
+            full-resolution features of level 1 (one 3 x 3 conv), instead of interpolating
+            ``R/4`` logits (beyond the thesis; with ``drn_context``'s options the kind
+            ``drn_context_fine``).
     """
 
     def __init__(self, num_actions: int, config: TrainConfig | None = None, *,
                  channels: int = MAX_CHANNELS, thesis_scale: bool = False, coord_channels: bool = False,
                  global_context: bool = False, symmetric: bool = False, input_pool: int = 1,
                  context_products: bool = False, scene_attention: bool = False,
-                 scene_relations: bool = False, relation_pool: int = 2) -> None:
+                 scene_relations: bool = False, relation_pool: int = 2, fine_head: bool = False) -> None:
         if config is None and thesis_scale:
             config = TrainConfig.thesis_drn()
         if symmetric:
@@ -340,6 +359,7 @@ class DRNClassifier(TorchClassifier):
         self.scene_relations = scene_relations
         self.relation_pool = int(relation_pool)
         self.input_pool = int(input_pool)
+        self.fine_head = fine_head
 
     @classmethod
     def default_config(cls) -> TrainConfig:
@@ -374,4 +394,4 @@ class DRNClassifier(TorchClassifier):
                    scene_attention=self.__dict__.get("scene_attention", False),
                    scene_relations=self.__dict__.get("scene_relations", False),
                    relation_pool=self.__dict__.get("relation_pool", 2),
-                   input_pool=self.__dict__.get("input_pool", 1))
+                   input_pool=self.__dict__.get("input_pool", 1), fine_head=self.__dict__.get("fine_head", False))

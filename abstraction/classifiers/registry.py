@@ -268,6 +268,12 @@ register_classifier("drn_context_relation_fine",
                                   scene_relations=True, relation_pool=1),
                     applies=has_pixel_actions,
                     description="drn_context_relation over every R/4 feature position, unpooled (beyond the thesis)")
+register_classifier("drn_context_fine",
+                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
+                                  fine_head=True),
+                    applies=has_pixel_actions,
+                    description="drn_context scoring every pixel from its R/4 features refined with full-resolution "
+                                "ones, instead of interpolated R/4 logits (beyond the thesis)")
 register_classifier("drn_context_pool2",
                     torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
                                   input_pool=2),
