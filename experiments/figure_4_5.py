@@ -37,9 +37,9 @@ EXPERIMENT_NAME = "figure_4_5"
 PROTOCOL = 2
 """Version of what a record means; 2: the campaign engine's records (references in the ledger)."""
 LEDGER_FILE = "cells.jsonl"
+"""The append-only ledger inside ``OUT``."""
 REPORTED_CELLS = ("grid", "chosen")
 """Values of :attr:`SweepConfig.reported_cells`."""
-"""The append-only ledger inside ``OUT``."""
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,8 @@ class SweepConfig(PuckCampaignConfig):
         for spec in self.extra_policies:
             policy_variant(spec, self.acting_confidence_rule or self.confidence_rule)  # raises CampaignError naming spec
         if self.reported_cells not in REPORTED_CELLS:
-            raise CampaignError(f"reported_cells must be one of {', '.join(REPORTED_CELLS)}, got {self.reported_cells!r}")
+            raise CampaignError(f"reported_cells must be one of {', '.join(REPORTED_CELLS)}, "
+                                f"got {self.reported_cells!r}")
         if self.reported_cells == "chosen" and self.selection_seed is None:
             raise CampaignError("reported_cells 'chosen' needs a selection_seed to choose the cells")
         if self.selection_seed is not None and self.selection_seed in self.seed_values():
