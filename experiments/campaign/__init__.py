@@ -9,7 +9,10 @@ ledger and artifacts already on disk, so an interrupted campaign resumes where i
 SIGTERM / SIGINT shut its workers down within seconds.
 
 An experiment driver (:mod:`experiments.figure_4_5`, :mod:`experiments.table_4_1`) is then a
-config dataclass, its job functions, and one function listing its jobs.
+config dataclass, its job functions, and one function listing its jobs. Where later jobs follow
+from earlier records (Figure 4.5's reported cells, once its selection seed has chosen), that
+function lists the jobs known so far and the driver runs them through :func:`run_growing`, which
+lists them again after each pass until no new job appears.
 """
 
 from experiments.campaign.artifacts import Artifact, resolve
