@@ -178,6 +178,18 @@ class SweepConfig(PuckCampaignConfig):
                 for s in self.all_seeds() for area in self.min_block_areas for ta in self.size_thresholds
                 for tc in self.confidence_thresholds]
 
+    def cell_count(self) -> int:
+        """Cells a finished sweep holds: the grid on every seed; with ``reported_cells='chosen'`` the
+        selection seed's grid and, on each reported seed, per task and projection the chosen cell's
+        neighbourhood (counted at the grid's largest: exact on a 2 x 2 grid, a bound otherwise)."""
+        if self.reported_cells == "grid":
+            return len(self.cells())
+        grid = len(self.size_thresholds) * len(self.confidence_thresholds)
+        largest = max(len(self.grid_neighbours(ta, tc)) for ta in self.size_thresholds
+                      for tc in self.confidence_thresholds)
+        per_seed = len(self.tasks) * len(self.min_block_areas)
+        return per_seed * (grid + largest * len(self.seed_values()))
+
     def grid_neighbours(self, size_threshold: int, confidence_threshold: float) -> list[tuple[int, float]]:
         """The cell ``(T_a, T_c)`` and its neighbours in the grid (the next T_a on either side at
         this T_c, the next T_c on either side at this T_a), in grid order."""
@@ -490,7 +502,7 @@ def run_sweep(config: SweepConfig, out: Path, *, on_cell: Any = None) -> SweepSt
             fit = job.outputs["reward_fit"].load()
             summaries[pair]["reward_fit_core_s"] = _core_seconds(getattr(fit, "train_report", None))
     new = sum(k.startswith("cell/") for k in run.new_keys)
-    total = len(config.cells())
+    total = config.cell_count()
     done = sum(k.startswith("cell/") for k in run.records)
     return SweepStats(total, done - new, new, sum(k.startswith("dataset/") for k in run.ran), run.wall_s,
                       [r for r in run.records.values() if r.get("kind") == "cell"],

@@ -464,6 +464,7 @@ def test_reported_cells_chosen_runs_the_chosen_cell_and_its_neighbours_after_the
     neighbours = {ta for ta in (0, 5, 10, 20) if abs((0, 5, 10, 20).index(ta) - (0, 5, 10, 20).index(chosen)) <= 1}
     assert {c["size_threshold"] for c in cells if c["seed"] == 0} == neighbours
     assert stats.new == 4 + len(neighbours) < 8
+    assert config.cell_count() == 4 + 3 == stats.total_cells and SweepConfig.tiny(seeds=1).cell_count() == 2
     doc = json.loads((tmp_path / "grid_search.json").read_text())
     assert doc["tasks"]["stack"]["chosen_cell"]["1"]["size_threshold"] == chosen
     assert _run(tmp_path, *args).new == 0

@@ -187,7 +187,7 @@ EXPERIMENT = Experiment(
     presets={"reported": SweepConfig, "tiny": SweepConfig.tiny, "full": SweepConfig.full,
              "context": SweepConfig.context, "settled-g": SweepConfig.settled_g},
     run=lambda config, out, on_record: run_sweep(config, out, on_cell=on_record),
-    total=lambda config: len(config.cells()), finished=finished_cells, report=document,
+    total=lambda config: config.cell_count(), finished=finished_cells, report=document,
     description="Grid search over OPI's block size threshold T_a and confidence threshold T_c (thesis Figure 4.5).",
     out_default="runs/grid_search", output_name=lambda config: "grid_search", unit="cells", describe=_describe,
     plan=planner(jobs, ledger, waiting_cells),
