@@ -234,6 +234,13 @@ def _auto(env: Any, train: "TrainConfig | None", precision: str | None) -> State
     return make_classifier("cnn" if has_grid_actions(env) else "drn", env, train, precision)
 
 
+def _drn_context_variant(name: str, description: str, **options: Any) -> None:
+    """Register ``drn_context`` (row / column channels, the context layers) with further DRN options."""
+    register_classifier(name, torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True,
+                                            global_context=True, **options),
+                        applies=has_pixel_actions, description=description)
+
+
 # ---------------------------------------------------------------------------------- built-ins
 register_classifier("cnn", torch_factory("abstraction.classifiers.cnn:CNNClassifier"),
                     applies=has_grid_actions, description="grid-action puck worlds")
@@ -241,45 +248,26 @@ register_classifier("drn", torch_factory("abstraction.classifiers.drn:DRNClassif
                     applies=has_pixel_actions, description="pixel-action puck worlds")
 register_classifier("drn_coord", torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True),
                     applies=has_pixel_actions, description="the DRN with row / column input channels (beyond the thesis)")
-register_classifier("drn_context", torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True,
-                                                  global_context=True),
-                    applies=has_pixel_actions,
-                    description="the DRN with row / column channels and scene-mean features before its head (beyond the thesis)")
-register_classifier("drn_context_product",
-                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
-                                  context_products=True),
-                    applies=has_pixel_actions,
-                    description="drn_context whose context layers also see each pixel's features times their scene "
-                                "mean (beyond the thesis)")
-register_classifier("drn_context_attention",
-                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
-                                  scene_attention=True),
-                    applies=has_pixel_actions,
-                    description="drn_context with one self-attention block over the feature positions before its "
-                                "context layers (beyond the thesis)")
-register_classifier("drn_context_relation",
-                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
-                                  scene_relations=True),
-                    applies=has_pixel_actions,
-                    description="drn_context whose context layers also see pairwise relations over the pooled "
-                                "feature positions (beyond the thesis)")
-register_classifier("drn_context_relation_fine",
-                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
-                                  scene_relations=True, relation_pool=1),
-                    applies=has_pixel_actions,
-                    description="drn_context_relation over every R/4 feature position, unpooled (beyond the thesis)")
-register_classifier("drn_context_fine",
-                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
-                                  fine_head=True),
-                    applies=has_pixel_actions,
-                    description="drn_context scoring every pixel from its R/4 features refined with full-resolution "
-                                "ones, instead of interpolated R/4 logits (beyond the thesis)")
-register_classifier("drn_context_pool2",
-                    torch_factory("abstraction.classifiers.drn:DRNClassifier", coord_channels=True, global_context=True,
-                                  input_pool=2),
-                    applies=has_pixel_actions,
-                    description="drn_context on the height map averaged over 2 x 2 pixels, its logits upsampled "
-                                "back to every pixel: a quarter of the compute (beyond the thesis)")
+_drn_context_variant("drn_context",
+                     "the DRN with row / column channels and scene-mean features before its head (beyond the thesis)")
+_drn_context_variant("drn_context_product",
+                     "drn_context whose context layers also see each pixel's features times their scene mean "
+                     "(beyond the thesis)", context_products=True)
+_drn_context_variant("drn_context_attention",
+                     "drn_context with one self-attention block over the feature positions before its context "
+                     "layers (beyond the thesis)", scene_attention=True)
+_drn_context_variant("drn_context_relation",
+                     "drn_context whose context layers also see pairwise relations over the pooled feature "
+                     "positions (beyond the thesis)", scene_relations=True)
+_drn_context_variant("drn_context_relation_fine",
+                     "drn_context_relation over every R/4 feature position, unpooled (beyond the thesis)",
+                     scene_relations=True, relation_pool=1)
+_drn_context_variant("drn_context_fine",
+                     "drn_context scoring every pixel from its R/4 features refined with full-resolution ones, "
+                     "instead of interpolated R/4 logits (beyond the thesis)", fine_head=True)
+_drn_context_variant("drn_context_pool2",
+                     "drn_context on the height map averaged over 2 x 2 pixels, its logits upsampled back to every "
+                     "pixel: a quarter of the compute (beyond the thesis)", input_pool=2)
 register_classifier("drn_d4", torch_factory("abstraction.classifiers.drn:DRNClassifier", symmetric=True),
                     applies=has_pixel_actions,
                     description="the DRN trained on D4-augmented pairs, voting over the 8 symmetric images (beyond the thesis)")
