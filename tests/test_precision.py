@@ -125,3 +125,16 @@ def test_drn_bf16_steps_track_fp32() -> None:
         losses[precision] = np.array([h[2] for h in history])
     assert losses["fp32"].shape == (2,) and np.all(np.isfinite(losses["bf16"]))
     assert np.allclose(losses["bf16"], losses["fp32"], rtol=0.05), losses
+
+
+@pytest.mark.parametrize("setting", ["auto", "fp32", "bf16"])
+def test_unpickled_classifier_resolves_its_precision_on_this_machine(setting: str) -> None:
+    import pickle
+
+    here = resolve_precision(setting, torch.device("cpu"))
+    clf = DRNClassifier(16 * 16, TrainConfig(steps=1, precision=setting))
+    # as if pickled on a machine whose "auto" resolves the other way
+    clf.precision = "fp32" if here == "bf16" else "bf16"
+    loaded = pickle.loads(pickle.dumps(clf))
+    assert loaded.precision == here
+    assert loaded.config.precision == setting

@@ -624,6 +624,13 @@ class TorchClassifier(StateActionClassifier):
         eight symmetric images (:mod:`sim.symmetry`), read back in the state's frame; 8x the
         forward passes. Pixel-action networks only."""
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # "auto" names the fastest precision of the machine that runs the classifier, not of the one
+        # that pickled it: a fit pickled where bf16 has matrix units predicts 10x slower on a CPU
+        # without them under the bf16 it carried (BENCHMARKS.md, "A pickled precision").
+        self.__dict__.update(state)
+        self.precision = resolve_precision(self.config.precision, self.device)
+
     # -------------------------------------------------------------- for subclasses
     @classmethod
     def default_config(cls) -> TrainConfig:
