@@ -39,6 +39,8 @@ def test_every_committed_transfer_trial_is_finished_under_its_preset(folder, con
                                         confidence_thresholds=(0.5, 0.9)), None),
     ("figure_4_5_context", SweepConfig.context(), 34),
     ("figure_4_5_scripted_epsilon", SweepConfig.settled_g(min_block_areas=(8,)), 57),
+    ("figure_4_5_ungated", SweepConfig.settled_g(min_block_areas=(8,), acting_confidence_rule="original",
+                                                 extra_policies=("proportional/ours",), reported_cells="chosen"), None),
 ])
 def test_the_committed_figure_4_5_cells_are_finished_under_their_commands(folder, config, at_least):
     """The faithful column's every cell; the two beyond columns' cells of the command given here
