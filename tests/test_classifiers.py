@@ -394,6 +394,33 @@ def test_a_drn_pickled_before_its_options_existed_still_runs() -> None:
         torch.testing.assert_close(model(images, holding), expected)
 
 
+def test_a_pickled_drn_loads_on_this_machine_and_predicts_the_same() -> None:
+    """A fit pickled elsewhere (a GPU machine: its ``device`` said cuda) takes this machine's device
+    for ``device=None`` ("auto") and keeps its predictions; the folded copy the DRN predicts with
+    is not pickled (it is remade from the model) and a pickle holds CPU tensors."""
+    import pickle
+
+    from abstraction.compute import resolve_device
+
+    r = 16
+    states = env_states("pucks/Stack-v0", 4, num_pucks=2, resolution=r)
+    clf = DRNClassifier(r * r, TrainConfig(steps=2, batch_size=4, eval_every=2, eval_batch_states=8,
+                                           precision="fp32"))
+    clf.fit(states, np.array([0, 5, 9, 200]), np.array([0, 1, 0, 1]), 2)
+    expected = clf.predict_proba(states)
+    assert "_folded" in vars(clf)  # the prediction made the folded copy
+    clf.device = torch.device("cuda")  # as the GPU machine that pickled it had it
+    state = clf.__getstate__()
+    assert "_folded" not in state
+    assert all(t.device.type == "cpu" for t in state["model"].state_dict().values())
+    loaded = pickle.loads(pickle.dumps(clf))
+    assert loaded.device == resolve_device(None)
+    assert all(t.device == loaded.device for t in loaded.model.state_dict().values())
+    np.testing.assert_array_equal(loaded.predict_proba(states), expected)
+    pinned = DRNClassifier(r * r, TrainConfig(steps=1, device="cpu"))
+    assert pickle.loads(pickle.dumps(pinned)).device == torch.device("cpu")
+
+
 def test_warm_start_refits_from_the_previous_weights_in_fewer_steps() -> None:
     """Beyond the thesis: OPI's next fit starts from the last one (a new head where the block count
     changed) and trains warm_steps steps."""

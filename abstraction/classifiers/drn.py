@@ -378,6 +378,11 @@ class DRNClassifier(TorchClassifier):
         if resolution % side:
             raise ClassifierError(f"height map side must be divisible by {side} (4 x input_pool), got {resolution}")
 
+    def __getstate__(self) -> dict[str, object]:
+        state = super().__getstate__()
+        state.pop("_folded", None)  # a copy of the model, remade from it on the first prediction
+        return state
+
     def inference_model(self) -> nn.Module:
         """The fitted DRN with its batch norms folded into the convs (cached until the next fit)."""
         assert self.model is not None

@@ -624,11 +624,24 @@ class TorchClassifier(StateActionClassifier):
         eight symmetric images (:mod:`sim.symmetry`), read back in the state's frame; 8x the
         forward passes. Pixel-action networks only."""
 
+    def __getstate__(self) -> dict[str, object]:
+        # A pickle holds CPU tensors, so a fit made on a GPU loads on a machine without one.
+        state = super().__getstate__()
+        if self.model is not None and any(t.device.type != "cpu" for t in self.model.state_dict().values()):
+            state["model"] = copy.deepcopy(self.model).to("cpu")
+        return state
+
     def __setstate__(self, state: dict[str, Any]) -> None:
-        # "auto" names the fastest precision of the machine that runs the classifier, not of the one
-        # that pickled it: a fit pickled where bf16 has matrix units predicts 10x slower on a CPU
-        # without them under the bf16 it carried (BENCHMARKS.md, "A pickled precision").
+        # "auto" names the device and the fastest precision of the machine that runs the classifier,
+        # not of the one that pickled it: a fit pickled where bf16 has matrix units predicted 12x
+        # slower on a CPU without them under the bf16 it carried (BENCHMARKS.md, "A pickled precision").
         self.__dict__.update(state)
+        try:
+            self.device = resolve_device(self.config.device)
+        except ComputeError as exc:
+            raise TrainingError(f"cannot load {type(self).__name__} here: {exc}") from None
+        if self.model is not None:
+            self.model.to(self.device)
         self.precision = resolve_precision(self.config.precision, self.device)
 
     # -------------------------------------------------------------- for subclasses
