@@ -610,11 +610,7 @@ class TorchClassifier(StateActionClassifier):
         self.config = config if config is not None else self.default_config()
         if not isinstance(self.config, TrainConfig):
             raise TrainingError(f"config must be a TrainConfig, got {type(self.config).__name__}")
-        try:
-            self.device = resolve_device(self.config.device)
-        except ComputeError as exc:
-            raise TrainingError(str(exc)) from None
-        self.precision = resolve_precision(self.config.precision, self.device)
+        self._resolve_compute("")
         self.model: nn.Module | None = None
         self.resolution: int | None = None
         self.temperature: float = 1.0
@@ -636,12 +632,16 @@ class TorchClassifier(StateActionClassifier):
         # not of the one that pickled it: a fit pickled where bf16 has matrix units predicted 12x
         # slower on a CPU without them under the bf16 it carried (BENCHMARKS.md, "A pickled precision").
         self.__dict__.update(state)
+        self._resolve_compute(f"cannot load {type(self).__name__} here: ")
+        if self.model is not None:
+            self.model.to(self.device)
+
+    def _resolve_compute(self, context: str) -> None:
+        """``device`` and ``precision`` from the config, on this machine (``context`` prefixes an error)."""
         try:
             self.device = resolve_device(self.config.device)
         except ComputeError as exc:
-            raise TrainingError(f"cannot load {type(self).__name__} here: {exc}") from None
-        if self.model is not None:
-            self.model.to(self.device)
+            raise TrainingError(f"{context}{exc}") from None
         self.precision = resolve_precision(self.config.precision, self.device)
 
     # -------------------------------------------------------------- for subclasses
