@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import io
 import json
 import os
@@ -71,10 +72,12 @@ def append_jsonl(path: str | os.PathLike[str], row: dict[str, Any]) -> None:
     """Append ``row`` as one JSON line, flushed and fsynced (a crash loses at most that line).
 
     A last line torn by an interrupted append is closed first, so the new row stays readable.
+    Appends hold the file's ``flock``, so processes appending to one file do not interleave.
     """
     line = json.dumps(row, default=_json_default) + "\n"  # serialised first: a bad row writes nothing
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+b") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)  # drivers sharing a campaign folder append one at a time
         f.seek(0, os.SEEK_END)
         if f.tell() > 0:
             f.seek(-1, os.SEEK_END)

@@ -157,7 +157,7 @@ def test_a_folder_reads_the_cached_values_of_its_reuse_from_folders_and_writes_o
     run = run_jobs(graph, runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(column))
     assert sorted(run.ran) == ["square/2"]
     assert [run.records[f"record/{x}"]["square"] for x in range(3)] == [0, 1, 4]
-    assert sorted(p.name for p in column.iterdir()) == ["ledger.costs.jsonl", "ledger.jsonl", "sq2.pkl"]
+    assert sorted(p.name for p in column.iterdir()) == ["claims", "ledger.costs.jsonl", "ledger.jsonl", "sq2.pkl"]
     assert sorted(p.name for p in main.iterdir()) == made_there
     lost = Artifact.in_folder(column, "nothing.pkl", reuse_from=(main,))
     assert not lost.exists()

@@ -5,7 +5,10 @@ classifier) that later jobs name in ``needs``; a job without outputs produces on
 ledger (a cell, a trial). :func:`run_jobs` works out which record jobs are missing from the
 ledger and which cached values they still need, then runs every job whose inputs exist, in the
 order the jobs are listed, as soon as they exist, so work that needs nothing (a DQN from
-scratch) starts at once while another job collects a dataset. Only this process writes files.
+scratch) starts at once while another job collects a dataset. Only the driver writes the
+ledger and the cached values, and several drivers may share one campaign folder: each claims a
+job before it runs it (:mod:`experiments.campaign.claims`) and leaves the jobs another holds to
+it, waiting for their values or taking them over when their holder ends without them.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.campaign.artifacts import Artifact
+from experiments.campaign.claims import JobClaims
 from experiments.campaign.config import CampaignError
 from experiments.campaign.ledger import Ledger
 
@@ -31,6 +35,10 @@ session resumes where it was; a job removes its file when it finishes. OPI's (``
 after every fit of g) are committed with the records, so a partition resumes from its last fit on a
 fresh clone too; the rest (a trial's DQN and replay, g's per-minute fit progress, the fit cache)
 stays local (``.gitignore``)."""
+
+
+CLAIM_POLL_S = 30.0
+"""How often [s] a driver looks again at the jobs another driver of its folder holds."""
 
 
 FIT_CACHE_DIR = "fits"
@@ -200,7 +208,7 @@ def work_needed(jobs: list[Job], records: Mapping[str, Any], only: tuple[str, ..
 
 def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool = False,
              on_record: Callable[[dict[str, Any]], None] | None = None, run_nothing: bool = False,
-             only: tuple[str, ...] = ()) -> CampaignRun:
+             only: tuple[str, ...] = (), claim_poll_s: float = CLAIM_POLL_S) -> CampaignRun:
     """Run the missing record jobs of ``jobs`` and whatever cached values they still need, at
     most ``runner.capacity`` at a time (where the runner has one), each time the first ready
     ones in list order.
@@ -216,6 +224,13 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
         only: run just the missing record jobs whose keys match one of these shell-style patterns
             (and what they need); every record the ledger holds is still returned. A pattern
             that matches no record job is refused by name.
+        claim_poll_s: while another driver of the same folder holds a job this run needs (see
+            the module doc), how often [s] to look whether it finished or was let go.
+
+    A job is claimed just before it is submitted and let go once its value is saved; a claimed
+    job whose value another driver saved meanwhile is not run again. The run ends when every
+    job it needs is done, by it or by another driver; its ``records`` then include the records
+    other drivers appended meanwhile.
 
     On any exception, SIGTERM or Ctrl-C the runner is closed with ``cancel`` (its workers are
     stopped) and the exception propagates; the ledger holds every record finished before.
@@ -245,8 +260,19 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     def ready(job: Job) -> bool:
         return all(dep.outputs[output].exists() for dep, output in map(output_of, job.needs))
 
+    claims = JobClaims(ledger.claims_dir)
     pending: dict[Any, Job] = {}
     submitted: set[str] = set()
+    done_elsewhere: set[str] = set()  # needed jobs another driver finished while this one ran
+    held_elsewhere: set[str] = set()  # ready jobs another driver holds now
+
+    def finished_elsewhere(job: Job) -> bool:
+        if not job.is_record:
+            return job.complete()
+        found = ledger.finished({job.key: job.fingerprint})
+        if job.key in found:
+            records[job.key] = found[job.key]
+        return job.key in found
 
     # Only as many jobs as the runner runs at once are handed to it: a pool queues what it is
     # given first come, first served, so a job that became ready later (a shared-weights run once
@@ -254,10 +280,18 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     capacity = getattr(runner, "capacity", None)
 
     def submit_ready() -> None:
+        held_elsewhere.clear()
         for job in jobs:
             if capacity is not None and len(pending) >= capacity:
                 return
-            if job.key in needed and job.key not in submitted and ready(job):
+            if job.key in needed and job.key not in submitted and job.key not in done_elsewhere and ready(job):
+                if not claims.claim(job.key):
+                    held_elsewhere.add(job.key)
+                    continue
+                if finished_elsewhere(job):
+                    claims.release(job.key)
+                    done_elsewhere.add(job.key)
+                    continue
                 submitted.add(job.key)
                 args = (*job.args, *(ship(n) for n in job.needs))
                 fut = runner.submit(run_record_job if job.is_record else run_cached_job, job.fn, *args)
@@ -268,13 +302,21 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     try:
         with _stop_on_sigterm():
             submit_ready()
-            while pending:
-                done = runner.wait_any(set(pending))
+            while pending or held_elsewhere:
+                if not pending:
+                    time.sleep(claim_poll_s)
+                    submit_ready()
+                    continue
+                done = runner.wait_any(set(pending), timeout=claim_poll_s if held_elsewhere else None)
+                if not done:
+                    submit_ready()
+                    continue
                 for fut in [f for f in pending if f in done]:  # in submission order
                     job = pending.pop(fut)
                     value = runner.result(fut)
                     if job.is_record:
                         record = ledger.append(job.key, job.fingerprint, value)
+                        claims.release(job.key)
                         records[job.key] = record
                         new_keys.append(job.key)
                         if on_record is not None:
@@ -290,15 +332,20 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                         if ship_values:
                             fresh[f"{job.key}:{name}"] = value[name]
                     ledger.append_cost(job.key, cost)
+                    claims.release(job.key)
                     ran.append(job.key)
                     submit_ready()
-            unfinished = sorted(needed - submitted)
+            unfinished = sorted(needed - submitted - done_elsewhere)
             if unfinished:
                 raise CampaignError(f"jobs {unfinished[:3]} never became ready (a need that no job makes)")
     except BaseException:
         runner.close(cancel=True)
         raise
+    finally:
+        claims.release_all()
     runner.close()
+    if not run_nothing:  # other drivers of the folder may have appended records meanwhile
+        records = {**ledger.finished({j.key: j.fingerprint for j in jobs if j.is_record}), **records}
     order = {j.key: i for i, j in enumerate(jobs)}
     records = dict(sorted(records.items(), key=lambda kv: order.get(kv[0], len(order))))
     return CampaignRun(records, new_keys, ran, time.perf_counter() - t0)

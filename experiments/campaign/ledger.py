@@ -28,6 +28,7 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+from experiments.campaign.claims import CLAIMS_DIR
 from experiments.campaign.config import CampaignError
 from experiments.results import append_jsonl
 from sim.config_fields import config_values
@@ -155,6 +156,11 @@ class Ledger:
                 if key in fingerprints and key not in done and record.get("fingerprint") == fingerprints[key]:
                     done[key] = {**record, "reused_from": str(other)}
         return done
+
+    @property
+    def claims_dir(self) -> Path:
+        """Where the drivers of this ledger's folder claim its jobs (:mod:`experiments.campaign.claims`)."""
+        return self.path.parent / CLAIMS_DIR
 
     @property
     def costs_path(self) -> Path:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from experiments.campaign.claims import holder
 from experiments.campaign.engine import CHECKPOINT_DIR, Job, check_only, work_needed
 from experiments.campaign.ledger import Ledger
 
@@ -90,6 +91,9 @@ class CampaignPlan:
     """Of the jobs to make, those with a checkpoint on disk (they continue from it)."""
     waiting: tuple[str, ...] = ()
     """Jobs not in the list yet, which later records will add (the driver's words, one a line)."""
+    running: tuple[str, ...] = ()
+    """Of the jobs to make, those a driver holds now (:mod:`experiments.campaign.claims`), each
+    with its holder: ``key (pid 123 on host since ...)``."""
 
     def lines(self) -> list[str]:
         """The plan as console lines."""
@@ -99,6 +103,8 @@ class CampaignPlan:
             out.append(f"  first {len(self.values)} cached values: {_listed(self.values)}")
         if self.resuming:
             out.append(f"  resuming from checkpoints: {_listed(self.resuming)}")
+        if self.running:
+            out.append(f"  running now: {_listed(self.running)}")
         out.extend(k.line() for k in self.kinds)
         by_unit: dict[str, float] = {}
         for k in self.kinds:
@@ -157,7 +163,8 @@ def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = (),
     """The plan of the campaign ``jobs`` against ``ledger`` (see the module doc); runs nothing.
     ``checkpoints``: the campaign's checkpoint folder (:data:`~experiments.campaign.engine.
     CHECKPOINT_DIR` in its ``OUT``), where a job to make that has a file named after its key
-    (:func:`~experiments.campaign.engine.checkpoint_path`) is listed as resuming."""
+    (:func:`~experiments.campaign.engine.checkpoint_path`) is listed as resuming; a job to make
+    that a driver holds now is listed as running, with its holder."""
     check_only(jobs, only)
     record_jobs = [j for j in jobs if j.is_record]
     records = ledger.finished({j.key: j.fingerprint for j in record_jobs})
@@ -168,4 +175,7 @@ def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = (),
     on_disk = [p.name for p in Path(checkpoints).iterdir()] if checkpoints and Path(checkpoints).is_dir() else []
     resuming = tuple(j.key for j in jobs if j.key in needed
                      and any(name.startswith(j.key.replace("/", "_") + "_") for name in on_disk))
-    return CampaignPlan(len(record_jobs), len(records), missing, values, tuple(kinds), tuple(only), resuming)
+    running = tuple(f"{j.key} ({who})" for j in jobs if j.key in needed
+                    and (who := holder(ledger.claims_dir, j.key)) is not None)
+    return CampaignPlan(len(record_jobs), len(records), missing, values, tuple(kinds), tuple(only), resuming,
+                        running=running)

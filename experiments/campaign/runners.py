@@ -1,9 +1,9 @@
 """Where a campaign's jobs run: a local spawn process pool, inline (``workers=0``), or a Ray cluster.
 
-A runner has ``submit(fn, *args) -> future``, ``wait_any(futures) -> finished futures``,
-``result(future)``, ``put(value) -> what to pass a worker``, and ``close(cancel)``; with
-``cancel`` it stops every job it runs (the pool's worker processes are terminated), so a stopped
-driver leaves no worker behind.
+A runner has ``submit(fn, *args) -> future``, ``wait_any(futures, timeout) -> finished futures``
+(none if ``timeout`` [s] passes first), ``result(future)``, ``put(value) -> what to pass a
+worker``, and ``close(cancel)``; with ``cancel`` it stops every job it runs (the pool's worker
+processes are terminated), so a stopped driver leaves no worker behind.
 """
 
 from __future__ import annotations
@@ -39,10 +39,10 @@ class LocalRunner:
             fut.set_exception(exc)
         return fut
 
-    def wait_any(self, pending: set[Any]) -> set[Any]:
+    def wait_any(self, pending: set[Any], timeout: float | None = None) -> set[Any]:
         from concurrent.futures import FIRST_COMPLETED, wait
 
-        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
         return set(done)
 
     @staticmethod
@@ -122,8 +122,8 @@ class RayRunner:
         self.submitted.append(ref)
         return ref
 
-    def wait_any(self, pending: set[Any]) -> set[Any]:
-        done, _ = self.ray.wait(list(pending), num_returns=1)
+    def wait_any(self, pending: set[Any], timeout: float | None = None) -> set[Any]:
+        done, _ = self.ray.wait(list(pending), num_returns=1, timeout=timeout)
         return set(done)
 
     def result(self, ref: Any) -> Any:
