@@ -359,9 +359,9 @@ def test_opi_checkpoints_are_committed_with_the_records_and_the_other_checkpoint
     assert all(ignored(path) for path in local), [str(p) for p in local if not ignored(p)]
 
 
-def test_run_growing_runs_again_while_records_add_jobs_and_stops_when_none_come(tmp_path):
-    """Each pass's records may add jobs (x + 1 once x's record holds an even square); the run goes
-    on while the list grows, and a second call finds nothing to do."""
+def test_run_growing_lists_the_jobs_again_after_each_record_and_stops_when_none_come(tmp_path):
+    """Each record may add jobs (x + 1 once x's record holds an even square); the run goes on
+    while the list grows, and a second call finds nothing to do."""
     from experiments.campaign import run_growing
 
     ledger = _ledger(tmp_path)
@@ -371,10 +371,28 @@ def test_run_growing_runs_again_while_records_add_jobs_and_stops_when_none_come(
         xs = [0] + [int(k.split("/")[1]) + 1 for k, r in done.items() if r["x"] % 2 == 0]
         return [Job(f"plain/{x}", _plain, (x,), fingerprint="v1") for x in sorted(set(xs))]
 
-    passes = []
-    run = run_growing(make_jobs, make_runner=lambda: passes.append(1) or make_runner(CampaignConfig(workers=0)),
+    runners = []
+    run = run_growing(make_jobs, make_runner=lambda: runners.append(1) or make_runner(CampaignConfig(workers=0)),
                       ledger=ledger)
-    assert run.new_keys == ["plain/0", "plain/1"] and len(passes) == 2  # 1 is odd: no third pass
+    assert run.new_keys == ["plain/0", "plain/1"] and len(runners) == 1  # 1 is odd: nothing more
     assert sorted(run.records) == ["plain/0", "plain/1"]
     again = run_growing(make_jobs, make_runner=lambda: make_runner(CampaignConfig(workers=0)), ledger=ledger)
     assert again.new_keys == [] and sorted(again.records) == ["plain/0", "plain/1"]
+
+
+def test_a_job_a_record_adds_runs_in_its_place_before_the_jobs_listed_after_it(tmp_path):
+    """Figure 4.5's reported cells of one task, added once its selection finishes, go before the
+    lower-priority cells listed already (not at the end of the pass)."""
+    from experiments.campaign import run_growing
+
+    ledger = _ledger(tmp_path)
+
+    def make_jobs():
+        chosen = "select/0" in ledger.finished({"select/0": "v1"})
+        return [Job("select/0", _plain, (0,), fingerprint="v1"),
+                *([Job("report/0", _plain, (1,), fingerprint="v1")] if chosen else []),
+                *(Job(f"later/{x}", _plain, (x,), fingerprint="v1") for x in range(2))]
+
+    run = run_growing(make_jobs, make_runner=lambda: make_runner(CampaignConfig(workers=0)), ledger=ledger)
+    assert run.new_keys == ["select/0", "report/0", "later/0", "later/1"]
+    assert list(run.records) == ["select/0", "report/0", "later/0", "later/1"]

@@ -12,7 +12,7 @@ An experiment driver (:mod:`experiments.figure_4_5`, :mod:`experiments.table_4_1
 config dataclass, its job functions, and one function listing its jobs. Where later jobs follow
 from earlier records (Figure 4.5's reported cells, once its selection seed has chosen), that
 function lists the jobs known so far and the driver runs them through :func:`run_growing`, which
-lists them again after each pass until no new job appears.
+lists them again after each new record, so a job a record adds runs in its place in the order.
 """
 
 from experiments.campaign.artifacts import Artifact, resolve

@@ -208,7 +208,8 @@ def work_needed(jobs: list[Job], records: Mapping[str, Any], only: tuple[str, ..
 
 def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool = False,
              on_record: Callable[[dict[str, Any]], None] | None = None, run_nothing: bool = False,
-             only: tuple[str, ...] = (), claim_poll_s: float = CLAIM_POLL_S) -> CampaignRun:
+             only: tuple[str, ...] = (), claim_poll_s: float = CLAIM_POLL_S,
+             grow: Callable[[], list[Job]] | None = None) -> CampaignRun:
     """Run the missing record jobs of ``jobs`` and whatever cached values they still need, at
     most ``runner.capacity`` at a time (where the runner has one), each time the first ready
     ones in list order.
@@ -226,6 +227,10 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
             that matches no record job is refused by name.
         claim_poll_s: while another driver of the same folder holds a job this run needs (see
             the module doc), how often [s] to look whether it finished or was let go.
+        grow: for a campaign whose later jobs follow from earlier records: called after each
+            new record (this run's or another driver's) for the whole job list again; where it
+            holds record jobs ``jobs`` lacks, it replaces ``jobs``, and the jobs it adds take
+            their place in its priority order from then on.
 
     A job is claimed just before it is submitted and let go once its value is saved; a claimed
     job whose value another driver saved meanwhile is not run again. The run ends when every
@@ -279,6 +284,18 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     # its source exists) would otherwise wait behind every job that was ready at the start.
     capacity = getattr(runner, "capacity", None)
 
+    def regrow() -> bool:
+        """Take ``grow()``'s list where it adds record jobs; True if it did."""
+        nonlocal jobs, by_key, needed
+        if grow is None:
+            return False
+        grown = grow()
+        if {j.key for j in grown if j.is_record} <= {j.key for j in jobs if j.is_record}:
+            return False
+        jobs, by_key = grown, index_jobs(grown)
+        needed = work_needed(jobs, records, only) | (needed & submitted)
+        return True
+
     def submit_ready() -> None:
         held_elsewhere.clear()
         for job in jobs:
@@ -291,6 +308,8 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                 if finished_elsewhere(job):
                     claims.release(job.key)
                     done_elsewhere.add(job.key)
+                    if job.is_record and regrow():
+                        return submit_ready()  # the list changed under this loop: start it again
                     continue
                 submitted.add(job.key)
                 args = (*job.args, *(ship(n) for n in job.needs))
@@ -321,6 +340,7 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                         new_keys.append(job.key)
                         if on_record is not None:
                             on_record(record)
+                        regrow()
                         submit_ready()
                         continue
                     value, cost = value["value"], value["cost"]
@@ -353,22 +373,10 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
 
 def run_growing(make_jobs: Callable[[], list[Job]], *, make_runner: Callable[[], Any], ledger: Ledger,
                 run_nothing: bool = False, **kwargs: Any) -> CampaignRun:
-    """:func:`run_jobs` on ``make_jobs()``, again while that list gains record jobs: for a
-    campaign whose later jobs follow from earlier records (Figure 4.5's reported cells from the
-    cells its selection seed chose). ``make_runner()`` gives each pass its runner; ``kwargs`` go
-    to :func:`run_jobs`. The returned run holds the last pass's records and every pass's new keys."""
-    t0 = time.perf_counter()
-    jobs = make_jobs()
-    new_keys: list[str] = []
-    ran: list[str] = []
-    while True:
-        run = run_jobs(jobs, runner=make_runner(), ledger=ledger, run_nothing=run_nothing, **kwargs)
-        new_keys += run.new_keys
-        ran += run.ran
-        if run_nothing or not run.new_keys:
-            break
-        grown = make_jobs()
-        if {j.key for j in grown if j.is_record} <= {j.key for j in jobs if j.is_record}:
-            break
-        jobs = grown
-    return CampaignRun(run.records, new_keys, ran, time.perf_counter() - t0)
+    """:func:`run_jobs` on ``make_jobs()`` with ``grow=make_jobs``: for a campaign whose later jobs
+    follow from earlier records (Figure 4.5's reported cells from the cells its selection seed
+    chose). The list is made again after each new record, so a job a record adds runs in its
+    place in the list's order, not after the jobs listed before it. ``make_runner()`` gives the
+    runner; ``kwargs`` go to :func:`run_jobs`."""
+    return run_jobs(make_jobs(), runner=make_runner(), ledger=ledger, run_nothing=run_nothing,
+                    grow=None if run_nothing else make_jobs, **kwargs)
