@@ -12,6 +12,9 @@ import threading
 import time
 from pathlib import Path
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from experiments.campaign import Artifact, Job, Ledger, make_runner, read_records, run_jobs
 from experiments.campaign.claims import JobClaims, holder
 from experiments.campaign.config import CampaignConfig
@@ -98,6 +101,35 @@ def test_a_claim_is_held_by_one_driver_at_a_time_and_dies_with_its_process(tmp_p
     assert holder(tmp_path, "trial/t0") is None
     assert mine.claim("trial/t0")
     mine.release_all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 2), st.booleans(), st.sampled_from(["a", "b/c", "b_c", "d%2F"])),
+                max_size=30))
+def test_claims_agree_with_a_model_of_who_holds_what(tmp_path_factory, operations):
+    """Any sequence of claims and releases by three drivers: a job is held by at most one, a claim
+    succeeds exactly when the job is free or already this driver's, and ``holder`` says whether a
+    job is held (keys that differ only in ``/`` against ``_`` or an escape are different jobs)."""
+    folder = tmp_path_factory.mktemp("claims")
+    drivers = [JobClaims(folder) for _ in range(3)]
+    owner: dict[str, int] = {}
+    try:
+        for who, take, key in operations:
+            if take:
+                expected = owner.get(key, who) == who
+                assert drivers[who].claim(key) is expected
+                if expected:
+                    owner[key] = who
+            else:
+                drivers[who].release(key)
+                if owner.get(key) == who:
+                    del owner[key]
+            for k in ("a", "b/c", "b_c", "d%2F"):
+                assert (holder(folder, k) is not None) is (k in owner)
+            assert all(set(d.held) == {k for k, o in owner.items() if o == i} for i, d in enumerate(drivers))
+    finally:
+        for d in drivers:
+            d.release_all()
 
 
 def test_two_drivers_on_one_folder_run_every_job_once_and_both_see_every_record(tmp_path):
