@@ -488,6 +488,7 @@ def run_sweep(config: SweepConfig, out: Path, *, on_cell: Any = None) -> SweepSt
     run: CampaignRun = run_growing(lambda: jobs(config, out), make_runner=lambda: make_runner(config),
                                    ledger=ledger(config, out), ship_values=bool(config.ray_address),
                                    run_nothing=config.report_only, only=config.only,
+                                   wait_for_held=not config.leave_held_jobs,
                                    on_record=None if on_cell is None else
                                    (lambda r: on_cell(r) if r.get("kind") == "cell" else None))
     graph = jobs(config, out)

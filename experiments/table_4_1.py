@@ -495,6 +495,7 @@ def run_table(config: TableConfig, out: Path, *, on_result: Any = None) -> Table
     graph = jobs(config, out)
     run: CampaignRun = run_jobs(graph, runner=make_runner(config), ledger=ledger(config, out),
                                 ship_values=bool(config.ray_address), run_nothing=config.report_only, only=config.only,
+                                wait_for_held=not config.leave_held_jobs,
                                 on_record=on_result)
     sources, partitions = {}, {}
     for job in graph:

@@ -199,6 +199,23 @@ def test_a_job_another_driver_finishes_meanwhile_is_read_from_the_ledger_not_run
     assert run.records["record/1"]["by"] == "the other driver"
 
 
+def test_a_driver_that_leaves_held_jobs_ends_without_them_and_what_waits_for_them(tmp_path):
+    """``wait_for_held=False`` (``--leave-held-jobs``): the run does what it can start and ends,
+    leaving the held cached value and the records that need it; a later run does the rest."""
+    other = JobClaims(_ledger(tmp_path).claims_dir)
+    assert other.claim("data")  # the cached value every record/x needs
+    free = [Job(f"free/{x}", _record, (str(tmp_path), 10 + x, 0.0), fingerprint="v1") for x in range(2)]
+    jobs = [*_graph(tmp_path, n=3, seconds=0.0), *free]
+    run = run_jobs(jobs, runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path),
+                   claim_poll_s=0.05, wait_for_held=False)
+    assert run.new_keys == ["free/0", "free/1"] and run.ran == []
+    assert sorted(_executions(tmp_path)) == ["record/10", "record/11"]
+    other.release_all()  # the holder ended without it: the next run makes it
+    again = run_jobs(jobs, runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path),
+                     claim_poll_s=0.05, wait_for_held=False)
+    assert again.ran == ["data"] and again.new_keys == ["record/0", "record/1", "record/2"]
+
+
 def test_the_plan_names_the_jobs_another_driver_is_running(tmp_path):
     other = JobClaims(_ledger(tmp_path).claims_dir)
     assert other.claim("record/2")

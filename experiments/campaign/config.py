@@ -55,6 +55,10 @@ class CampaignConfig:
     only: tuple[str, ...] = ()
     """Record keys to run now, as shell-style patterns (``trial/stack2-stairs3/t1/*``), with the
     cached values they need; the campaign's other jobs wait for a run without it. Empty: all."""
+    leave_held_jobs: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
+    """End once nothing is left that this driver can start, leaving the jobs another driver of the
+    folder holds (and those waiting for them) to it, instead of waiting for them: for a chain of
+    commands run by two drivers, so that the first to run out goes on to the next command."""
     plan: bool = field(default=False, metadata={OMIT_AT_DEFAULT: True})
     """Run no job: print what is left (the missing records in the order a run makes them, the
     cached values they wait for, and an estimate from the finished records' cost) and exit."""

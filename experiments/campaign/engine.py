@@ -209,7 +209,7 @@ def work_needed(jobs: list[Job], records: Mapping[str, Any], only: tuple[str, ..
 def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool = False,
              on_record: Callable[[dict[str, Any]], None] | None = None, run_nothing: bool = False,
              only: tuple[str, ...] = (), claim_poll_s: float = CLAIM_POLL_S,
-             grow: Callable[[], list[Job]] | None = None) -> CampaignRun:
+             grow: Callable[[], list[Job]] | None = None, wait_for_held: bool = True) -> CampaignRun:
     """Run the missing record jobs of ``jobs`` and whatever cached values they still need, at
     most ``runner.capacity`` at a time (where the runner has one), each time the first ready
     ones in list order.
@@ -231,6 +231,9 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
             new record (this run's or another driver's) for the whole job list again; where it
             holds record jobs ``jobs`` lacks, it replaces ``jobs``, and the jobs it adds take
             their place in its priority order from then on.
+        wait_for_held: wait for the jobs another driver holds (the default); False: end once
+            nothing is left that this driver can start, leaving those jobs, and the jobs that
+            wait for them, to the other driver.
 
     A job is claimed just before it is submitted and let go once its value is saved; a claimed
     job whose value another driver saved meanwhile is not run again. The run ends when every
@@ -321,7 +324,7 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     try:
         with _stop_on_sigterm():
             submit_ready()
-            while pending or held_elsewhere:
+            while pending or (held_elsewhere and wait_for_held):
                 if not pending:
                     time.sleep(claim_poll_s)
                     submit_ready()
@@ -356,7 +359,8 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
                     ran.append(job.key)
                     submit_ready()
             unfinished = sorted(needed - submitted - done_elsewhere)
-            if unfinished:
+            left_to_others = bool(held_elsewhere) and not wait_for_held
+            if unfinished and not left_to_others:
                 raise CampaignError(f"jobs {unfinished[:3]} never became ready (a need that no job makes)")
     except BaseException:
         runner.close(cancel=True)
