@@ -210,10 +210,7 @@ def campaign_main(experiment: Any, argv: list[str] | None, *, prog: str | None =
     stem, print its lines. Returns its run's stats."""
     from experiments.report import publish
 
-    req = campaign_cli(experiment.config, argv, prog=prog or f"scripts.campaign {experiment.name}",
-                       description=description or experiment.description, out_default=experiment.out_default,
-                       presets=dict(experiment.presets), output_name=experiment.output_name,
-                       legacy_flags=dict(experiment.legacy_flags))
+    req = campaign_request(experiment, argv, prog=prog, description=description)
     config = req.config
     with cli_errors():
         if getattr(config, "plan", False):
@@ -225,6 +222,16 @@ def campaign_main(experiment: Any, argv: list[str] | None, *, prog: str | None =
         publish(req.stems, doc, plot)
         finish_campaign(req, lines, stats.new, stats.skipped, stats.wall_s, experiment.unit)
         return stats
+
+
+def campaign_request(experiment: Any, argv: list[str] | None, *, prog: str | None = None,
+                     description: str | None = None) -> CampaignRequest:
+    """Parse an :class:`~experiments.campaign.experiment.Experiment`'s command line
+    (:func:`campaign_cli` with the experiment's presets and output name); runs nothing."""
+    return campaign_cli(experiment.config, argv, prog=prog or f"scripts.campaign {experiment.name}",
+                        description=description or experiment.description, out_default=experiment.out_default,
+                        presets=dict(experiment.presets), output_name=experiment.output_name,
+                        legacy_flags=dict(experiment.legacy_flags))
 
 
 def print_plan(experiment: Any, config: Any, out: Path) -> Any:

@@ -4,6 +4,7 @@
     python -m scripts.reproduce figure-4-5 --full                 # the thesis scale
     python -m scripts.reproduce table-4-1 [transfer-table flags]  # thesis Table 4.1 (runs/table_4_1)
     python -m scripts.reproduce figure-4-2                        # thesis Figure 4.2, 4 x 4 grid world
+    python -m scripts.reproduce queue FILE --drivers 2            # a committed queue of the above, 2 cores
 
 Each name is a campaign script, a preset of its config and where it writes: ``figure-4-5`` is
 :mod:`scripts.grid_search` at its reported defaults with ``--out runs/figure_4_5 --publish
@@ -13,7 +14,8 @@ All are resumable, and every flag of the underlying script passes through (a fla
 A run given its own ``--out`` is the user's own run: it writes there and publishes to
 ``benchmarks/results`` only with an explicit ``--publish NAME`` (or, under the default name, to
 an explicit ``--publish-dir DIR``), so a run elsewhere (a report of another ledger, a trial)
-never overwrites the reported results.
+never overwrites the reported results. ``queue`` runs a file of such commands in order, by one
+or more drivers that share their campaign folders (:mod:`scripts.campaign_queue`).
 """
 
 from __future__ import annotations
@@ -36,19 +38,30 @@ def main(argv: list[str] | None = None) -> object:
         print(__doc__)
         return 0
     name, rest = argv[0], argv[1:]
+    if name == "queue":
+        from scripts import campaign_queue
+
+        return campaign_queue.main(rest)
     if name not in EXPERIMENTS:
-        print(f"error: unknown experiment {name!r}; expected one of {sorted(EXPERIMENTS)}", file=sys.stderr)
+        print(f"error: unknown experiment {name!r}; expected one of {sorted(EXPERIMENTS)} or queue", file=sys.stderr)
         raise SystemExit(2)
+    module, full_argv = resolve(name, rest)
+    return importlib.import_module(module).main(full_argv)
+
+
+def resolve(name: str, argv: list[str]) -> tuple[str, list[str]]:
+    """The campaign script of experiment ``name`` and the command line it gets: ``argv`` with the
+    experiment's defaults in front where ``argv`` does not give them."""
     module, defaults = EXPERIMENTS[name]
-    given = {a.split("=", 1)[0] for a in rest if a.startswith("--")}
+    given = {a.split("=", 1)[0] for a in argv if a.startswith("--")}
     if given & {"--tiny", "--full"}:
         given.add("--preset")  # a preset flag given on the command line wins
     if "--out" in given and "--publish-dir" not in given:
         given.add("--publish")  # the default --publish belongs to the default --out
     extra = [v for flag, value in defaults.items() if flag not in given for v in (flag, value)]
-    return importlib.import_module(module).main([*extra, *rest])
+    return module, [*extra, *argv]
 
 
 if __name__ == "__main__":
-    main()
-    sys.exit(0)
+    result = main()
+    sys.exit(result if isinstance(result, int) else 0)  # a queue's status; a campaign's errors exit on their own

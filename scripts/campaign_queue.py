@@ -1,0 +1,232 @@
+"""A queue of campaigns: a committed file of ``scripts.reproduce`` commands, run in order by one or
+more drivers that share their campaign folders.
+
+    python -m scripts.reproduce queue benchmarks/campaigns/thesis.queue --drivers 2
+    python -m scripts.reproduce queue benchmarks/campaigns/thesis.queue --plan
+
+A queue file holds one command a line, an experiment name of :mod:`scripts.reproduce` and its
+flags (``table-4-1 --preset settled-g --out benchmarks/results/table_4_1_settled_g``), in the
+order they should run; ``#`` starts a comment and a line ending in ``\\`` goes on on the next. Each
+driver runs every command in turn, each as its own process with ``--leave-held-jobs``: the
+campaign engine's job claims let several drivers share a folder, each taking the next job no
+other holds, and the first to run out of a command goes on to the next one, so N drivers keep N
+cores busy down the whole queue. A command that fails is reported and the queue goes on; the
+queue's exit status says whether any failed. SIGTERM or Ctrl-C stops the running commands (their
+records so far are kept, as any campaign's) and starts no further one; running the queue again
+resumes it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import io
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from experiments.campaign import CampaignError
+
+
+class QueueError(CampaignError):
+    """A queue file that cannot be run (named by path and line)."""
+
+
+@dataclass(frozen=True)
+class QueueEntry:
+    """One command of a queue file."""
+
+    line: int
+    """Line number in the file (1-based; the first line of a continued command)."""
+    argv: tuple[str, ...]
+    """The experiment name and its flags, as given to :func:`scripts.reproduce.main`."""
+
+    def describe(self) -> str:
+        return shlex.join(self.argv)
+
+
+def read_queue(path: Path | str, *, check: bool = True) -> list[QueueEntry]:
+    """Parse a queue file; raises :class:`QueueError` naming the file and line of a bad command.
+    With ``check`` each command's flags are parsed into its campaign's config as well
+    (:func:`check_entry`), so that a bad flag on the last line fails now, not hours later."""
+    from scripts.reproduce import EXPERIMENTS
+
+    path = Path(path)
+    if not path.is_file():
+        raise QueueError(f"queue file {str(path)!r} does not exist")
+    entries: list[QueueEntry] = []
+    pending, start = "", 0
+    for number, raw in enumerate(path.read_text().splitlines(), start=1):
+        if not pending:
+            start = number
+        text = raw.rstrip()
+        if text.endswith("\\"):
+            pending += text[:-1] + " "
+            continue
+        text, pending = pending + text, ""
+        try:
+            argv = shlex.split(text, comments=True)
+        except ValueError as exc:
+            raise QueueError(f"{path}:{start}: cannot split {text.strip()!r}: {exc}") from None
+        if not argv:
+            continue
+        if argv[0] not in EXPERIMENTS:
+            raise QueueError(f"{path}:{start}: unknown experiment {argv[0]!r}; expected one of {sorted(EXPERIMENTS)}")
+        entry = QueueEntry(start, tuple(argv))
+        if check:
+            check_entry(entry, path)
+        entries.append(entry)
+    if pending:
+        raise QueueError(f"{path}:{start}: the file ends inside a continued line")
+    if not entries:
+        raise QueueError(f"queue file {str(path)!r} holds no command")
+    return entries
+
+
+def check_entry(entry: QueueEntry, path: Path | str = "<queue>") -> Any:
+    """Parse ``entry``'s flags as its campaign script would (runs nothing) and return the config;
+    raises :class:`QueueError` with the parser's message, naming the file and line."""
+    from scripts._cli import campaign_request
+    from scripts.reproduce import resolve
+
+    module_name, argv = resolve(entry.argv[0], list(entry.argv[1:]))
+    experiment = importlib.import_module(module_name).EXPERIMENT
+    said = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(said), contextlib.redirect_stdout(said):
+            return campaign_request(experiment, argv, prog=module_name).config
+    except SystemExit:
+        words = " ".join(line.strip(" \u2502\u256d\u256e\u2570\u256f\u2500") for line in said.getvalue().splitlines())
+        words = re.sub(r"-{3,}|^error: ", " ", words.strip())
+        message = " ".join(words.split())[:400] or "its flags do not parse"
+        raise QueueError(f"{path}:{entry.line}: {entry.argv[0]}: {message}") from None
+
+
+def entry_command(entry: QueueEntry, *, plan: bool = False) -> list[str]:
+    """The process that runs ``entry``: :mod:`scripts.reproduce` with ``--leave-held-jobs`` (so
+    that drivers of one queue share its commands) and, for a plan, ``--plan``."""
+    argv = list(entry.argv)
+    flags = {a.split("=", 1)[0] for a in argv[1:]}
+    if "--leave-held-jobs" not in flags:
+        argv.append("--leave-held-jobs")
+    if plan and "--plan" not in flags:
+        argv.append("--plan")
+    return [sys.executable, "-m", "scripts.reproduce", *argv]
+
+
+class _Stopped(Exception):
+    """SIGTERM or Ctrl-C reached the queue."""
+
+
+def _run_child(command: Sequence[str], **popen: Any) -> int:
+    """Run ``command`` to its end and return its exit status; on SIGTERM / Ctrl-C forward SIGTERM
+    to it, wait for it and raise :class:`_Stopped`."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    child = subprocess.Popen(list(command), env=env, **popen)
+    try:
+        return child.wait()
+    except KeyboardInterrupt:
+        child.send_signal(signal.SIGTERM)
+        child.wait()
+        raise _Stopped() from None
+
+
+def _stop_on_sigterm() -> Any:
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"stopped by signal {signum}")
+
+    return signal.signal(signal.SIGTERM, stop)
+
+
+def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
+              command: Callable[..., list[str]] = entry_command, log: Callable[[str], None] = print) -> int:
+    """Run ``entries`` in order, one process each; returns 0 if every one succeeded, else 1
+    (130 when stopped by SIGTERM / Ctrl-C, which runs no further entry)."""
+    previous = _stop_on_sigterm()
+    failed: list[str] = []
+    try:
+        for i, entry in enumerate(entries, start=1):
+            where = f"[{i}/{len(entries)}] line {entry.line}"
+            log(f"queue: {where} {'plan of' if plan else 'starts'} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
+            began = time.monotonic()
+            try:
+                status = _run_child(command(entry, plan=plan))
+            except _Stopped:
+                log(f"queue: {where} stopped; the queue starts no further command")
+                return 130
+            if status != 0:
+                failed.append(f"line {entry.line} (exit status {status})")
+            log(f"queue: {where} ended with exit status {status} after {time.monotonic() - began:,.0f} s")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if failed:
+        log(f"queue: {len(failed)} of {len(entries)} commands failed: {', '.join(failed)}")
+        return 1
+    log(f"queue: all {len(entries)} commands ended")
+    return 0
+
+
+def run_drivers(path: Path, drivers: int, log_dir: Path, *, stagger_s: float = 10.0,
+                log: Callable[[str], None] = print) -> int:
+    """Start ``drivers`` processes that each run the queue at ``path``, ``stagger_s`` apart, each
+    appending its output to ``log_dir/<queue>.driver<i>.log``; wait for them all. Returns the
+    largest exit status (130 when stopped by SIGTERM / Ctrl-C, which is passed on to them)."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    previous = _stop_on_sigterm()
+    children: list[subprocess.Popen[bytes]] = []
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    try:
+        for i in range(1, drivers + 1):
+            if i > 1:
+                time.sleep(stagger_s)  # the first driver claims its first job before the next one lists
+            log_path = log_dir / f"{path.stem}.driver{i}.log"
+            with open(log_path, "ab") as out:
+                children.append(subprocess.Popen(
+                    [sys.executable, "-m", "scripts.reproduce", "queue", str(path)],
+                    stdout=out, stderr=subprocess.STDOUT, env=env))
+            log(f"queue: driver {i} of {drivers} (pid {children[-1].pid}) writes {log_path}")
+        return max(child.wait() for child in children)
+    except KeyboardInterrupt:
+        for child in children:
+            if child.poll() is None:
+                child.send_signal(signal.SIGTERM)
+        for child in children:
+            child.wait()
+        log("queue: stopped; every driver was sent SIGTERM and has ended")
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from scripts._cli import cli_errors
+
+    p = argparse.ArgumentParser(prog="scripts.reproduce queue", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("file", type=Path, help="the queue file: one scripts.reproduce command a line")
+    p.add_argument("--drivers", type=int, default=1,
+                   help="driver processes, one per core the queue may use (default 1: run in this process)")
+    p.add_argument("--log-dir", type=Path, default=Path("runs"),
+                   help="with --drivers > 1: where each driver appends its output (default runs)")
+    p.add_argument("--stagger-s", type=float, default=10.0, help="seconds between the drivers' starts (default 10)")
+    p.add_argument("--plan", action="store_true", help="run nothing: print each command's --plan in order")
+    args = p.parse_args(argv)
+    with cli_errors():
+        if args.drivers < 1:
+            raise QueueError(f"--drivers must be >= 1, got {args.drivers!r}")
+        if args.stagger_s < 0:
+            raise QueueError(f"--stagger-s must be >= 0, got {args.stagger_s!r}")
+        entries = read_queue(args.file)
+        if args.plan or args.drivers == 1:
+            return run_queue(entries, plan=args.plan, log=lambda line: print(line, flush=True))
+        return run_drivers(args.file, args.drivers, args.log_dir, stagger_s=args.stagger_s,
+                           log=lambda line: print(line, flush=True))
