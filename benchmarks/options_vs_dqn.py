@@ -8,7 +8,12 @@ or g. Target: stacking ``--pucks`` pucks, in a ``--grid`` x ``--grid`` grid or, 
 ``--resolution R``, on the pixel world's 0.448 m table seen at R x R pixels. Both agents use
 ``TransferConfig.thesis`` (the original DQN rules) with epsilon over ``--exploration-steps``
 (default half the run); every run goes the whole budget unless ``--stop-at-threshold`` ends it at
-its first 80% window. Prints one line per (seed, method): goal episodes, the last 50 episodes' goal
+its first 80% window. With ``--source component`` (or ``stack``, ``stairs``; pixel world only)
+the options are instead those of the exact partition of that 3-puck task, made as
+:mod:`benchmarks.g_accuracy` makes its reference (the descriptor MDP under the source's goal,
+minimised) over states of the source's episodes and of the target's, acting through
+:class:`ReferenceOracle`: Table 4.1's rows from 3-puck sources with OPI and g out of the loop.
+Prints one line per (seed, method): goal episodes, the last 50 episodes' goal
 rate and the first 80% window; ``--out`` writes them (and the episode curves) as JSON, ``--rerun``
 records the options agent's first episodes.
 
@@ -69,11 +74,12 @@ class RuleOracle(StateActionClassifier):
     for the observations :class:`Labelled` shows it: a pick that takes a puck, a place on a puck, a
     place on the table, anything else (a no-op). On a scene with more pucks a place on a stack of
     any height is "place on a puck", as the source's g would see it. The labels of a state are
-    worked out when g is first asked about it (the DQN's own steps never ask)."""
+    worked out when g is first asked about it (the DQN's own steps never ask); an action
+    :meth:`labels` gives -1 (a block it does not know) gets a uniform row."""
 
-    def __init__(self, num_actions: int, remember: int = 8) -> None:
+    def __init__(self, num_actions: int, remember: int = 8, num_classes: int = 4) -> None:
         super().__init__(num_actions)
-        self.num_classes = 4
+        self.num_classes = num_classes
         self.remember = remember
         self.seen: dict[bytes, tuple[Any, np.ndarray | None]] = {}
         self._workspace: Any = None
@@ -109,7 +115,7 @@ class RuleOracle(StateActionClassifier):
 
     def _predict_proba(self, states: Any) -> np.ndarray:
         h, hold = unpack_states(states)
-        out = np.empty((len(h), self.num_actions, 4), np.float32)
+        out = np.empty((len(h), self.num_actions, self.num_classes), np.float32)
         for i in range(len(h)):
             key = self._key(h[i], int(hold[i]))
             if key not in self.seen:
@@ -118,8 +124,48 @@ class RuleOracle(StateActionClassifier):
             if labels is None:
                 labels = self.labels(state)
                 self.seen[key] = (state, labels)
-            out[i] = np.eye(4, dtype=np.float32)[labels]
+            out[i] = np.where(labels[:, None] >= 0, np.eye(self.num_classes, dtype=np.float32)[labels],
+                              np.float32(1.0 / self.num_classes))
         return out
+
+
+class ReferenceOracle(RuleOracle):
+    """g that labels every action by its block in the exact partition of a 3-puck source task
+    (:func:`reference_source`), for the observations :class:`Labelled` shows it; counts the
+    actions whose (state, outcome) pair the partition never saw (they get uniform rows)."""
+
+    def __init__(self, num_actions: int, reference: Any, remember: int = 8) -> None:
+        super().__init__(num_actions, remember, num_classes=reference.num_blocks)
+        self.reference = reference
+        self.labelled_actions = 0
+        self.unknown_actions = 0
+
+    def labels(self, state: Any) -> np.ndarray:
+        out = self.reference.label_map(state)
+        self.labelled_actions += int(out.size)
+        self.unknown_actions += int((out < 0).sum())
+        return out
+
+
+def reference_source(task: str, target: Any, resolution: int, pucks: int, *, states: int = 400,
+                     seed: int = 0) -> Any:
+    """The exact partition of the source ``task`` (``pucks`` pucks at ``resolution`` px), as
+    :mod:`benchmarks.g_accuracy` makes its reference: the descriptor MDP under the source's goal,
+    closed over outcomes and minimised, over ``states`` states of the source's episodes and as many
+    of the ``target`` env's (the scenes its options will act in), both from the mixed policy
+    (scripted solver of each env's own task half the time, else a random outcome)."""
+    from benchmarks.g_accuracy import Descriptors, build_reference, generate_states
+    from envs.task_table import TaskSpec
+    from sim.seeding import make_rng
+
+    source = TaskSpec(task, num_pucks=pucks, resolution=resolution).make()
+    u = source.unwrapped
+    desc = Descriptors(u.task.is_goal, u.workspace, u._action_xy, refine_holding=True, refine_empty=True)
+    rng = make_rng(seed * 1000 + 7)
+    records = generate_states(source, states, rng, desc) + generate_states(target, states, rng, desc)
+    reference, _ = build_reference(source, records, desc)
+    source.close()
+    return reference
 
 
 class Labelled(gym.Wrapper):
@@ -149,9 +195,19 @@ def stacking_quotient() -> QuotientMDP:
                        block_reward=np.array([0.0, 10.0, 0.0, 0.0]))
 
 
+SOURCES = ("stack2", "stack", "component", "stairs")
+"""Where the options come from: ``stack2``, the hand-made exact quotient of 2-puck stacking
+(:func:`stacking_quotient`, g :class:`RuleOracle`); the others, the exact partition of that
+3-puck task (:func:`reference_source`, g :class:`ReferenceOracle`; pixel world only)."""
+
 METHODS = ("options", "block_options", "dqn")
 """``options``: one option per abstract state, capped at 10 steps (the thesis's text);
 ``block_options``: one per state-action block, uncapped (the original code); ``dqn``: from scratch."""
+
+
+_REFERENCES: dict[tuple[str, int, int, int], Any] = {}
+"""The source partitions this process made, by (source, resolution, pucks, states): one per run of
+the script, shared by its seeds and methods."""
 
 
 def make_env(grid: int | None, resolution: int, pucks: int) -> Any:
@@ -166,8 +222,10 @@ def make_env(grid: int | None, resolution: int, pucks: int) -> Any:
 
 def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, resolution: int = 56,
         exploration_steps: int | None = None, beta_anneal_steps: int | None = None,
-        stop_at_threshold: bool = False, on_step: Any = None) -> dict[str, Any]:
-    """One run of ``method`` (:data:`METHODS`); its goal counts, metric and curve."""
+        stop_at_threshold: bool = False, on_step: Any = None, source: str = "stack2",
+        reference_states: int = 400) -> dict[str, Any]:
+    """One run of ``method`` (:data:`METHODS`) with the options of ``source`` (:data:`SOURCES`);
+    its goal counts, metric and curve."""
     import torch
 
     from agents.transfer import TransferConfig, make_options, run_method
@@ -175,6 +233,8 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
 
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
+    if source not in SOURCES or (source != "stack2" and grid is not None):
+        raise ValueError(f"unknown source {source!r}; expected one of {SOURCES} (all but stack2 in the pixel world)")
     torch.set_num_threads(1)
     seed_everything(seed)
     env = make_env(grid, resolution, pucks)
@@ -186,19 +246,36 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
     t0 = time.perf_counter()
     options: list[Any] = []
     oracle: StateActionClassifier | None = None
+    about: dict[str, Any] = {"source": source}
     if method != "dqn":
+        quotient = stacking_quotient()
         if grid is not None:
             oracle = GridOracle(grid)
-        else:
+        elif source == "stack2":
             oracle = RuleOracle(int(env.action_space.n))
+        else:
+            key = (source, resolution, pucks, reference_states)
+            if key not in _REFERENCES:
+                probe = make_env(grid, resolution, pucks)
+                _REFERENCES[key] = reference_source(source, probe, resolution, pucks, states=reference_states)
+                probe.close()
+            reference = _REFERENCES[key]
+            quotient = reference.quotient
+            oracle = ReferenceOracle(int(env.action_space.n), reference)
+            about |= {"reference_descriptors": reference.num_descriptors, "reference_blocks": reference.num_blocks,
+                      "reference_states": int(reference.minimization.num_state_blocks)}
+        if isinstance(oracle, RuleOracle):
             env = Labelled(env, oracle)
-        options = make_options(stacking_quotient(), kind=kind)
+        options = make_options(quotient, kind=kind)
+        about["num_options"] = len(options)
     res = run_method("dqn" if method == "dqn" else "options", env, config, seed=seed, options=options,
                      classifier=oracle, on_step=on_step if options else None)
     env.close()
     s = np.asarray(res["curve"]["successes"], dtype=bool)
     extra = {k: res[k] for k in ("option_values", "option_reached", "option_steps", "option_usage") if k in res}
-    return {"method": method, "seed": seed, "goals": int(s.sum()), "episodes": int(len(s)),
+    if isinstance(oracle, ReferenceOracle):
+        about["unknown_action_share"] = oracle.unknown_actions / max(1, oracle.labelled_actions)
+    return {"method": method, "seed": seed, **about, "goals": int(s.sum()), "episodes": int(len(s)),
             "last50": float(s[-50:].mean()) if len(s) else 0.0, "first_80": res["steps_to_threshold"],
             "wall_s": time.perf_counter() - t0, "curve": res["curve"], **extra}
 
@@ -215,6 +292,12 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--beta-anneal-steps", type=int, default=None,
                    help="steps over which replay beta rises to 1 (default: the run; Table 4.1's protocol: 400000)")
     p.add_argument("--methods", default="options,dqn", help=f"comma list of {', '.join(METHODS)} (default options,dqn)")
+    p.add_argument("--source", default="stack2", choices=SOURCES,
+                   help="the options' source: stack2, the exact 2-puck stacking quotient (default), or the "
+                        "exact partition of a 3-puck task (stack, component, stairs; pixel world only)")
+    p.add_argument("--reference-states", type=int, default=400,
+                   help="with a 3-puck source: states of the source's and of the target's episodes each that "
+                        "its exact partition is made over (default 400)")
     p.add_argument("--seeds", type=int, default=1, help="runs per method (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--stop-at-threshold", action="store_true",
@@ -233,18 +316,23 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         p.error(f"need grid >= 2 or resolution >= 8, pucks >= 2, steps >= 1, seeds >= 1, beta_anneal_steps >= 1; got grid={a.grid}, "
                 f"resolution={a.resolution}, pucks={a.pucks}, steps={a.steps}, seeds={a.seeds}, "
                 f"beta_anneal_steps={a.beta_anneal_steps}")
+    if a.source != "stack2" and grid is not None:
+        p.error(f"--source {a.source} needs the pixel world (--resolution R)")
+    if a.reference_states < 1:
+        p.error(f"--reference-states must be >= 1, got {a.reference_states}")
     recorder = None
     if a.rerun is not None:
         from experiments.rerun_log import OptionEpisodeRecorder
 
-        recorder = OptionEpisodeRecorder(a.rerun, set(range(a.rerun_episodes)), num_blocks=4)
+        recorder = OptionEpisodeRecorder(a.rerun, set(range(a.rerun_episodes)), num_blocks=4 if a.source == "stack2" else None)
     out: list[dict[str, Any]] = []
     try:
         for seed in range(a.seed, a.seed + a.seeds):
             for method in methods:
                 r = run(method, grid, a.pucks, a.steps, seed, resolution=a.resolution or 56,
                         exploration_steps=a.exploration_steps, beta_anneal_steps=a.beta_anneal_steps,
-                        stop_at_threshold=a.stop_at_threshold,
+                        stop_at_threshold=a.stop_at_threshold, source=a.source,
+                        reference_states=a.reference_states,
                         on_step=recorder if method != "dqn" and seed == a.seed else None)
                 out.append(r)
                 print(f"{method:14s} seed {seed}: {r['goals']} goals in {r['episodes']} episodes, last 50 "

@@ -110,3 +110,71 @@ def test_options_reach_the_goal_sooner_than_the_dqn_from_scratch() -> None:
     assert options["method"] == "options" and dqn["method"] == "dqn"
     assert options["first_80"] is not None and dqn["first_80"] is None
     assert options["goals"] > 2 * dqn["goals"]
+
+
+def test_a_three_puck_source_partition_labels_as_the_env_executes() -> None:
+    """The exact partition of the 3-puck component task, through ReferenceOracle: along a
+    scripted component episode, every action it puts in a rewarding block reaches the
+    component goal when executed, every other known action does not, and the last step has one."""
+    from agents.scripted import scripted_action
+    from benchmarks.options_vs_dqn import Labelled, ReferenceOracle, reference_source
+    from envs.task_table import TaskSpec
+    from sim.seeding import make_rng
+
+    source = TaskSpec("component", num_pucks=3, resolution=32).make()
+    reference = reference_source("component", _pixel_env(), 32, 3, states=60)
+    rewarding = np.flatnonzero(reference.quotient.block_reward > 0)
+    assert reference.quotient.terminal.any() and len(rewarding) >= 1
+    oracle = ReferenceOracle(int(source.action_space.n), reference)
+    labelled = Labelled(source, oracle)
+    obs, _ = labelled.reset(seed=3)
+    u, rng, found = source.unwrapped, make_rng(0), False
+    for _ in range(12):
+        start = u.state.copy()
+        proba = oracle.predict_proba({"heightmap": obs["heightmap"][None], "holding": np.array([obs["holding"]])})[0]
+        known = proba.max(axis=1) == 1.0
+        labels = proba.argmax(axis=1)
+        goal_actions = np.flatnonzero(known & np.isin(labels, rewarding))
+        others = np.flatnonzero(known & ~np.isin(labels, rewarding))
+        checked = np.concatenate([goal_actions, rng.choice(others, size=min(48, len(others)), replace=False)])
+        for action in checked.tolist():
+            source.reset(options={"state": start})
+            *_, info = source.step(action)
+            assert u.task.is_goal(u.state) == (action in goal_actions), action
+        found |= len(goal_actions) > 0
+        source.reset(options={"state": start})
+        obs, _, terminated, truncated, _ = labelled.step(scripted_action(source, rng))
+        if terminated or truncated:
+            break
+    assert found and terminated
+    assert 0 <= oracle.unknown_actions <= oracle.labelled_actions
+    source.close()
+
+
+def test_the_reference_oracle_gives_an_unknown_pair_a_uniform_row() -> None:
+    from types import SimpleNamespace
+
+    from benchmarks.options_vs_dqn import ReferenceOracle
+
+    env = _pixel_env()
+    obs, _ = env.reset(seed=0)
+    labels = np.arange(int(env.action_space.n)) % 4 - 1  # -1, 0, 1, 2, -1, ...
+    reference = SimpleNamespace(num_blocks=3, label_map=lambda state: labels.copy())
+    oracle = ReferenceOracle(int(env.action_space.n), reference)
+    oracle.show(env, obs)
+    proba = oracle.predict_proba({"heightmap": obs["heightmap"][None], "holding": np.array([obs["holding"]])})[0]
+    unknown = labels < 0
+    assert np.allclose(proba[unknown], 1 / 3) and (proba[~unknown].argmax(axis=1) == labels[~unknown]).all()
+    assert oracle.unknown_actions == int(unknown.sum()) and oracle.labelled_actions == len(labels)
+    env.close()
+
+
+def test_a_three_puck_source_runs_in_the_pixel_world_only(capsys) -> None:
+    rows = main(["--resolution", "32", "--pucks", "3", "--steps", "40", "--methods", "options",
+                 "--source", "component", "--reference-states", "30"])
+    (r,) = rows
+    assert r["source"] == "component" and r["num_options"] >= 2 and 0.0 <= r["unknown_action_share"] <= 1.0
+    assert r["reference_blocks"] >= r["num_options"] - 1
+    with pytest.raises(SystemExit):
+        main(["--grid", "4", "--source", "component"])
+    assert "--source component needs the pixel world" in capsys.readouterr().err
