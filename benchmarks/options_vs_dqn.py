@@ -5,7 +5,8 @@ The options come from the exact quotient of 2-puck stacking (abstract states: ha
 goal) acting through an oracle g that labels every action by the world's rules (pick a puck, place
 on a puck, place on the table, nothing), so what is measured is the options agent itself, not OPI
 or g. Target: stacking ``--pucks`` pucks, in a ``--grid`` x ``--grid`` grid or, with
-``--resolution R``, on the pixel world's 0.448 m table seen at R x R pixels. Both agents use
+``--resolution R``, on the pixel world's 0.448 m table seen at R x R pixels (there also
+``--target stairs`` or ``component``). Both agents use
 ``TransferConfig.thesis`` (the original DQN rules) with epsilon over ``--exploration-steps``
 (default half the run); every run goes the whole budget unless ``--stop-at-threshold`` ends it at
 its first 80% window. With ``--source component`` (or ``stack``, ``stairs``; pixel world only)
@@ -205,27 +206,33 @@ METHODS = ("options", "block_options", "dqn")
 ``block_options``: one per state-action block, uncapped (the original code); ``dqn``: from scratch."""
 
 
-_REFERENCES: dict[tuple[str, int, int, int], Any] = {}
-"""The source partitions this process made, by (source, resolution, pucks, states): one per run of
-the script, shared by its seeds and methods."""
+TARGETS = ("stack", "stairs", "component")
+"""Target tasks (the grid world: stack only)."""
+
+_REFERENCES: dict[tuple[str, str, int, int, int], Any] = {}
+"""The source partitions this process made, by (source, target, resolution, pucks, states): one
+per run of the script, shared by its seeds and methods."""
 
 
-def make_env(grid: int | None, resolution: int, pucks: int) -> Any:
-    """The target env: stacking ``pucks`` in a ``grid`` x ``grid`` grid, or (``grid`` None) on the
-    pixel world's table at ``resolution`` px."""
+def make_env(grid: int | None, resolution: int, pucks: int, target: str = "stack") -> Any:
+    """The target env: stacking ``pucks`` in a ``grid`` x ``grid`` grid, or (``grid`` None) the
+    ``target`` task (:data:`TARGETS`) with ``pucks`` pucks on the pixel world's table at
+    ``resolution`` px."""
     import envs  # noqa: F401  (registers the gymnasium ids)
 
+    if target not in TARGETS or (grid is not None and target != "stack"):
+        raise ValueError(f"unknown target {target!r}; expected one of {TARGETS} (the grid world: stack)")
     if grid is not None:
         return gym.make("pucks/GridStack-v0", grid_size=grid, num_pucks=pucks)
-    return gym.make("pucks/Stack-v0", num_pucks=pucks, resolution=resolution)
+    return gym.make(f"pucks/{target.capitalize()}-v0", num_pucks=pucks, resolution=resolution)
 
 
 def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, resolution: int = 56,
         exploration_steps: int | None = None, beta_anneal_steps: int | None = None,
         stop_at_threshold: bool = False, on_step: Any = None, source: str = "stack2",
-        reference_states: int = 400) -> dict[str, Any]:
-    """One run of ``method`` (:data:`METHODS`) with the options of ``source`` (:data:`SOURCES`);
-    its goal counts, metric and curve."""
+        reference_states: int = 400, target: str = "stack") -> dict[str, Any]:
+    """One run of ``method`` (:data:`METHODS`) on ``target`` (:data:`TARGETS`) with the options of
+    ``source`` (:data:`SOURCES`); its goal counts, metric and curve."""
     import torch
 
     from agents.transfer import TransferConfig, make_options, run_method
@@ -237,7 +244,7 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
         raise ValueError(f"unknown source {source!r}; expected one of {SOURCES} (all but stack2 in the pixel world)")
     torch.set_num_threads(1)
     seed_everything(seed)
-    env = make_env(grid, resolution, pucks)
+    env = make_env(grid, resolution, pucks, target)
     explore = max(1, steps // 2) if exploration_steps is None else min(exploration_steps, steps)
     kind = "block" if method == "block_options" else "state"
     config = TransferConfig.thesis(grid is not None, steps, exploration_steps=explore,
@@ -246,7 +253,7 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
     t0 = time.perf_counter()
     options: list[Any] = []
     oracle: StateActionClassifier | None = None
-    about: dict[str, Any] = {"source": source}
+    about: dict[str, Any] = {"source": source, "target": target}
     if method != "dqn":
         quotient = stacking_quotient()
         if grid is not None:
@@ -254,9 +261,9 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
         elif source == "stack2":
             oracle = RuleOracle(int(env.action_space.n))
         else:
-            key = (source, resolution, pucks, reference_states)
+            key = (source, target, resolution, pucks, reference_states)
             if key not in _REFERENCES:
-                probe = make_env(grid, resolution, pucks)
+                probe = make_env(grid, resolution, pucks, target)
                 _REFERENCES[key] = reference_source(source, probe, resolution, pucks, states=reference_states)
                 probe.close()
             reference = _REFERENCES[key]
@@ -285,7 +292,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--grid", type=int, default=4, help="C of the C x C grid (default 4)")
     p.add_argument("--resolution", type=int, default=None,
                    help="run in the pixel world at R x R pixels instead of the grid (e.g. 56 or 112)")
-    p.add_argument("--pucks", type=int, default=3, help="pucks to stack in the target (default 3)")
+    p.add_argument("--pucks", type=int, default=3, help="pucks in the target (default 3)")
+    p.add_argument("--target", default="stack", choices=TARGETS,
+                   help="the target task (default stack; stairs and component in the pixel world only)")
     p.add_argument("--steps", type=int, default=1500, help="env steps per run (default 1500)")
     p.add_argument("--exploration-steps", type=int, default=None,
                    help="steps over which epsilon falls to 0.1 (default: half the run)")
@@ -318,6 +327,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                 f"beta_anneal_steps={a.beta_anneal_steps}")
     if a.source != "stack2" and grid is not None:
         p.error(f"--source {a.source} needs the pixel world (--resolution R)")
+    if a.target != "stack" and grid is not None:
+        p.error(f"--target {a.target} needs the pixel world (--resolution R)")
     if a.reference_states < 1:
         p.error(f"--reference-states must be >= 1, got {a.reference_states}")
     recorder = None
@@ -331,7 +342,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             for method in methods:
                 r = run(method, grid, a.pucks, a.steps, seed, resolution=a.resolution or 56,
                         exploration_steps=a.exploration_steps, beta_anneal_steps=a.beta_anneal_steps,
-                        stop_at_threshold=a.stop_at_threshold, source=a.source,
+                        stop_at_threshold=a.stop_at_threshold, source=a.source, target=a.target,
                         reference_states=a.reference_states,
                         on_step=recorder if method != "dqn" and seed == a.seed else None)
                 out.append(r)

@@ -178,3 +178,12 @@ def test_a_three_puck_source_runs_in_the_pixel_world_only(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["--grid", "4", "--source", "component"])
     assert "--source component needs the pixel world" in capsys.readouterr().err
+
+
+def test_a_three_puck_source_transfers_to_another_target_in_the_pixel_world(capsys) -> None:
+    (r,) = main(["--resolution", "32", "--pucks", "3", "--steps", "40", "--methods", "options",
+                 "--source", "stack", "--target", "stairs", "--reference-states", "30"])
+    assert r["source"] == "stack" and r["target"] == "stairs" and r["num_options"] >= 2
+    with pytest.raises(SystemExit):
+        main(["--grid", "4", "--target", "stairs"])
+    assert "--target stairs needs the pixel world" in capsys.readouterr().err
