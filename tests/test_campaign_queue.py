@@ -130,3 +130,25 @@ def test_sigterm_stops_the_running_command_and_starts_no_other(tmp_path):
     assert not b.exists()
     survivors = subprocess.run(["pgrep", "-s", str(queue.pid)], capture_output=True, text=True).stdout.split()
     assert survivors == []  # the command it ran ended with it
+
+
+def test_sigterm_to_the_queue_stops_every_driver_and_their_commands(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    path = _write(tmp_path, f"figure-4-5 --tiny --no-progress --out {a}\n"
+                            f"figure-4-5 --tiny --no-progress --out {b}\n")
+    queue = _run([str(path), "--drivers", "2", "--stagger-s", "0", "--log-dir", str(tmp_path / "logs")],
+                 start_new_session=True)
+    assert queue.stdout is not None
+    started = 0
+    for line in queue.stdout:  # both drivers are up
+        started += "queue: driver" in line
+        if started == 2:
+            break
+    time.sleep(1.0)
+    queue.send_signal(signal.SIGTERM)
+    rest, _ = queue.communicate(timeout=120)
+    assert queue.returncode == 130, rest
+    assert "every driver was sent SIGTERM and has ended" in rest
+    survivors = subprocess.run(["pgrep", "-s", str(queue.pid)], capture_output=True, text=True).stdout.split()
+    assert survivors == []
+    assert not (b / "cells.jsonl").exists() or len(_keys(b / "cells.jsonl")) < len(FIGURE_TINY_KEYS)
