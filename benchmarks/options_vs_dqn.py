@@ -206,6 +206,12 @@ METHODS = ("options", "block_options", "dqn")
 ``block_options``: one per state-action block, uncapped (the original code); ``dqn``: from scratch."""
 
 
+UNKNOWN_GATE = 0.5
+"""T_c of the options of a 3-puck source: :class:`ReferenceOracle` gives a known pair a one-hot row
+(confidence 1) and an unknown one a uniform row (1/K, at most 1/3 with K >= 3 blocks), so at 0.5
+the options project and act on the known pairs alone (at T_c 0 an unknown row's argmax, block 0,
+would enter a state's block set)."""
+
 TARGETS = ("stack", "stairs", "component")
 """Target tasks (the grid world: stack only)."""
 
@@ -230,9 +236,11 @@ def make_env(grid: int | None, resolution: int, pucks: int, target: str = "stack
 def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, resolution: int = 56,
         exploration_steps: int | None = None, beta_anneal_steps: int | None = None,
         stop_at_threshold: bool = False, on_step: Any = None, source: str = "stack2",
-        reference_states: int = 400, target: str = "stack") -> dict[str, Any]:
+        reference_states: int = 400, target: str = "stack", checkpoint_dir: Path | None = None) -> dict[str, Any]:
     """One run of ``method`` (:data:`METHODS`) on ``target`` (:data:`TARGETS`) with the options of
-    ``source`` (:data:`SOURCES`); its goal counts, metric and curve."""
+    ``source`` (:data:`SOURCES`); its goal counts, metric and curve. With ``checkpoint_dir`` the run
+    checkpoints there as it trains and a rerun resumes from it (removed once the run ends; a
+    resumed run's ``wall_s`` and unknown-pair share count its last segment)."""
     import torch
 
     from agents.transfer import TransferConfig, make_options, run_method
@@ -273,11 +281,18 @@ def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, res
                       "reference_states": int(reference.minimization.num_state_blocks)}
         if isinstance(oracle, RuleOracle):
             env = Labelled(env, oracle)
-        options = make_options(quotient, kind=kind)
-        about["num_options"] = len(options)
+        gate = UNKNOWN_GATE if isinstance(oracle, ReferenceOracle) else 0.0
+        options = make_options(quotient, kind=kind, confidence_threshold=gate)
+        about |= {"num_options": len(options), "confidence_threshold": gate}
+    checkpoint = None
+    if checkpoint_dir is not None:
+        checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        checkpoint = checkpoint_dir / f"{method}_{source}_{target}_{grid or resolution}_s{seed}.ckpt"
     res = run_method("dqn" if method == "dqn" else "options", env, config, seed=seed, options=options,
-                     classifier=oracle, on_step=on_step if options else None)
+                     classifier=oracle, on_step=on_step if options else None, checkpoint_path=checkpoint)
     env.close()
+    if checkpoint is not None:
+        checkpoint.unlink(missing_ok=True)
     s = np.asarray(res["curve"]["successes"], dtype=bool)
     extra = {k: res[k] for k in ("option_values", "option_reached", "option_steps", "option_usage") if k in res}
     if isinstance(oracle, ReferenceOracle):
@@ -307,6 +322,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--reference-states", type=int, default=400,
                    help="with a 3-puck source: states of the source's and of the target's episodes each that "
                         "its exact partition is made over (default 400)")
+    p.add_argument("--checkpoint-dir", type=Path, default=None,
+                   help="checkpoint each run here as it trains; a rerun of the same command resumes it")
     p.add_argument("--seeds", type=int, default=1, help="runs per method (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--stop-at-threshold", action="store_true",
@@ -343,7 +360,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                 r = run(method, grid, a.pucks, a.steps, seed, resolution=a.resolution or 56,
                         exploration_steps=a.exploration_steps, beta_anneal_steps=a.beta_anneal_steps,
                         stop_at_threshold=a.stop_at_threshold, source=a.source, target=a.target,
-                        reference_states=a.reference_states,
+                        reference_states=a.reference_states, checkpoint_dir=a.checkpoint_dir,
                         on_step=recorder if method != "dqn" and seed == a.seed else None)
                 out.append(r)
                 print(f"{method:14s} seed {seed}: {r['goals']} goals in {r['episodes']} episodes, last 50 "
@@ -354,7 +371,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                               f"{u['reached']:.0%}, {u['mean_steps']:.1f} steps, {u['goals']} goal episodes", flush=True)
                 if a.out is not None:
                     world = {"grid": grid} if grid is not None else {"resolution": a.resolution}
-                    summary = {"command": vars(a) | {"out": str(a.out), "rerun": str(a.rerun)}, **world, "runs": out}
+                    summary = {"command": vars(a) | {"out": str(a.out), "rerun": str(a.rerun),
+                                                     "checkpoint_dir": str(a.checkpoint_dir)}, **world, "runs": out}
                     atomic_write_bytes(a.out, json.dumps(summary, indent=1).encode())
     finally:
         if recorder is not None:

@@ -174,6 +174,7 @@ def test_a_three_puck_source_runs_in_the_pixel_world_only(capsys) -> None:
                  "--source", "component", "--reference-states", "30"])
     (r,) = rows
     assert r["source"] == "component" and r["num_options"] >= 2 and 0.0 <= r["unknown_action_share"] <= 1.0
+    assert r["confidence_threshold"] == 0.5  # unknown pairs' uniform rows stay out of projection and acting
     assert r["reference_blocks"] >= r["num_options"] - 1
     with pytest.raises(SystemExit):
         main(["--grid", "4", "--source", "component"])
@@ -187,3 +188,13 @@ def test_a_three_puck_source_transfers_to_another_target_in_the_pixel_world(caps
     with pytest.raises(SystemExit):
         main(["--grid", "4", "--target", "stairs"])
     assert "--target stairs needs the pixel world" in capsys.readouterr().err
+
+
+def test_a_checkpointed_run_ends_as_a_plain_one_and_leaves_no_checkpoint(tmp_path) -> None:
+    args = ["--resolution", "32", "--pucks", "3", "--steps", "60", "--methods", "options", "--source", "component",
+            "--reference-states", "30"]
+    (plain,) = main(args)
+    (saved,) = main([*args, "--checkpoint-dir", str(tmp_path / "ckpt"), "--out", str(tmp_path / "r.json")])
+    assert saved["curve"] == plain["curve"] and saved["option_values"] == plain["option_values"]
+    assert list((tmp_path / "ckpt").iterdir()) == []
+    assert json.loads((tmp_path / "r.json").read_text())["command"]["checkpoint_dir"] == str(tmp_path / "ckpt")
