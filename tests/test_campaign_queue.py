@@ -113,23 +113,35 @@ def test_a_failing_command_is_reported_and_the_queue_goes_on(tmp_path):
     assert set(_keys(b / "cells.jsonl")) == FIGURE_TINY_KEYS
 
 
+def _sigterm_once_started(queue: subprocess.Popen, marker: str, count: int) -> str:
+    """Send SIGTERM a second after ``count`` lines of the queue's output hold ``marker``; return
+    the rest of its output once it has ended."""
+    assert queue.stdout is not None
+    seen = 0
+    for line in queue.stdout:
+        seen += marker in line
+        if seen == count:
+            break
+    time.sleep(1.0)
+    queue.send_signal(signal.SIGTERM)
+    return queue.communicate(timeout=120)[0]
+
+
+def _left_in_session(queue: subprocess.Popen) -> list[str]:
+    """Processes still alive in the session the queue was started in (its own)."""
+    return subprocess.run(["pgrep", "-s", str(queue.pid)], capture_output=True, text=True).stdout.split()
+
+
 def test_sigterm_stops_the_running_command_and_starts_no_other(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     path = _write(tmp_path, f"figure-4-5 --tiny --no-progress --out {a}\n"
                             f"figure-4-5 --tiny --no-progress --out {b}\n")
     queue = _run([str(path)], start_new_session=True)
-    assert queue.stdout is not None
-    for line in queue.stdout:  # wait until the first command has started
-        if "[1/2] line 1 starts" in line:
-            break
-    time.sleep(1.0)
-    queue.send_signal(signal.SIGTERM)
-    rest, _ = queue.communicate(timeout=120)
+    rest = _sigterm_once_started(queue, "[1/2] line 1 starts", 1)
     assert queue.returncode == 130, rest
     assert "stopped; the queue starts no further command" in rest
     assert not b.exists()
-    survivors = subprocess.run(["pgrep", "-s", str(queue.pid)], capture_output=True, text=True).stdout.split()
-    assert survivors == []  # the command it ran ended with it
+    assert _left_in_session(queue) == []  # the command it ran ended with it
 
 
 def test_sigterm_to_the_queue_stops_every_driver_and_their_commands(tmp_path):
@@ -138,17 +150,8 @@ def test_sigterm_to_the_queue_stops_every_driver_and_their_commands(tmp_path):
                             f"figure-4-5 --tiny --no-progress --out {b}\n")
     queue = _run([str(path), "--drivers", "2", "--stagger-s", "0", "--log-dir", str(tmp_path / "logs")],
                  start_new_session=True)
-    assert queue.stdout is not None
-    started = 0
-    for line in queue.stdout:  # both drivers are up
-        started += "queue: driver" in line
-        if started == 2:
-            break
-    time.sleep(1.0)
-    queue.send_signal(signal.SIGTERM)
-    rest, _ = queue.communicate(timeout=120)
+    rest = _sigterm_once_started(queue, "queue: driver", 2)
     assert queue.returncode == 130, rest
     assert "every driver was sent SIGTERM and has ended" in rest
-    survivors = subprocess.run(["pgrep", "-s", str(queue.pid)], capture_output=True, text=True).stdout.split()
-    assert survivors == []
+    assert _left_in_session(queue) == []
     assert not (b / "cells.jsonl").exists() or len(_keys(b / "cells.jsonl")) < len(FIGURE_TINY_KEYS)
