@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -12,6 +13,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from scripts.campaign_queue import QueueEntry, QueueError, entry_command, read_queue
 
@@ -48,6 +51,33 @@ def test_comments_blank_lines_and_continued_lines(tmp_path):
 def test_a_bad_file_is_refused_naming_its_line(tmp_path, text, named):
     with pytest.raises(QueueError, match=named.replace("'", ".")):
         read_queue(_write(tmp_path, text), check=False)
+
+
+_TOKEN = st.text(st.characters(codec="ascii", exclude_categories=("Cc",)), min_size=1, max_size=8)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["figure-4-5", "table-4-1", "figure-4-2"]), st.lists(_TOKEN, max_size=5),
+                          st.integers(0, 4), st.booleans()), min_size=1, max_size=4))
+def test_any_command_written_shell_style_reads_back_as_written(tmp_path_factory, commands):
+    """Each command, quoted by shlex, split over lines at a token boundary, with or without a
+    trailing comment, between comment and blank lines, reads back as its argv at its first line."""
+    lines, expected = ["# the queue"], []
+    for name, args, cut, comment in commands:
+        words = [shlex.quote(w) for w in (name, *args)]
+        cut = min(cut, len(words) - 1)
+        expected.append(QueueEntry(len(lines) + 1, (name, *args)))
+        head, tail = words[: cut + 1], words[cut + 1:]
+        if tail:
+            lines += [" ".join(head) + " \\", "    " + " ".join(tail)]
+        else:
+            lines.append(" ".join(head))
+        if comment:
+            lines[-1] += "  # why"
+        lines.append("")
+    path = tmp_path_factory.mktemp("q") / "p.queue"
+    path.write_text("\n".join(lines) + "\n")
+    assert read_queue(path, check=False) == expected
 
 
 def test_a_missing_file_is_named(tmp_path):
