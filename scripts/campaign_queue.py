@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.campaign import CampaignError
+from experiments.campaign.engine import stop_on_sigterm
 
 
 class QueueError(CampaignError):
@@ -127,11 +128,14 @@ class _Stopped(Exception):
     """SIGTERM or Ctrl-C reached the queue."""
 
 
-def _run_child(command: Sequence[str], **popen: Any) -> int:
+def _child_env() -> dict[str, str]:
+    return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+
+def _run_child(command: Sequence[str]) -> int:
     """Run ``command`` to its end and return its exit status; on SIGTERM / Ctrl-C forward SIGTERM
     to it, wait for it and raise :class:`_Stopped`."""
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    child = subprocess.Popen(list(command), env=env, **popen)
+    child = subprocess.Popen(list(command), env=_child_env())
     try:
         return child.wait()
     except KeyboardInterrupt:
@@ -140,20 +144,12 @@ def _run_child(command: Sequence[str], **popen: Any) -> int:
         raise _Stopped() from None
 
 
-def _stop_on_sigterm() -> Any:
-    def stop(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(f"stopped by signal {signum}")
-
-    return signal.signal(signal.SIGTERM, stop)
-
-
 def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
               command: Callable[..., list[str]] = entry_command, log: Callable[[str], None] = print) -> int:
     """Run ``entries`` in order, one process each; returns 0 if every one succeeded, else 1
     (130 when stopped by SIGTERM / Ctrl-C, which runs no further entry)."""
-    previous = _stop_on_sigterm()
     failed: list[str] = []
-    try:
+    with stop_on_sigterm():
         for i, entry in enumerate(entries, start=1):
             where = f"[{i}/{len(entries)}] line {entry.line}"
             log(f"queue: {where} {'plan of' if plan else 'starts'} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
@@ -166,8 +162,6 @@ def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
             if status != 0:
                 failed.append(f"line {entry.line} (exit status {status})")
             log(f"queue: {where} ended with exit status {status} after {time.monotonic() - began:,.0f} s")
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     if failed:
         log(f"queue: {len(failed)} of {len(entries)} commands failed: {', '.join(failed)}")
         return 1
@@ -181,20 +175,10 @@ def run_drivers(path: Path, drivers: int, log_dir: Path, *, stagger_s: float = 1
     appending its output to ``log_dir/<queue>.driver<i>.log``; wait for them all. Returns the
     largest exit status (130 when stopped by SIGTERM / Ctrl-C, which is passed on to them)."""
     log_dir.mkdir(parents=True, exist_ok=True)
-    previous = _stop_on_sigterm()
     children: list[subprocess.Popen[bytes]] = []
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     try:
-        for i in range(1, drivers + 1):
-            if i > 1:
-                time.sleep(stagger_s)  # the first driver claims its first job before the next one lists
-            log_path = log_dir / f"{path.stem}.driver{i}.log"
-            with open(log_path, "ab") as out:
-                children.append(subprocess.Popen(
-                    [sys.executable, "-m", "scripts.reproduce", "queue", str(path)],
-                    stdout=out, stderr=subprocess.STDOUT, env=env))
-            log(f"queue: driver {i} of {drivers} (pid {children[-1].pid}) writes {log_path}")
-        return max(child.wait() for child in children)
+        with stop_on_sigterm():
+            return _start_and_wait(path, drivers, log_dir, stagger_s, children, log)
     except KeyboardInterrupt:
         for child in children:
             if child.poll() is None:
@@ -203,8 +187,20 @@ def run_drivers(path: Path, drivers: int, log_dir: Path, *, stagger_s: float = 1
             child.wait()
         log("queue: stopped; every driver was sent SIGTERM and has ended")
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+
+
+def _start_and_wait(path: Path, drivers: int, log_dir: Path, stagger_s: float,
+                    children: list[subprocess.Popen[bytes]], log: Callable[[str], None]) -> int:
+    """Start the drivers into ``children`` (so that a stop reaches every one started) and wait."""
+    for i in range(1, drivers + 1):
+        if i > 1:
+            time.sleep(stagger_s)  # the first driver claims its first job before the next one lists
+        log_path = log_dir / f"{path.stem}.driver{i}.log"
+        with open(log_path, "ab") as out:
+            children.append(subprocess.Popen([sys.executable, "-m", "scripts.reproduce", "queue", str(path)],
+                                             stdout=out, stderr=subprocess.STDOUT, env=_child_env()))
+        log(f"queue: driver {i} of {drivers} (pid {children[-1].pid}) writes {log_path}")
+    return max(child.wait() for child in children)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -105,7 +105,7 @@ class CampaignRun:
 
 
 @contextlib.contextmanager
-def _stop_on_sigterm() -> Iterator[None]:
+def stop_on_sigterm() -> Iterator[None]:
     """Turn SIGTERM into KeyboardInterrupt in the main thread for the duration, so that a stopped
     driver takes the same path as Ctrl-C: workers stopped, ledger intact."""
     if threading.current_thread() is not threading.main_thread():
@@ -322,7 +322,7 @@ def run_jobs(jobs: list[Job], *, runner: Any, ledger: Ledger, ship_values: bool 
     new_keys: list[str] = []
     ran: list[str] = []
     try:
-        with _stop_on_sigterm():
+        with stop_on_sigterm():
             submit_ready()
             while pending or (held_elsewhere and wait_for_held):
                 if not pending:
