@@ -59,7 +59,7 @@ def read_queue(path: Path | str, *, check: bool = True) -> list[QueueEntry]:
     """Parse a queue file; raises :class:`QueueError` naming the file and line of a bad command.
     With ``check`` each command's flags are parsed into its campaign's config as well
     (:func:`check_entry`), so that a bad flag on the last line fails now, not hours later."""
-    from scripts.reproduce import EXPERIMENTS
+    from scripts.experiment_names import EXPERIMENTS
 
     path = Path(path)
     if not path.is_file():
@@ -97,7 +97,7 @@ def check_entry(entry: QueueEntry, path: Path | str = "<queue>") -> Any:
     """Parse ``entry``'s flags as its campaign script would (runs nothing) and return the config;
     raises :class:`QueueError` with the parser's message, naming the file and line."""
     from scripts._cli import campaign_request
-    from scripts.reproduce import resolve
+    from scripts.experiment_names import resolve
 
     module_name, argv = resolve(entry.argv[0], list(entry.argv[1:]))
     experiment = importlib.import_module(module_name).EXPERIMENT
