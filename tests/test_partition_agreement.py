@@ -1,0 +1,97 @@
+"""benchmarks.partition_agreement: the scores read a refinement as one, a merge as a mix, and an
+exact g on the exact partition scores 1 end to end."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from benchmarks.partition_agreement import AgreementError, label_states, main, score_scene, scores, trial_of
+
+labellings = st.lists(st.integers(0, 4), min_size=2, max_size=200).map(np.array)
+
+
+@settings(max_examples=60, deadline=None)
+@given(labellings, st.integers(1, 3), st.integers(0, 2**31 - 1))
+def test_a_split_of_every_exact_block_is_a_refinement(exact: np.ndarray, parts: int, seed: int) -> None:
+    learnt = exact * parts + np.random.default_rng(seed).integers(parts, size=exact.size)
+    s = scores(exact, learnt)
+    assert s["homogeneity"] == pytest.approx(1.0) and s["refinement_accuracy"] == pytest.approx(1.0)
+    assert s["learnt_classes"] >= s["exact_classes"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(labellings, st.permutations(range(5)))
+def test_a_relabelling_agrees_in_full(exact: np.ndarray, perm: list[int]) -> None:
+    s = scores(exact, np.asarray(perm)[exact])
+    for name in ("homogeneity", "completeness", "v_measure", "refinement_accuracy"):
+        assert s[name] == pytest.approx(1.0), name
+    assert s["ari"] == pytest.approx(1.0) or s["exact_classes"] == 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(labellings)
+def test_merging_two_exact_blocks_is_a_mix(exact: np.ndarray) -> None:
+    present = np.unique(exact)
+    if len(present) < 2:
+        exact = np.concatenate([exact, [int(present[0]) + 1]])
+        present = np.unique(exact)
+    a, b = present[:2]
+    learnt = np.where(exact == b, a, exact)
+    s = scores(exact, learnt)
+    assert s["homogeneity"] < 1.0 and s["refinement_accuracy"] < 1.0
+    assert s["completeness"] == pytest.approx(1.0)  # a merge keeps each exact block whole
+    held = dict(s["learnt_holds"][int(a)]["exact"])
+    assert set(held) == {int(a), int(b)}
+
+
+def test_bad_labellings_are_refused() -> None:
+    with pytest.raises(AgreementError, match="shapes"):
+        scores(np.array([0, 1]), np.array([0]))
+
+
+def test_an_exact_g_on_the_exact_partition_agrees_end_to_end() -> None:
+    """The exact component partition at 32 px, with g the oracle of its own labels: every known
+    pixel's learnt block is its exact one, and merging two blocks in g shows up as a mix."""
+    from benchmarks.g_accuracy import OracleClassifier, generate_states
+    from benchmarks.options_vs_dqn import exact_reference
+    from envs.task_table import TaskSpec
+    from sim.seeding import make_rng
+
+    source = TaskSpec("component", num_pucks=3, resolution=32).make()
+    target = TaskSpec("stack", num_pucks=3, resolution=32).make()
+    reference = exact_reference(source, [target], states=60)
+    records = generate_states(target, 12, make_rng(5), reference.desc.copy())
+    k = reference.num_blocks
+    exact_g, merged_g = OracleClassifier(32 * 32, k), OracleClassifier(32 * 32, k)
+    for rec in records:
+        labels = reference.label_map(rec.world)
+        exact_g.register(rec.heightmap, rec.holding, labels)
+        merged_g.register(rec.heightmap, rec.holding, np.where(labels == 1, 0, labels))
+    summary = {"num_blocks": k, "num_states": reference.quotient.num_states}
+    good = label_states({"classifier": exact_g, "quotient": reference.quotient, "summary": summary}, reference,
+                        records, confidence_threshold=0.5)
+    assert good["pixel_exact"].size > 0 and (good["pixel_learnt"] == good["pixel_exact"]).all()
+    scene = score_scene(good, len(records))
+    assert scene["pixels"]["homogeneity"] == pytest.approx(1.0) and scene["pixels"]["completeness"] == pytest.approx(1.0)
+    assert scene["below_threshold_share"] == 0.0
+    assert scene["abstract_states"]["homogeneity"] == pytest.approx(1.0)
+    bad = label_states({"classifier": merged_g, "quotient": reference.quotient, "summary": summary}, reference,
+                       records, confidence_threshold=0.5)
+    assert {0, 1} <= set(np.unique(bad["pixel_exact"]).tolist())  # both merged blocks are on these pixels
+    assert score_scene(bad, len(records))["pixels"]["homogeneity"] < 1.0
+    source.close()
+    target.close()
+
+
+def test_the_command_line_names_a_bad_row_and_a_bad_file(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["--row", "stack9-nowhere", "--partitions", str(tmp_path / "stack2_t0_abc.pkl")])
+    assert "stack9-nowhere" in capsys.readouterr().err
+    with pytest.raises(AgreementError, match="not_a_partition"):
+        trial_of(tmp_path / "not_a_partition.pkl")
+    assert trial_of(Path("sources/component3_t12_1acc6cf4f8dc.pkl")) == 12
