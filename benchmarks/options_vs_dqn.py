@@ -234,13 +234,13 @@ def make_env(grid: int | None, resolution: int, pucks: int, target: str = "stack
     """The target env: stacking ``pucks`` in a ``grid`` x ``grid`` grid, or (``grid`` None) the
     ``target`` task (:data:`TARGETS`) with ``pucks`` pucks on the pixel world's table at
     ``resolution`` px."""
-    import envs  # noqa: F401  (registers the gymnasium ids)
+    from envs.task_table import TaskSpec
 
     if target not in TARGETS or (grid is not None and target != "stack"):
         raise ValueError(f"unknown target {target!r}; expected one of {TARGETS} (the grid world: stack)")
     if grid is not None:
-        return gym.make("pucks/GridStack-v0", grid_size=grid, num_pucks=pucks)
-    return gym.make(f"pucks/{target.capitalize()}-v0", num_pucks=pucks, resolution=resolution)
+        return TaskSpec("pucks/GridStack-v0", num_pucks=pucks, grid_size=grid).make()
+    return TaskSpec(target, num_pucks=pucks, resolution=resolution).make()
 
 
 def run(method: str, grid: int | None, pucks: int, steps: int, seed: int, *, resolution: int = 56,
