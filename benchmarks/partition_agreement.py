@@ -239,6 +239,28 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
             "partitions": results, "wall_s": time.perf_counter() - t0}
 
 
+def markdown_rows(result: dict[str, Any]) -> list[str]:
+    """One table row per partition of a :func:`run` result: row, trial, learnt blocks / states,
+    then on the source's scenes the pixels' refinement accuracy, homogeneity and completeness and
+    the abstract states' refinement accuracy, the same on the target's, and the trial's steps to
+    80% (never / not run)."""
+    def fmt(scene: dict[str, Any]) -> str:
+        px, st = scene["pixels"], scene["abstract_states"]
+        if px is None:
+            return "- | - | - | -"
+        states = f"{st['refinement_accuracy']:.2f}" if st is not None else "-"
+        return f"{px['refinement_accuracy']:.3f} | {px['homogeneity']:.3f} | {px['completeness']:.3f} | {states}"
+
+    rows = []
+    for e in result["partitions"]:
+        outcome = e["outcome"]
+        reached = "not run" if outcome is None else ("never" if outcome["steps_to_threshold"] is None
+                                                     else f"{outcome['steps_to_threshold']:,}")
+        rows.append(f"| {result['row']} | {e['trial']} | {e['learnt']['num_blocks']} / {e['learnt']['num_states']} | "
+                    f"{fmt(e['source'])} | {fmt(e['target'])} | {reached} |")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     from sim.atomic import atomic_write_bytes
 
@@ -261,6 +283,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error(str(e))
     result["command"] = {k: (str(v) if isinstance(v, Path) else [str(x) for x in v] if isinstance(v, list) else v)
                          for k, v in vars(a).items()}
+    print("\n".join(markdown_rows(result)), flush=True)
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(a.out, json.dumps(result, indent=1).encode())

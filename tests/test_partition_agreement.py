@@ -95,3 +95,19 @@ def test_the_command_line_names_a_bad_row_and_a_bad_file(tmp_path: Path, capsys)
     with pytest.raises(AgreementError, match="not_a_partition"):
         trial_of(tmp_path / "not_a_partition.pkl")
     assert trial_of(Path("sources/component3_t12_1acc6cf4f8dc.pkl")) == 12
+
+
+def test_the_markdown_rows_name_each_trial_and_its_outcome() -> None:
+    from benchmarks.partition_agreement import markdown_rows
+
+    scene = score_scene({"pixel_exact": np.array([0, 0, 1, 1]), "pixel_learnt": np.array([0, 0, 1, 2]),
+                         "below_threshold": np.zeros(4, bool), "state_exact": np.array([0, 1]),
+                         "state_learnt": np.array([3, 3])}, 2)
+    entry = {"trial": 2, "learnt": {"num_blocks": 3, "num_states": 1}, "source": scene, "target": scene}
+    result = {"row": "stack2-stack3", "partitions": [{**entry, "outcome": {"steps_to_threshold": 17261}},
+                                                     {**entry, "outcome": {"steps_to_threshold": None}},
+                                                     {**entry, "outcome": None}]}
+    rows = markdown_rows(result)
+    assert rows[0].startswith("| stack2-stack3 | 2 | 3 / 1 | 1.000 | 1.000 |") and rows[0].endswith("| 17,261 |")
+    assert rows[1].endswith("| never |") and rows[2].endswith("| not run |")
+    assert "| 0.50 |" in rows[0]  # two exact states in one learnt one: half mapped back
