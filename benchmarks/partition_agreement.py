@@ -36,6 +36,7 @@ Run (one core; about a minute a partition at 112 px after the reference is built
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pickle
 import re
@@ -182,9 +183,10 @@ def trial_outcomes(ledger: Path | None, row: str) -> dict[int, dict[str, Any]]:
 
 def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_states: int = 400,
         resolution: int = 112, seed: int = 0, trials: Path | None = None,
-        progress: Any = None) -> dict[str, Any]:
+        confidence_threshold: float | None = None, progress: Any = None) -> dict[str, Any]:
     """Every partition of ``partitions`` (all of row ``row_key``'s source) scored on ``states``
-    states of the source's and of the target's episodes against one exact reference."""
+    states of the source's and of the target's episodes against one exact reference; abstract
+    states projected at ``confidence_threshold`` (None: the campaign's default T_c)."""
     from benchmarks.g_accuracy import generate_states
     from benchmarks.options_vs_dqn import exact_reference
     from experiments.table_4_1 import ROWS, TableConfig
@@ -199,6 +201,8 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
     trial_seeds = [trial_of(p) for p in partitions]
     progress = progress or (lambda message: print(message, flush=True))
     row, config = ROWS[row_key], TableConfig(resolution=resolution)
+    if confidence_threshold is not None:
+        config = dataclasses.replace(config, confidence_threshold=confidence_threshold)
     t0 = time.perf_counter()
     source = config.source_spec(row).make()
     target = config.spec(row.target, row.target_pucks).make()
@@ -274,11 +278,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                    help="states of each scene the exact partition is made over (default 400, as the exact-source probe)")
     p.add_argument("--resolution", type=int, default=112, help="the campaign's resolution in px (default 112)")
     p.add_argument("--seed", type=int, default=0, help="seed of the reference's and the scored states' episodes")
+    p.add_argument("--confidence-threshold", type=float, default=None,
+                   help="T_c of the options' projection the abstract states are read with (default: the campaign's, 0.9)")
     p.add_argument("--out", type=Path, default=None, help="write the scores as JSON here")
     a = p.parse_args(argv)
     try:
         result = run(a.row, a.partitions, states=a.states, reference_states=a.reference_states,
-                     resolution=a.resolution, seed=a.seed, trials=a.trials)
+                     resolution=a.resolution, seed=a.seed, trials=a.trials,
+                     confidence_threshold=a.confidence_threshold)
     except AgreementError as e:
         p.error(str(e))
     result["command"] = {k: (str(v) if isinstance(v, Path) else [str(x) for x in v] if isinstance(v, list) else v)
