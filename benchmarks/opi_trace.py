@@ -8,7 +8,7 @@ where the task needs more) cannot be read from the campaign's files. This probe
    world state before and after every step, and checks that it is the committed dataset (the
    same actions, rewards, terminals and observations, step by step: collection is seeded);
 2. labels each transition with the world's descriptors of its state and next state
-   (hand, stack heights, which stack bases are neighbours: :func:`benchmarks.g_accuracy.descriptor`,
+   (hand, stack heights, which stack bases are neighbours: :func:`experiments.exact_reference.descriptor`,
    the facts every task's goal is decided by);
 3. projects the next states with the committed reward fit (OPI's first projection), then runs OPI
    from that fit with the cell's thresholds, as the campaign's cell does;
@@ -69,17 +69,6 @@ class WorldStateRecorder(gymnasium.Wrapper):
         self.steps.append((self._state, state, self._obs, obs))
         self._state, self._obs = state, obs
         return obs, reward, terminated, truncated, info
-
-
-def describe(desc: tuple) -> str:
-    """A descriptor (:func:`benchmarks.g_accuracy.descriptor`) in words: hand, stack heights,
-    neighbouring stack pairs (stack indices after the canonical relabelling)."""
-    holding, (heights, adjacent) = desc
-    n = len(heights)
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    near = [f"{i}-{j}" for (i, j), a in zip(pairs, adjacent) if a]
-    return (f"{'full' if holding else 'empty'} | stacks {','.join(map(str, heights))} | "
-            f"{'touching ' + ' '.join(near) if near else 'apart'}")
 
 
 def recollect(config: Any, task: str, seed: int) -> list[tuple[Any, Any, dict, dict]]:
@@ -211,7 +200,7 @@ def goal_pixels(classifier: Any, data: Any, worlds: list[tuple[Any, Any]], next_
     >= T_c, each resolved by the rules: how many reach the goal, what the others do instead, and
     in how many states g shows the goal block where no action reaches the goal (the states a T_c
     cannot tell from goal-able ones)."""
-    from benchmarks.g_accuracy import descriptor
+    from experiments.exact_reference import describe, descriptor
     from sim import rules
 
     u = env.unwrapped
@@ -252,7 +241,7 @@ def trace(config: Any, task: str, seed: int, size_threshold: int, confidence_thr
     docstring)."""
     from abstraction.opi import OPIConfig, online_partition_iteration, project, split_rewards
     from abstraction.transitions import Transitions
-    from benchmarks.g_accuracy import descriptor
+    from experiments.exact_reference import describe, descriptor
     from experiments.figure_4_5 import dataset_stem, reward_fit_path
     from sim.seeding import seed_everything
 

@@ -151,31 +151,14 @@ class ReferenceOracle(RuleOracle):
 def reference_source(task: str, target: Any, resolution: int, pucks: int, *, states: int = 400,
                      seed: int = 0) -> Any:
     """The exact partition of the source ``task`` (``pucks`` pucks at ``resolution`` px): the
-    :func:`exact_reference` of its env over its own and the ``target`` env's episodes."""
+    :func:`experiments.exact_reference.exact_reference` of its env over its own and the
+    ``target`` env's episodes."""
     from envs.task_table import TaskSpec
+    from experiments.exact_reference import exact_reference
 
     source = TaskSpec(task, num_pucks=pucks, resolution=resolution).make()
     reference = exact_reference(source, [target], states=states, seed=seed)
     source.close()
-    return reference
-
-
-def exact_reference(source: Any, others: list[Any], *, states: int = 400, seed: int = 0) -> Any:
-    """The exact partition of the ``source`` env's task, as :mod:`benchmarks.g_accuracy` makes its
-    reference: the descriptor MDP under the source's goal, closed over outcomes and minimised,
-    over ``states`` states of the source's episodes and as many of each env in ``others`` (the
-    scenes its options will act in), all from the mixed policy (the scripted solver of each env's
-    own task half the time, else a random outcome)."""
-    from benchmarks.g_accuracy import Descriptors, build_reference, generate_states
-    from sim.seeding import make_rng
-
-    u = source.unwrapped
-    desc = Descriptors(u.task.is_goal, u.workspace, u._action_xy, refine_holding=True, refine_empty=True)
-    rng = make_rng(seed * 1000 + 7)
-    records = generate_states(source, states, rng, desc)
-    for env in others:
-        records += generate_states(env, states, rng, desc)
-    reference, _ = build_reference(source, records, desc)
     return reference
 
 

@@ -6,24 +6,12 @@ A Table 4.1 trial transfers the options of one source partition (``sources/<sour
 g, the quotient MDP and its summary), so a row whose options never reach 80% may fail because that
 partition is wrong, or because options from a right one do not help the target's DQN. The exact
 options of ``benchmarks/options_vs_dqn.py --source ...`` answer the second question per row; this
-benchmark answers the first per trial, without running a DQN: for ``--states`` states of the
-source's episodes and as many of the target's (the mixed policy of :mod:`benchmarks.g_accuracy`,
-the scripted solver of each env's task half the time, else a random outcome), every pixel action
-gets its learnt block (g's argmax, as OPI reads g) and its exact block
-(:func:`benchmarks.options_vs_dqn.exact_reference`, the source task's descriptor MDP minimised,
-closed over both tasks' states), and every state its learnt abstract state (the quotient's
-projection with the campaign's T_c) and its exact one. Per trial and per scene it reports:
-
-* ``homogeneity``: whether each learnt block holds one exact block (1: the learnt partition
-  refines the exact one, splitting it at most; low: it mixes exact blocks, the error no plan
-  through it can undo); ``completeness``: whether each exact block lies in one learnt block (low:
-  over-split, phantom blocks); ``v_measure`` and ``ari`` (the adjusted Rand index) of the two;
-* ``refinement_accuracy``: each learnt block mapped to the exact block most of its pixels have,
-  the share of each exact block's pixels so mapped back, averaged over exact blocks (1 exactly
-  when the learnt partition refines the exact one on these pixels; frequent no-op pixels do not
-  dominate it as they do ``ari``);
-* per exact block, the learnt blocks holding it, and per learnt block, the exact blocks it
-  holds, with their shares; the same four scores for the abstract states.
+benchmark answers the first per trial, without running a DQN: each partition is scored by
+:mod:`experiments.agreement` (homogeneity, completeness, V-measure, ARI and the refinement
+accuracy, over pixel actions and over abstract states, with their breakdowns) against the source
+task's exact partition (:func:`experiments.exact_reference.exact_reference`, made over states of
+the source's episodes and of the target's) on ``--states`` fresh states of the source's episodes
+and as many of the target's.
 
 Run (one core; about a minute a partition at 112 px after the reference is built)::
 
@@ -44,119 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from sim.errors import PucksError
-
-TOP = 4
-"""Blocks listed per block in the breakdowns (the largest shares first)."""
-PREDICT_BATCH = 8
-"""States per call of g."""
-
-
-class AgreementError(PucksError, ValueError):
-    """The benchmark cannot run as asked: a bad row, partition file or count."""
-
-
-def scores(exact: np.ndarray, learnt: np.ndarray) -> dict[str, Any]:
-    """Agreement of two labellings of the same items (``exact`` the reference's labels, ``learnt``
-    the partition's; both ``(N,)`` ints): homogeneity, completeness, V-measure, the adjusted Rand
-    index and the refinement accuracy (see the module docstring), with both breakdowns."""
-    from sklearn.metrics import adjusted_rand_score, homogeneity_completeness_v_measure
-    from sklearn.metrics.cluster import contingency_matrix
-
-    exact, learnt = np.asarray(exact, np.int64), np.asarray(learnt, np.int64)
-    if exact.shape != learnt.shape or exact.ndim != 1 or exact.size == 0:
-        raise AgreementError(f"need two non-empty labellings of the same items, got shapes {exact.shape} and {learnt.shape}")
-    homogeneity, completeness, v_measure = homogeneity_completeness_v_measure(exact, learnt)
-    table = contingency_matrix(exact, learnt)  # (exact classes, learnt classes), both sorted
-    exact_ids, learnt_ids = np.unique(exact), np.unique(learnt)
-    majority = table.argmax(axis=0)  # learnt class -> the exact class most of its items have
-    mapped_back = np.array([table[j, majority == j].sum() for j in range(len(exact_ids))])
-    per_exact = table.sum(axis=1)
-
-    def shares(row: np.ndarray, ids: np.ndarray) -> list[list[float]]:
-        order = np.argsort(-row, kind="stable")[:TOP]
-        return [[int(ids[i]), round(float(row[i] / row.sum()), 4)] for i in order if row[i] > 0]
-
-    return {
-        "items": int(exact.size), "exact_classes": int(len(exact_ids)), "learnt_classes": int(len(learnt_ids)),
-        "homogeneity": float(homogeneity), "completeness": float(completeness), "v_measure": float(v_measure),
-        "ari": float(adjusted_rand_score(exact, learnt)),
-        "refinement_accuracy": float(np.mean(mapped_back / per_exact)),
-        "exact_in_learnt": {int(e): {"items": int(per_exact[j]), "learnt": shares(table[j], learnt_ids)}
-                            for j, e in enumerate(exact_ids)},
-        "learnt_holds": {int(k): {"items": int(table[:, i].sum()), "exact": shares(table[:, i], exact_ids)}
-                         for i, k in enumerate(learnt_ids)},
-    }
-
-
-def label_states(partition: dict[str, Any], reference: Any, records: list[Any], *,
-                 confidence_threshold: float, min_block_area: int = 1,
-                 confidence_rule: str = "ours") -> dict[str, np.ndarray]:
-    """Learnt and exact labels of every pixel action and every state of ``records``
-    (:class:`benchmarks.g_accuracy.StateRecord`): ``pixel_exact`` / ``pixel_learnt`` over the
-    pixels whose exact block is known, ``state_exact`` / ``state_learnt`` over the states whose
-    exact abstract state is known, ``below_threshold`` (per known pixel: g's confidence under T_c)."""
-    from abstraction.quotient import QuotientPolicy
-    from benchmarks.g_accuracy import held_batch
-
-    clf, quotient = partition["classifier"], partition["quotient"]
-    projection = QuotientPolicy(quotient, quotient.value_iteration(0.9), confidence_threshold,
-                                min_block_area=min_block_area, confidence_rule=confidence_rule)
-    state_blocks = reference.minimization.state_blocks
-    px_e, px_l, below, st_e, st_l = [], [], [], [], []
-    for start in range(0, len(records), PREDICT_BATCH):
-        recs = records[start:start + PREDICT_BATCH]
-        proba = clf.predict_proba(held_batch(recs))
-        learnt_states = projection.abstract_states(proba)
-        for rec, p, s in zip(recs, proba, learnt_states):
-            exact = reference.label_map(rec.world)
-            known = exact >= 0
-            px_e.append(exact[known])
-            px_l.append(p.argmax(-1)[known])
-            below.append(p.max(-1)[known] < confidence_threshold)
-            d = reference.desc.find(rec.world)
-            if 0 <= d < len(state_blocks):
-                st_e.append(int(state_blocks[d]))
-                st_l.append(int(s))
-    cat = lambda xs, dtype: np.concatenate(xs).astype(dtype) if xs else np.zeros(0, dtype)  # noqa: E731
-    return {"pixel_exact": cat(px_e, np.int64), "pixel_learnt": cat(px_l, np.int64),
-            "below_threshold": cat(below, bool), "state_exact": np.asarray(st_e, np.int64),
-            "state_learnt": np.asarray(st_l, np.int64)}
-
-
-def score_scene(labels: dict[str, np.ndarray], states: int) -> dict[str, Any]:
-    """The pixel and state scores of one scene's :func:`label_states`."""
-    out: dict[str, Any] = {"states": states, "known_pixels": int(labels["pixel_exact"].size),
-                           "below_threshold_share": float(labels["below_threshold"].mean()) if labels["below_threshold"].size else None}
-    out["pixels"] = scores(labels["pixel_exact"], labels["pixel_learnt"]) if labels["pixel_exact"].size else None
-    out["abstract_states"] = scores(labels["state_exact"], labels["state_learnt"]) if labels["state_exact"].size else None
-    return out
-
-
-def exact_blocks(reference: Any) -> list[dict[str, Any]]:
-    """Each exact block in words: its reward, the exact abstract state it leads to, and up to
-    :data:`TOP` of the (state -> next state) descriptor pairs it holds."""
-    from benchmarks.g_accuracy import descriptor
-    from benchmarks.opi_trace import describe
-
-    q = reference.quotient
-    out = []
-    for j in range(reference.num_blocks):
-        rows, cols = np.nonzero(reference.table == j)
-        pairs = [f"{describe(descriptor(reference.desc.rep[d]))} -> {describe(descriptor(reference.desc.rep[e]))}"
-                 for d, e in zip(rows[:TOP], cols[:TOP])]
-        out.append({"block": j, "reward": float(q.block_reward[j]), "next_state": int(q.block_next[j]),
-                    "pairs": int(len(rows)), "examples": pairs})
-    return out
-
-
-def learnt_blocks(partition: dict[str, Any]) -> list[dict[str, Any]]:
-    """Each learnt block's reward and the learnt abstract state it leads to."""
-    q = partition["quotient"]
-    return [{"block": k, "reward": float(q.block_reward[k]), "next_state": int(q.block_next[k])}
-            for k in range(q.num_blocks)]
+from experiments.agreement import AgreementError, exact_blocks, label_states, learnt_blocks, score_scene, scored_states
 
 
 def trial_of(path: Path) -> int:
@@ -187,10 +63,8 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
     """Every partition of ``partitions`` (all of row ``row_key``'s source) scored on ``states``
     states of the source's and of the target's episodes against one exact reference; abstract
     states projected at ``confidence_threshold`` (None: the campaign's default T_c)."""
-    from benchmarks.g_accuracy import generate_states
-    from benchmarks.options_vs_dqn import exact_reference
+    from experiments.exact_reference import exact_reference
     from experiments.table_4_1 import ROWS, TableConfig
-    from sim.seeding import make_rng
 
     if row_key not in ROWS:
         raise AgreementError(f"unknown row {row_key!r}; expected one of {', '.join(ROWS)}")
@@ -210,9 +84,7 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
     progress(f"reference of {row.source_key}: {reference.num_blocks} blocks / "
              f"{reference.minimization.num_state_blocks} states over {reference.num_descriptors} descriptors "
              f"({time.perf_counter() - t0:.0f} s)")
-    rng = make_rng(seed * 1000 + 11)  # not the reference's stream: scored states are fresh ones
-    scenes = {"source": generate_states(source, states, rng, reference.desc.copy()),
-              "target": generate_states(target, states, rng, reference.desc.copy())}
+    scenes = scored_states(reference, {"source": source, "target": target}, states, seed)
     outcomes = trial_outcomes(trials, row_key)
     results = []
     for path, trial in zip(partitions, trial_seeds):
@@ -239,7 +111,7 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
     return {"row": row_key, "resolution": resolution, "seed": seed, "states": states,
             "reference_states": reference_states, "confidence_threshold": config.confidence_threshold,
             "reference": {"blocks": int(reference.num_blocks), "states": int(reference.minimization.num_state_blocks),
-                          "descriptors": int(reference.num_descriptors), "blocks": exact_blocks(reference)},
+                          "descriptors": int(reference.num_descriptors), "exact_blocks": exact_blocks(reference)},
             "partitions": results, "wall_s": time.perf_counter() - t0}
 
 

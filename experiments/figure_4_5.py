@@ -70,6 +70,12 @@ class SweepConfig(PuckCampaignConfig):
     ``ACTING_RULE/CONFIDENCE_RULE`` (``deepest/original``: T_c does not gate acting, as in the
     original's agent). Recorded beside the cell's reward (``extra_policies``); they enter neither
     its fingerprint nor the choice of cell."""
+    agreement_states: int = field(default=0, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis, a diagnostic: with n > 0 each cell also scores its final partition against
+    its task's exact partition on n fresh states of the task's episodes
+    (:func:`experiments.agreement.cell_agreement`: refinement accuracy, homogeneity, completeness
+    over pixel actions and abstract states; ``agreement`` in the record, its CPU seconds inside);
+    it enters neither the cell's fingerprint nor the choice of cell. 0: off."""
     reported_cells: str = field(default="grid", metadata={OMIT_AT_DEFAULT: True})
     """Which cells the reported seeds run: ``grid`` (every cell) or ``chosen`` (per task and
     projection, the cell the selection seed chooses and its neighbours in T_a and in T_c, once the
@@ -94,6 +100,8 @@ class SweepConfig(PuckCampaignConfig):
             raise CampaignError(f"eval_episodes must be >= 1, got {self.eval_episodes!r}")
         for spec in self.extra_policies:
             policy_variant(spec, self.acting_confidence_rule or self.confidence_rule)  # raises CampaignError naming spec
+        if int(self.agreement_states) != self.agreement_states or self.agreement_states < 0:
+            raise CampaignError(f"agreement_states must be an integer >= 0, got {self.agreement_states!r}")
         if self.reported_cells not in REPORTED_CELLS:
             raise CampaignError(f"reported_cells must be one of {', '.join(REPORTED_CELLS)}, "
                                 f"got {self.reported_cells!r}")
@@ -353,7 +361,9 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
     fit of g another cell of the dataset already made comes from the campaign's fit cache
     (:func:`~experiments.campaign.fit_cache_beside`); the record counts it in ``reused_fits``.
     Each of ``config.extra_policies`` then plays the same episodes through the same partition and g
-    (``extra_policies`` in the record, their CPU time in ``extra_policies_core_s``)."""
+    (``extra_policies`` in the record, their CPU time in ``extra_policies_core_s``), and with
+    ``config.agreement_states`` the final partition is scored against the task's exact one
+    (``agreement``)."""
     from abstraction.compute import set_threads
     from abstraction.opi import OPIConfig
     from agents.quotient_agent import evaluate_quotient_agent
@@ -383,6 +393,14 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
     extras_core_s = time.process_time() - extras_cpu0
     for copy in copies or ():
         copy.close()
+    agreement = None
+    if config.agreement_states:
+        from experiments.agreement import cell_agreement
+
+        a = res.agent
+        agreement = cell_agreement(env, a.classifier, a.quotient, confidence_threshold=a.confidence_threshold,
+                                   min_block_area=a.min_block_area, confidence_rule=a.confidence_rule,
+                                   states=config.agreement_states, seed=cell.seed)
     env.close()
     q = res.summary["quotient"]
     ev = res.evaluation
@@ -395,6 +413,7 @@ def cell_job(config: SweepConfig, cell: CellKey, checkpoint: Path | None, data: 
             "g_balanced_accuracy": None if report is None else float(report.best_balanced_accuracy),
             "g_last_fit_core_s": _core_seconds(report), "g_fits": res.opi.fits, "reused_fits": res.opi.reused_fits,
             **({"extra_policies": extras, "extra_policies_core_s": extras_core_s} if extras else {}),
+            **({"agreement": agreement} if agreement is not None else {}),
             "wall_s": time.perf_counter() - t0 + res.opi.earlier_wall_seconds,
             "core_s": time.process_time() - cpu0 + res.opi.earlier_core_seconds}
 

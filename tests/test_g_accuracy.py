@@ -9,13 +9,10 @@ import numpy as np
 import pytest
 
 from benchmarks.g_accuracy import (
-    Descriptors,
     GBenchConfig,
     OracleClassifier,
     Variant,
-    descriptor,
     evaluate_policy,
-    generate_states,
     parse_args,
     prepare,
     run_benchmark,
@@ -25,6 +22,7 @@ from benchmarks.g_accuracy import (
 from abstraction.classifiers.registry import make_classifier
 from abstraction.classifiers.training import TrainConfig
 from envs.task_table import TaskSpec
+from experiments.exact_reference import Descriptors, descriptor, generate_states
 from sim import rules
 from sim.seeding import make_rng
 from sim.state import WorldState

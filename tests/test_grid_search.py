@@ -411,6 +411,32 @@ def test_extra_policies_play_the_cells_episodes_through_the_same_partition(tmp_p
                        for c in _cells(tmp_path / LEDGER_FILE)}
 
 
+def test_a_cell_scores_its_partition_against_the_exact_one_without_changing_the_cell(tmp_path, tiny_run):
+    """``--agreement-states`` adds the final partition's agreement with the task's exact partition
+    to each cell's record; the cell's result, fingerprint and settings are those of a plain run."""
+    from experiments.report.figure_4_5 import EXPERIMENT
+
+    stats = _run(tmp_path, "--agreement-states", "12")
+    assert stats.new == 2
+    plain = {c["key"]: c for c in _cells(tiny_run[0] / LEDGER_FILE)}
+    for cell in _cells(tmp_path / LEDGER_FILE):
+        a = cell["agreement"]
+        assert a["states"] == 12 and a["reference"]["blocks"] >= 2 and a["core_s"] > 0
+        px = a["pixels"]
+        assert 0.0 <= px["homogeneity"] <= 1.0 and 0.0 < px["refinement_accuracy"] <= 1.0
+        assert set(px["mapped_back"]) and all(0.0 <= v <= 1.0 for v in px["mapped_back"].values())
+        assert cell["mean_reward"] == plain[cell["key"]]["mean_reward"]
+        assert cell["num_sa_blocks"] == plain[cell["key"]]["num_sa_blocks"]
+        assert f"refinement accuracy {px['refinement_accuracy']:.2f}" in EXPERIMENT.describe(cell)
+    doc = json.loads((tmp_path / "grid_search.json").read_text())
+    for cell in doc["tasks"]["stack"]["cells"]:
+        assert len(cell["refinement_accuracy"]) == len(cell["rewards"]) and None not in cell["refinement_accuracy"]
+    assert SweepConfig.tiny().cell_fingerprint("stack") == SweepConfig.tiny(agreement_states=12).cell_fingerprint("stack")
+    assert "agreement_states" not in jsonable(SweepConfig.tiny())
+    with pytest.raises(CampaignError, match="agreement_states must be an integer >= 0, got -1"):
+        SweepConfig.tiny(agreement_states=-1)
+
+
 def test_acting_by_another_t_c_rule_is_a_cell_setting_of_its_own():
     plain, ungated = SweepConfig.tiny(), SweepConfig.tiny(acting_confidence_rule="original")
     assert plain.cell_fingerprint("stack") != ungated.cell_fingerprint("stack")

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from benchmarks.partition_agreement import AgreementError, label_states, main, score_scene, scores, trial_of
+from benchmarks.partition_agreement import main, trial_of
+from experiments.agreement import AgreementError, label_states, score_scene, scores
 
 labellings = st.lists(st.integers(0, 4), min_size=2, max_size=200).map(np.array)
 
@@ -57,8 +58,8 @@ def test_bad_labellings_are_refused() -> None:
 def test_an_exact_g_on_the_exact_partition_agrees_end_to_end() -> None:
     """The exact component partition at 32 px, with g the oracle of its own labels: every known
     pixel's learnt block is its exact one, and merging two blocks in g shows up as a mix."""
-    from benchmarks.g_accuracy import OracleClassifier, generate_states
-    from benchmarks.options_vs_dqn import exact_reference
+    from benchmarks.g_accuracy import OracleClassifier
+    from experiments.exact_reference import exact_reference, generate_states
     from envs.task_table import TaskSpec
     from sim.seeding import make_rng
 
