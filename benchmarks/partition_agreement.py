@@ -94,9 +94,10 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
         summary = partition["summary"]
         entry: dict[str, Any] = {"file": str(path), "trial": trial,
                                  "learnt": {k: summary[k] for k in ("num_blocks", "num_states", "iterations", "stop_reason")},
-                                 "outcome": outcomes.get(trial), "blocks": learnt_blocks(partition)}
+                                 "outcome": outcomes.get(trial), "blocks": learnt_blocks(partition["quotient"])}
         for name, records in scenes.items():
-            labels = label_states(partition, reference, records, confidence_threshold=config.confidence_threshold,
+            labels = label_states(partition["classifier"], partition["quotient"], reference, records,
+                                  confidence_threshold=config.confidence_threshold,
                                   confidence_rule=config.confidence_rule)
             entry[name] = score_scene(labels, len(records))
         entry["wall_s"] = time.perf_counter() - t1

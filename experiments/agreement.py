@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.exact_reference import describe, descriptor, exact_reference, generate_states, held_batch
+from experiments.exact_reference import GAMMA, describe, descriptor, exact_reference, generate_states, held_batch
 from sim.errors import PucksError
 from sim.seeding import make_rng
 
@@ -76,7 +76,7 @@ def scores(exact: np.ndarray, learnt: np.ndarray) -> dict[str, Any]:
     }
 
 
-def label_states(partition: dict[str, Any], reference: Any, records: list[Any], *,
+def label_states(classifier: Any, quotient: Any, reference: Any, records: list[Any], *,
                  confidence_threshold: float, min_block_area: int = 1,
                  confidence_rule: str = "ours") -> dict[str, np.ndarray]:
     """Learnt and exact labels of every pixel action and every state of ``records``
@@ -85,14 +85,13 @@ def label_states(partition: dict[str, Any], reference: Any, records: list[Any], 
     exact abstract state is known, ``below_threshold`` (per known pixel: g's confidence under T_c)."""
     from abstraction.quotient import QuotientPolicy
 
-    clf, quotient = partition["classifier"], partition["quotient"]
-    projection = QuotientPolicy(quotient, quotient.value_iteration(0.9), confidence_threshold,
+    projection = QuotientPolicy(quotient, quotient.value_iteration(GAMMA), confidence_threshold,
                                 min_block_area=min_block_area, confidence_rule=confidence_rule)
     state_blocks = reference.minimization.state_blocks
     px_e, px_l, below, st_e, st_l = [], [], [], [], []
     for start in range(0, len(records), PREDICT_BATCH):
         recs = records[start:start + PREDICT_BATCH]
-        proba = clf.predict_proba(held_batch(recs))
+        proba = classifier.predict_proba(held_batch(recs))
         learnt_states = projection.abstract_states(proba)
         for rec, p, s in zip(recs, proba, learnt_states):
             exact = reference.label_map(rec.world)
@@ -133,9 +132,8 @@ def exact_blocks(reference: Any) -> list[dict[str, Any]]:
     return out
 
 
-def learnt_blocks(partition: dict[str, Any]) -> list[dict[str, Any]]:
-    """Each learnt block's reward and the learnt abstract state it leads to."""
-    q = partition["quotient"]
+def learnt_blocks(q: Any) -> list[dict[str, Any]]:
+    """Each block of the learnt quotient ``q``: its reward and the learnt abstract state it leads to."""
     return [{"block": k, "reward": float(q.block_reward[k]), "next_state": int(q.block_next[k])}
             for k in range(q.num_blocks)]
 
@@ -158,7 +156,7 @@ def cell_agreement(env: Any, classifier: Any, quotient: Any, *, confidence_thres
     cpu0 = time.process_time()
     reference = exact_reference(env, states=reference_states, seed=seed)
     records = scored_states(reference, {"task": env}, states, seed)["task"]
-    labels = label_states({"classifier": classifier, "quotient": quotient}, reference, records,
+    labels = label_states(classifier, quotient, reference, records,
                           confidence_threshold=confidence_threshold, min_block_area=min_block_area,
                           confidence_rule=confidence_rule)
     scene = score_scene(labels, len(records))

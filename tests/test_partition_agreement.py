@@ -73,15 +73,14 @@ def test_an_exact_g_on_the_exact_partition_agrees_end_to_end() -> None:
         labels = reference.label_map(rec.world)
         exact_g.register(rec.heightmap, rec.holding, labels)
         merged_g.register(rec.heightmap, rec.holding, np.where(labels == 1, 0, labels))
-    summary = {"num_blocks": k, "num_states": reference.quotient.num_states}
-    good = label_states({"classifier": exact_g, "quotient": reference.quotient, "summary": summary}, reference,
+    good = label_states(exact_g, reference.quotient, reference,
                         records, confidence_threshold=0.5)
     assert good["pixel_exact"].size > 0 and (good["pixel_learnt"] == good["pixel_exact"]).all()
     scene = score_scene(good, len(records))
     assert scene["pixels"]["homogeneity"] == pytest.approx(1.0) and scene["pixels"]["completeness"] == pytest.approx(1.0)
     assert scene["below_threshold_share"] == 0.0
     assert scene["abstract_states"]["homogeneity"] == pytest.approx(1.0)
-    bad = label_states({"classifier": merged_g, "quotient": reference.quotient, "summary": summary}, reference,
+    bad = label_states(merged_g, reference.quotient, reference,
                        records, confidence_threshold=0.5)
     assert {0, 1} <= set(np.unique(bad["pixel_exact"]).tolist())  # both merged blocks are on these pixels
     assert score_scene(bad, len(records))["pixels"]["homogeneity"] < 1.0
