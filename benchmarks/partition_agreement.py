@@ -8,7 +8,7 @@ partition is wrong, or because options from a right one do not help the target's
 options of ``benchmarks/options_vs_dqn.py --source ...`` answer the second question per row; this
 benchmark answers the first per trial, without running a DQN: each partition is scored by
 :mod:`experiments.agreement` (homogeneity, completeness, V-measure, ARI and the refinement
-accuracy, over pixel actions and over abstract states, with their breakdowns) against the source
+accuracy by count-majority and by share, over pixel actions and over abstract states, with their breakdowns) against the source
 task's exact partition (:func:`experiments.exact_reference.exact_reference`, made over states of
 the source's episodes and of the target's) on ``--states`` fresh states of the source's episodes
 and as many of the target's.
@@ -105,8 +105,9 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
         src, tgt = entry["source"]["pixels"], entry["target"]["pixels"]
         progress(f"{path.name}: {summary['num_blocks']} blocks / {summary['num_states']} states; pixels on the source "
                  f"homogeneity {src['homogeneity']:.3f} completeness {src['completeness']:.3f} refinement "
-                 f"{src['refinement_accuracy']:.3f}, on the target {tgt['homogeneity']:.3f} / {tgt['completeness']:.3f} / "
-                 f"{tgt['refinement_accuracy']:.3f}; outcome {entry['outcome']} ({entry['wall_s']:.0f} s)")
+                 f"{src['refinement_accuracy']:.3f} (by share {src['share_refinement_accuracy']:.3f}), on the target "
+                 f"{tgt['homogeneity']:.3f} / {tgt['completeness']:.3f} / {tgt['refinement_accuracy']:.3f} "
+                 f"({tgt['share_refinement_accuracy']:.3f}); outcome {entry['outcome']} ({entry['wall_s']:.0f} s)")
     source.close()
     target.close()
     return {"row": row_key, "resolution": resolution, "seed": seed, "states": states,
@@ -118,15 +119,16 @@ def run(row_key: str, partitions: list[Path], *, states: int = 100, reference_st
 
 def markdown_rows(result: dict[str, Any]) -> list[str]:
     """One table row per partition of a :func:`run` result: row, trial, learnt blocks / states,
-    then on the source's scenes the pixels' refinement accuracy, homogeneity and completeness and
-    the abstract states' refinement accuracy, the same on the target's, and the trial's steps to
-    80% (never / not run)."""
+    then on the source's scenes the pixels' refinement accuracy (count-majority mapping, then the
+    share mapping), homogeneity and completeness and the abstract states' refinement accuracy, the
+    same on the target's, and the trial's steps to 80% (never / not run)."""
     def fmt(scene: dict[str, Any]) -> str:
         px, st = scene["pixels"], scene["abstract_states"]
         if px is None:
-            return "- | - | - | -"
+            return "- | - | - | - | -"
         states = f"{st['refinement_accuracy']:.2f}" if st is not None else "-"
-        return f"{px['refinement_accuracy']:.3f} | {px['homogeneity']:.3f} | {px['completeness']:.3f} | {states}"
+        return (f"{px['refinement_accuracy']:.3f} | {px['share_refinement_accuracy']:.3f} | {px['homogeneity']:.3f} | "
+                f"{px['completeness']:.3f} | {states}")
 
     rows = []
     for e in result["partitions"]:

@@ -12,6 +12,12 @@ at the partition's T_c) and its exact one; :func:`scores` compares two such labe
   share of each exact block's items so mapped back, averaged over the exact blocks (1 exactly when
   the learnt partition refines the exact one on these items; frequent no-op pixels do not dominate
   it as they do ``ari``);
+* ``share_refinement_accuracy``: the same with each learnt block mapped to the exact block of which
+  it holds the largest *share* (its items in that block over the block's items). Also 1 exactly on
+  a refinement, but a learnt block that holds a small exact block nearly whole beside as many
+  items of a large one (a goal block with false goal pixels) maps to the small block, where the
+  count-majority mapping is a coin toss between the two and, on its losing side, scores the small
+  block 0;
 * per exact block its mapped-back share and the learnt blocks holding it, and per learnt block
   the exact blocks it holds, with their shares.
 
@@ -55,9 +61,11 @@ def scores(exact: np.ndarray, learnt: np.ndarray) -> dict[str, Any]:
     homogeneity, completeness, v_measure = homogeneity_completeness_v_measure(exact, learnt)
     table = contingency_matrix(exact, learnt)  # (exact classes, learnt classes), both sorted
     exact_ids, learnt_ids = np.unique(exact), np.unique(learnt)
-    majority = table.argmax(axis=0)  # learnt class -> the exact class most of its items have
-    mapped_back = np.array([table[j, majority == j].sum() for j in range(len(exact_ids))])
     per_exact = table.sum(axis=1)
+    majority = table.argmax(axis=0)  # learnt class -> the exact class most of its items have
+    largest_share = (table / per_exact[:, None]).argmax(axis=0)  # -> the exact class it holds most of
+    mapped_back = np.array([table[j, majority == j].sum() for j in range(len(exact_ids))])
+    mapped_back_by_share = np.array([table[j, largest_share == j].sum() for j in range(len(exact_ids))])
 
     def shares(row: np.ndarray, ids: np.ndarray) -> list[list[float]]:
         order = np.argsort(-row, kind="stable")[:TOP]
@@ -68,6 +76,7 @@ def scores(exact: np.ndarray, learnt: np.ndarray) -> dict[str, Any]:
         "homogeneity": float(homogeneity), "completeness": float(completeness), "v_measure": float(v_measure),
         "ari": float(adjusted_rand_score(exact, learnt)),
         "refinement_accuracy": float(np.mean(mapped_back / per_exact)),
+        "share_refinement_accuracy": float(np.mean(mapped_back_by_share / per_exact)),
         "mapped_back": {int(e): round(float(mapped_back[j] / per_exact[j]), 4) for j, e in enumerate(exact_ids)},
         "exact_in_learnt": {int(e): {"items": int(per_exact[j]), "learnt": shares(table[j], learnt_ids)}
                             for j, e in enumerate(exact_ids)},
@@ -165,7 +174,7 @@ def cell_agreement(env: Any, classifier: Any, quotient: Any, *, confidence_thres
         if s is None:
             return None
         return {k: s[k] for k in ("items", "exact_classes", "learnt_classes", "homogeneity", "completeness",
-                                  "v_measure", "ari", "refinement_accuracy", "mapped_back")}
+                                  "v_measure", "ari", "refinement_accuracy", "share_refinement_accuracy", "mapped_back")}
 
     return {"states": len(records), "reference_states": reference_states, "seed": seed,
             "reference": {"blocks": int(reference.num_blocks), "states": int(reference.minimization.num_state_blocks),

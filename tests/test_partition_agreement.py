@@ -22,6 +22,7 @@ def test_a_split_of_every_exact_block_is_a_refinement(exact: np.ndarray, parts: 
     learnt = exact * parts + np.random.default_rng(seed).integers(parts, size=exact.size)
     s = scores(exact, learnt)
     assert s["homogeneity"] == pytest.approx(1.0) and s["refinement_accuracy"] == pytest.approx(1.0)
+    assert s["share_refinement_accuracy"] == pytest.approx(1.0)
     assert s["learnt_classes"] >= s["exact_classes"]
 
 
@@ -29,7 +30,7 @@ def test_a_split_of_every_exact_block_is_a_refinement(exact: np.ndarray, parts: 
 @given(labellings, st.permutations(range(5)))
 def test_a_relabelling_agrees_in_full(exact: np.ndarray, perm: list[int]) -> None:
     s = scores(exact, np.asarray(perm)[exact])
-    for name in ("homogeneity", "completeness", "v_measure", "refinement_accuracy"):
+    for name in ("homogeneity", "completeness", "v_measure", "refinement_accuracy", "share_refinement_accuracy"):
         assert s[name] == pytest.approx(1.0), name
     assert s["ari"] == pytest.approx(1.0) or s["exact_classes"] == 1
 
@@ -44,10 +45,26 @@ def test_merging_two_exact_blocks_is_a_mix(exact: np.ndarray) -> None:
     a, b = present[:2]
     learnt = np.where(exact == b, a, exact)
     s = scores(exact, learnt)
-    assert s["homogeneity"] < 1.0 and s["refinement_accuracy"] < 1.0
+    assert s["homogeneity"] < 1.0 and s["refinement_accuracy"] < 1.0 and s["share_refinement_accuracy"] < 1.0
     assert s["completeness"] == pytest.approx(1.0)  # a merge keeps each exact block whole
     held = dict(s["learnt_holds"][int(a)]["exact"])
     assert set(held) == {int(a), int(b)}
+
+
+@pytest.mark.parametrize("false_items", [49, 51])
+def test_the_share_mapping_keeps_a_small_block_that_shares_its_learnt_block(false_items: int) -> None:
+    """A learnt goal block holding the whole small exact goal block (50 items) beside about as many
+    items of a large one (1000): the count majority maps it to whichever side has one item more,
+    and on the large side scores the goal block 0; the share mapping maps it to the goal block on
+    both sides of the tie."""
+    exact = np.array([0] * 1000 + [1] * 50)
+    learnt = np.array([0] * (1000 - false_items) + [1] * false_items + [1] * 50)
+    s = scores(exact, learnt)
+    assert s["share_refinement_accuracy"] == pytest.approx(((1000 - false_items) / 1000 + 1) / 2)
+    majority_loses_the_goal = false_items > 50
+    assert s["mapped_back"][1] == (0.0 if majority_loses_the_goal else 1.0)
+    assert s["refinement_accuracy"] < s["share_refinement_accuracy"] if majority_loses_the_goal else \
+        s["refinement_accuracy"] == pytest.approx(s["share_refinement_accuracy"])
 
 
 def test_bad_labellings_are_refused() -> None:
