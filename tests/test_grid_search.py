@@ -424,6 +424,7 @@ def test_a_cell_scores_its_partition_against_the_exact_one_without_changing_the_
         assert a["states"] == 12 and a["reference"]["blocks"] >= 2 and a["core_s"] > 0
         px = a["pixels"]
         assert 0.0 <= px["homogeneity"] <= 1.0 and 0.0 < px["refinement_accuracy"] <= 1.0
+        assert 0.0 < px["share_refinement_accuracy"] <= 1.0
         assert set(px["mapped_back"]) and all(0.0 <= v <= 1.0 for v in px["mapped_back"].values())
         assert cell["mean_reward"] == plain[cell["key"]]["mean_reward"]
         assert cell["num_sa_blocks"] == plain[cell["key"]]["num_sa_blocks"]
@@ -431,6 +432,7 @@ def test_a_cell_scores_its_partition_against_the_exact_one_without_changing_the_
     doc = json.loads((tmp_path / "grid_search.json").read_text())
     for cell in doc["tasks"]["stack"]["cells"]:
         assert len(cell["refinement_accuracy"]) == len(cell["rewards"]) and None not in cell["refinement_accuracy"]
+        assert None not in cell["share_refinement_accuracy"]
     assert SweepConfig.tiny().cell_fingerprint("stack") == SweepConfig.tiny(agreement_states=12).cell_fingerprint("stack")
     assert "agreement_states" not in jsonable(SweepConfig.tiny())
     with pytest.raises(CampaignError, match="agreement_states must be an integer >= 0, got -1"):

@@ -67,8 +67,10 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
                     "iterations": [r.get("iterations") for r in sel],
                     "g_last_fit_core_s": [r.get("g_last_fit_core_s") for r in sel],
                     # beyond the thesis: the final partition's refinement accuracy against the
-                    # task's exact partition, over pixel actions (None where not scored)
+                    # task's exact partition, over pixel actions, its learnt blocks mapped by
+                    # count majority and by share (None where not scored or made before the share)
                     "refinement_accuracy": [_refinement(r) for r in sel],
+                    "share_refinement_accuracy": [_refinement(r, "share_refinement_accuracy") for r in sel],
                     "selection_reward": None if chooser is None else float(chooser["mean_reward"]),
                     "selection_wall_s": None if chooser is None else float(chooser["wall_s"]),
                     "selection_core_s": None if chooser is None else chooser.get("core_s"),
@@ -177,10 +179,10 @@ def document(config: SweepConfig, stats: SweepStats, command: str, out: Path) ->
     return doc, lambda path: plot_grid(path, config, summary), text_lines(doc)
 
 
-def _refinement(record: dict[str, Any]) -> float | None:
+def _refinement(record: dict[str, Any], score: str = "refinement_accuracy") -> float | None:
     """A cell's pixel refinement accuracy against the exact partition (None: not scored)."""
     pixels = (record.get("agreement") or {}).get("pixels")
-    return None if pixels is None else float(pixels["refinement_accuracy"])
+    return None if pixels is None or score not in pixels else float(pixels[score])
 
 
 def _describe(cell: dict[str, Any]) -> str | None:
@@ -188,7 +190,9 @@ def _describe(cell: dict[str, Any]) -> str | None:
         return None
     extras = ", ".join(f"{spec} {score['mean_reward']:.1f}" for spec, score in cell.get("extra_policies", {}).items())
     if _refinement(cell) is not None:
-        extras = ", ".join(x for x in (extras, f"refinement accuracy {_refinement(cell):.2f}") if x)
+        share = _refinement(cell, "share_refinement_accuracy")
+        refinement = f"refinement accuracy {_refinement(cell):.2f}" + (f" (by share {share:.2f})" if share is not None else "")
+        extras = ", ".join(x for x in (extras, refinement) if x)
     return (f"{cell['env_id'].split('/')[-1]} s{cell['seed']} T_a={cell['size_threshold']} "
             f"T_c={cell['confidence_threshold']:g}: {cell['mean_reward']:.1f}" + (f" ({extras})" if extras else ""))
 
