@@ -154,31 +154,52 @@ def scored_states(reference: Any, envs: dict[str, Any], states: int, seed: int) 
     return {name: generate_states(env, states, rng, reference.desc.copy()) for name, env in envs.items()}
 
 
+def _brief(s: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The scalar scores and each exact block's mapped-back share of a :func:`scores` result."""
+    if s is None:
+        return None
+    return {k: s[k] for k in ("items", "exact_classes", "learnt_classes", "homogeneity", "completeness",
+                              "v_measure", "ari", "refinement_accuracy", "share_refinement_accuracy", "mapped_back")}
+
+
+def partition_agreement(env: Any, classifier: Any, quotient: Any, *, confidence_threshold: float,
+                        other_envs: dict[str, Any] | None = None, min_block_area: int = 1,
+                        confidence_rule: str = "ours", states: int = 200, reference_states: int = 400,
+                        seed: int = 0) -> dict[str, Any]:
+    """A partition (``classifier``, ``quotient``, projected at ``confidence_threshold`` as its user
+    does) against the exact partition of ``env``'s task, made over states of ``env``'s episodes and of
+    every env in ``other_envs`` (name -> env: a transfer target, whose scenes a source partition
+    must also read), on ``states`` fresh states of each: per scene (``task`` for ``env``, then the
+    others' names) the scalar scores of pixels and abstract states with each exact block's
+    mapped-back share; the reference's size and the CPU seconds it all took. Draws no random
+    numbers from the caller's streams."""
+    cpu0 = time.process_time()
+    others = dict(other_envs or {})
+    if "task" in others:
+        raise AgreementError("'task' names env's own scene; give the other envs other names")
+    reference = exact_reference(env, list(others.values()), states=reference_states, seed=seed)
+    scenes = {}
+    for name, records in scored_states(reference, {"task": env, **others}, states, seed).items():
+        labels = label_states(classifier, quotient, reference, records, confidence_threshold=confidence_threshold,
+                              min_block_area=min_block_area, confidence_rule=confidence_rule)
+        scene = score_scene(labels, len(records))
+        scenes[name] = {"below_threshold_share": scene["below_threshold_share"],
+                        "pixels": _brief(scene["pixels"]), "abstract_states": _brief(scene["abstract_states"])}
+    return {"states": states, "reference_states": reference_states, "seed": seed,
+            "reference": {"blocks": int(reference.num_blocks), "states": int(reference.minimization.num_state_blocks),
+                          "descriptors": int(reference.num_descriptors)},
+            "scenes": scenes, "core_s": time.process_time() - cpu0}
+
+
 def cell_agreement(env: Any, classifier: Any, quotient: Any, *, confidence_threshold: float,
                    min_block_area: int = 1, confidence_rule: str = "ours", states: int = 200,
                    reference_states: int = 400, seed: int = 0) -> dict[str, Any]:
     """A Figure 4.5 cell's final partition (``classifier``, ``quotient``, projected as the cell
-    does) against the exact partition of ``env``'s task, on ``states`` states of its episodes: the
-    scalar scores of pixels and abstract states, each exact block's mapped-back share, the
-    reference's size and the CPU seconds it took. Draws no random numbers from the caller's
-    streams."""
-    cpu0 = time.process_time()
-    reference = exact_reference(env, states=reference_states, seed=seed)
-    records = scored_states(reference, {"task": env}, states, seed)["task"]
-    labels = label_states(classifier, quotient, reference, records,
-                          confidence_threshold=confidence_threshold, min_block_area=min_block_area,
-                          confidence_rule=confidence_rule)
-    scene = score_scene(labels, len(records))
-
-    def brief(s: dict[str, Any] | None) -> dict[str, Any] | None:
-        if s is None:
-            return None
-        return {k: s[k] for k in ("items", "exact_classes", "learnt_classes", "homogeneity", "completeness",
-                                  "v_measure", "ari", "refinement_accuracy", "share_refinement_accuracy", "mapped_back")}
-
-    return {"states": len(records), "reference_states": reference_states, "seed": seed,
-            "reference": {"blocks": int(reference.num_blocks), "states": int(reference.minimization.num_state_blocks),
-                          "descriptors": int(reference.num_descriptors)},
-            "below_threshold_share": scene["below_threshold_share"],
-            "pixels": brief(scene["pixels"]), "abstract_states": brief(scene["abstract_states"]),
-            "core_s": time.process_time() - cpu0}
+    does) against the exact partition of ``env``'s task, on ``states`` states of its episodes
+    (:func:`partition_agreement` on the task's own scene, flattened: ``pixels`` and
+    ``abstract_states`` at the top level, as the cells' records have them)."""
+    result = partition_agreement(env, classifier, quotient, confidence_threshold=confidence_threshold,
+                                 min_block_area=min_block_area, confidence_rule=confidence_rule, states=states,
+                                 reference_states=reference_states, seed=seed)
+    scene = result.pop("scenes")["task"]
+    return {**result, **scene}

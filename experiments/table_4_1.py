@@ -144,6 +144,12 @@ class TableConfig(PuckCampaignConfig):
     """Options: state (one per abstract state, reaching it within 10 steps: the thesis's text) or
     block (one per state-action block, planning toward its next state and ending once it is
     executed, uncapped: the original code)."""
+    agreement_states: int = field(default=0, metadata={OMIT_AT_DEFAULT: True})
+    """Beyond the thesis, a diagnostic: with n > 0 every option trial also scores its source
+    partition against the source task's exact partition on n fresh states of the source's episodes
+    and n of the target's (:func:`experiments.agreement.partition_agreement`, as
+    ``benchmarks/partition_agreement.py`` does; ``source_agreement`` in the record, about a minute
+    at 112 px); it enters no fingerprint. 0: off."""
 
     def check(self) -> None:
         super().check()
@@ -171,6 +177,8 @@ class TableConfig(PuckCampaignConfig):
                                     f"episodes >= 1), got {entry!r}")
         if self.option_kind not in ("state", "block"):
             raise CampaignError(f"option_kind must be state or block, got {self.option_kind!r}")
+        if int(self.agreement_states) != self.agreement_states or self.agreement_states < 0:
+            raise CampaignError(f"agreement_states must be an integer >= 0, got {self.agreement_states!r}")
         self.check_thresholds((self.size_threshold,), (self.confidence_threshold,))
 
     @classmethod
@@ -417,6 +425,16 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
     res = run_method(trial.method, env, tc, seed=trial.seed, options=options, classifier=classifier,
                      source_weights=weights, checkpoint_path=checkpoint)
     env.close()
+    agreement = None
+    if config.agreement_states and options:
+        from experiments.agreement import partition_agreement
+        source_env, target_env = config.source_spec(row).make(), config.spec(row.target, row.target_pucks).make()
+        agreement = partition_agreement(source_env, classifier, partition["quotient"],
+                                        confidence_threshold=config.confidence_threshold,
+                                        other_envs={"target": target_env}, confidence_rule=config.confidence_rule,
+                                        states=config.agreement_states, seed=config.seed)
+        source_env.close()
+        target_env.close()
     if checkpoint is not None:
         Path(checkpoint).unlink(missing_ok=True)
     curve = res["curve"]
@@ -426,7 +444,8 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
             "option_targets": res.get("option_targets"), "option_values": res.get("option_values"),
             "option_reached": res.get("option_reached"), "option_steps": res.get("option_steps"),
             "option_usage": res.get("option_usage"),
-            "num_options": len(options), "source_quotient": quotient, "wall_s": time.perf_counter() - t0}
+            "num_options": len(options), "source_quotient": quotient,
+            **({"source_agreement": agreement} if agreement is not None else {}), "wall_s": time.perf_counter() - t0}
 
 
 # ---------------------------------------------------------------------------------- stages

@@ -270,3 +270,33 @@ def test_the_figure_4_2_preset_gives_panel_b_its_1500_source_episodes_and_10k_re
         TableConfig(source_collect_episodes=(("stack4", 1500),))
     with pytest.raises(CampaignError, match="replay_capacity must be None or hold num_transitions=10000"):
         TableConfig(replay_capacity=5_000)
+
+
+def test_an_option_trial_scores_its_source_partition_against_the_exact_one(two_rows):
+    """``agreement_states``: the options trial's record also holds its source partition's
+    agreement with the source task's exact partition, on the source's scenes and the target's;
+    the run itself and every fingerprint are those of a plain trial."""
+    import pickle
+
+    from experiments.table_4_1 import TrialKey, method_job
+
+    out, _ = two_rows
+    [source_partition] = (out / "sources").glob("*.pkl")
+    trial = TrialKey("stack2-stack3", 0, "options")
+    config = TableConfig.tiny(agreement_states=6)
+    record = method_job(config, trial, None, pickle.loads(source_partition.read_bytes()))
+    [plain] = [r for r in read_records(out / LEDGER_FILE) if r["key"] == trial.key]
+    assert record["end_steps"] == plain["end_steps"] and record["successes"] == plain["successes"]
+    assert "source_agreement" not in plain
+    agreement = record["source_agreement"]
+    assert set(agreement["scenes"]) == {"task", "target"} and agreement["states"] == 6
+    assert agreement["reference"]["blocks"] >= 2 and agreement["core_s"] > 0
+    for scene in agreement["scenes"].values():
+        px = scene["pixels"]
+        assert 0.0 < px["refinement_accuracy"] <= 1.0 and 0.0 < px["share_refinement_accuracy"] <= 1.0
+        assert 0.0 <= px["homogeneity"] <= 1.0 and set(px["mapped_back"])
+    assert config.trial_fingerprint(trial) == TableConfig.tiny().trial_fingerprint(trial)
+    assert config.partition_fingerprint(ROWS["stack2-stack3"]) == TableConfig.tiny().partition_fingerprint(ROWS["stack2-stack3"])
+    assert "agreement_states" not in jsonable(TableConfig.tiny())
+    with pytest.raises(CampaignError, match="agreement_states must be an integer >= 0, got -2"):
+        TableConfig.tiny(agreement_states=-2)
