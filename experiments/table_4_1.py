@@ -148,8 +148,8 @@ class TableConfig(PuckCampaignConfig):
     """Beyond the thesis, a diagnostic: with n > 0 every option trial also scores its source
     partition against the source task's exact partition on n fresh states of the source's episodes
     and n of the target's (:func:`experiments.agreement.partition_agreement`, as
-    ``benchmarks/partition_agreement.py`` does; ``source_agreement`` in the record, about half a core-minute
-    at 112 px); it enters no fingerprint. 0: off."""
+    ``benchmarks/partition_agreement.py`` does; ``source_agreement`` in the record, about half a
+    core-minute at 112 px); it enters no fingerprint. 0: off."""
 
     def check(self) -> None:
         super().check()
