@@ -143,7 +143,9 @@ def plot_grid(path: Path, config: SweepConfig, summary: dict[str, Any]) -> Path:
     axes[0][0].set_ylabel("reward per episode (max 10)")
     axes[0][-1].legend(fontsize=8)
     sc = summary["scale"]
-    fig.suptitle(f"OPI grid search: {config.seeds} seeds, {sc['resolution']} px on {sc['workspace_m']:.3f} m, "
+    done = max((len(c.get("seeds") or []) for t in config.tasks for c in summary["tasks"][t]["cells"]), default=0)
+    seeds = f"{config.seeds} seeds" if done >= config.seeds else f"up to {done} of {config.seeds} seeds so far"
+    fig.suptitle(f"OPI grid search: {seeds}, {sc['resolution']} px on {sc['workspace_m']:.3f} m, "
                  f"{sc['transitions']} transitions ({sc['scripted_fraction']:.0%} scripted episodes), "
                  f"{sc['drn_steps']} DRN steps, {sc['episodes']} episodes", fontsize=9)
     return save_figure(fig, path)
