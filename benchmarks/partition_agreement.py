@@ -8,8 +8,8 @@ partition is wrong, or because options from a right one do not help the target's
 options of ``benchmarks/options_vs_dqn.py --source ...`` answer the second question per row; this
 benchmark answers the first per trial, without running a DQN: each partition is scored by
 :mod:`experiments.agreement` (homogeneity, completeness, V-measure, ARI and the refinement
-accuracy by count-majority and by share, over pixel actions and over abstract states, with their breakdowns) against the source
-task's exact partition (:func:`experiments.exact_reference.exact_reference`, made over states of
+accuracy by count majority and by share, over pixel actions and over abstract states, with their
+breakdowns) against the source task's exact partition (:func:`experiments.exact_reference.exact_reference`, made over states of
 the source's episodes and of the target's) on ``--states`` fresh states of the source's episodes
 and as many of the target's.
 

@@ -62,10 +62,14 @@ def scores(exact: np.ndarray, learnt: np.ndarray) -> dict[str, Any]:
     table = contingency_matrix(exact, learnt)  # (exact classes, learnt classes), both sorted
     exact_ids, learnt_ids = np.unique(exact), np.unique(learnt)
     per_exact = table.sum(axis=1)
-    majority = table.argmax(axis=0)  # learnt class -> the exact class most of its items have
-    largest_share = (table / per_exact[:, None]).argmax(axis=0)  # -> the exact class it holds most of
-    mapped_back = np.array([table[j, majority == j].sum() for j in range(len(exact_ids))])
-    mapped_back_by_share = np.array([table[j, largest_share == j].sum() for j in range(len(exact_ids))])
+
+    def items_mapped_back(mapping: np.ndarray) -> np.ndarray:
+        """Per exact class, its items in the learnt classes ``mapping`` (learnt -> exact) sends to it."""
+        return np.array([table[j, mapping == j].sum() for j in range(len(exact_ids))])
+
+    # learnt class -> the exact class most of its items have / the exact class it holds the largest share of
+    mapped_back = items_mapped_back(table.argmax(axis=0))
+    mapped_back_by_share = items_mapped_back((table / per_exact[:, None]).argmax(axis=0))
 
     def shares(row: np.ndarray, ids: np.ndarray) -> list[list[float]]:
         order = np.argsort(-row, kind="stable")[:TOP]
