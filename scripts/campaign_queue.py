@@ -14,12 +14,21 @@ cores busy down the whole queue. A command that fails is reported and the queue 
 queue's exit status says whether any failed. SIGTERM or Ctrl-C stops the running commands (their
 records so far are kept, as any campaign's) and starts no further one; running the queue again
 resumes it.
+
+A command may be capped to a number of drivers by writing ``--max-drivers N`` before its
+experiment name (``--max-drivers 1 figure-4-5 ...``): a driver that finds its N slots held (a
+lock per slot in ``LOG_DIR/queue_slots/``, dropped with the process that held it, as the
+campaign engine's job claims are) passes it by for now and goes on down the queue, so two
+campaigns of one queue can each hold one core instead of running one after the other. Once a
+driver has been down the whole queue it comes back for the commands it passed by and runs them
+without the cap, beside their holders, so no core idles while work is left.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
 import importlib
 import io
 import os
@@ -35,7 +44,13 @@ from pathlib import Path
 from typing import Any
 
 from experiments.campaign import CampaignError
+from experiments.campaign.claims import JobClaims
 from experiments.campaign.engine import stop_on_sigterm
+
+MAX_DRIVERS_FLAG = "--max-drivers"
+"""Written before a command's experiment name: at most this many drivers run it at once."""
+SLOTS_DIR = "queue_slots"
+"""Inside the queue's log folder: one lock file per driver slot of a capped command."""
 
 
 class QueueError(CampaignError):
@@ -50,9 +65,18 @@ class QueueEntry:
     """Line number in the file (1-based; the first line of a continued command)."""
     argv: tuple[str, ...]
     """The experiment name and its flags, as given to :func:`scripts.reproduce.main`."""
+    max_drivers: int | None = None
+    """At most this many drivers run the command at once (``--max-drivers N`` before its name);
+    None: no cap."""
 
     def describe(self) -> str:
         return shlex.join(self.argv)
+
+    def slot_keys(self) -> list[str]:
+        """The lock names of the command's driver slots: its text's digest, so the same command
+        shares its slots wherever it is written."""
+        digest = hashlib.sha1(self.describe().encode()).hexdigest()[:16]
+        return [f"{digest}.slot{k}" for k in range(self.max_drivers or 0)]
 
 
 def read_queue(path: Path | str, *, check: bool = True) -> list[QueueEntry]:
@@ -80,9 +104,10 @@ def read_queue(path: Path | str, *, check: bool = True) -> list[QueueEntry]:
             raise QueueError(f"{path}:{start}: cannot split {text.strip()!r}: {exc}") from None
         if not argv:
             continue
+        max_drivers, argv = _split_max_drivers(argv, f"{path}:{start}")
         if argv[0] not in EXPERIMENTS:
             raise QueueError(f"{path}:{start}: unknown experiment {argv[0]!r}; expected one of {sorted(EXPERIMENTS)}")
-        entry = QueueEntry(start, tuple(argv))
+        entry = QueueEntry(start, tuple(argv), max_drivers)
         if check:
             check_entry(entry, path)
         entries.append(entry)
@@ -91,6 +116,28 @@ def read_queue(path: Path | str, *, check: bool = True) -> list[QueueEntry]:
     if not entries:
         raise QueueError(f"queue file {str(path)!r} holds no command")
     return entries
+
+
+def _split_max_drivers(argv: list[str], where: str) -> tuple[int | None, list[str]]:
+    """``--max-drivers N`` (or ``--max-drivers=N``) before the experiment name, and the rest."""
+    head, *rest = argv
+    if head.split("=", 1)[0] != MAX_DRIVERS_FLAG:
+        return None, argv
+    if "=" in head:
+        value = head.split("=", 1)[1]
+    elif rest:
+        value, *rest = rest
+    else:
+        raise QueueError(f"{where}: {MAX_DRIVERS_FLAG} needs a number of drivers and a command after it")
+    try:
+        count = int(value)
+    except ValueError:
+        count = 0
+    if count < 1:
+        raise QueueError(f"{where}: {MAX_DRIVERS_FLAG} must be a whole number >= 1, got {value!r}")
+    if not rest:
+        raise QueueError(f"{where}: {MAX_DRIVERS_FLAG} {value} is followed by no command")
+    return count, rest
 
 
 def check_entry(entry: QueueEntry, path: Path | str = "<queue>") -> Any:
@@ -144,24 +191,62 @@ def _run_child(command: Sequence[str]) -> int:
         raise _Stopped() from None
 
 
+def take_slot(entry: QueueEntry, slots: JobClaims) -> str | None:
+    """Take a free driver slot of capped ``entry`` in ``slots``: its key, or None if all are held."""
+    for key in entry.slot_keys():
+        if slots.claim(key):
+            return key
+    return None
+
+
 def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
-              command: Callable[..., list[str]] = entry_command, log: Callable[[str], None] = print) -> int:
+              command: Callable[..., list[str]] = entry_command, log: Callable[[str], None] = print,
+              slots_dir: Path | str = Path("runs") / SLOTS_DIR) -> int:
     """Run ``entries`` in order, one process each; returns 0 if every one succeeded, else 1
-    (130 when stopped by SIGTERM / Ctrl-C, which runs no further entry)."""
+    (130 when stopped by SIGTERM / Ctrl-C, which runs no further entry). A capped entry whose
+    slots (locks in ``slots_dir``) are all held is passed by and run, without the cap, after the
+    last entry."""
     failed: list[str] = []
+    slots = JobClaims(slots_dir)
+    passed_by: list[tuple[int, QueueEntry]] = []
+
+    def run_one(i: int, entry: QueueEntry, how: str) -> bool:
+        """Run one entry; False when the queue was stopped."""
+        where = f"[{i}/{len(entries)}] line {entry.line}"
+        log(f"queue: {where} {'plan of' if plan else how} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
+        began = time.monotonic()
+        try:
+            status = _run_child(command(entry, plan=plan))
+        except _Stopped:
+            log(f"queue: {where} stopped; the queue starts no further command")
+            return False
+        if status != 0:
+            failed.append(f"line {entry.line} (exit status {status})")
+        log(f"queue: {where} ended with exit status {status} after {time.monotonic() - began:,.0f} s")
+        return True
+
     with stop_on_sigterm():
-        for i, entry in enumerate(entries, start=1):
-            where = f"[{i}/{len(entries)}] line {entry.line}"
-            log(f"queue: {where} {'plan of' if plan else 'starts'} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
-            began = time.monotonic()
-            try:
-                status = _run_child(command(entry, plan=plan))
-            except _Stopped:
-                log(f"queue: {where} stopped; the queue starts no further command")
-                return 130
-            if status != 0:
-                failed.append(f"line {entry.line} (exit status {status})")
-            log(f"queue: {where} ended with exit status {status} after {time.monotonic() - began:,.0f} s")
+        try:
+            for i, entry in enumerate(entries, start=1):
+                slot = None
+                if entry.max_drivers is not None and not plan:
+                    slot = take_slot(entry, slots)
+                    if slot is None:
+                        log(f"queue: [{i}/{len(entries)}] line {entry.line} passed by for now: its "
+                            f"{entry.max_drivers} driver slot(s) are held")
+                        passed_by.append((i, entry))
+                        continue
+                try:
+                    if not run_one(i, entry, "starts"):
+                        return 130
+                finally:
+                    if slot is not None:
+                        slots.release(slot)
+            for i, entry in passed_by:
+                if not run_one(i, entry, "starts, back after the last line, beside its holders:"):
+                    return 130
+        finally:
+            slots.release_all()
     if failed:
         log(f"queue: {len(failed)} of {len(entries)} commands failed: {', '.join(failed)}")
         return 1
@@ -197,7 +282,8 @@ def _start_and_wait(path: Path, drivers: int, log_dir: Path, stagger_s: float,
             time.sleep(stagger_s)  # the first driver claims its first job before the next one lists
         log_path = log_dir / f"{path.stem}.driver{i}.log"
         with open(log_path, "ab") as out:
-            children.append(subprocess.Popen([sys.executable, "-m", "scripts.reproduce", "queue", str(path)],
+            children.append(subprocess.Popen([sys.executable, "-m", "scripts.reproduce", "queue", str(path),
+                                              "--log-dir", str(log_dir)],
                                              stdout=out, stderr=subprocess.STDOUT, env=_child_env()))
         log(f"queue: driver {i} of {drivers} (pid {children[-1].pid}) writes {log_path}")
     return max(child.wait() for child in children)
@@ -212,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--drivers", type=int, default=1,
                    help="driver processes, one per core the queue may use (default 1: run in this process)")
     p.add_argument("--log-dir", type=Path, default=Path("runs"),
-                   help="with --drivers > 1: where each driver appends its output (default runs)")
+                   help="where each driver appends its output (with --drivers > 1) and where the driver slots "
+                        f"of capped commands are locked ({SLOTS_DIR}/; default runs)")
     p.add_argument("--stagger-s", type=float, default=10.0, help="seconds between the drivers' starts (default 10)")
     p.add_argument("--plan", action="store_true", help="run nothing: print each command's --plan in order")
     args = p.parse_args(argv)
@@ -223,6 +310,7 @@ def main(argv: list[str] | None = None) -> int:
             raise QueueError(f"--stagger-s must be >= 0, got {args.stagger_s!r}")
         entries = read_queue(args.file)
         if args.plan or args.drivers == 1:
-            return run_queue(entries, plan=args.plan, log=lambda line: print(line, flush=True))
+            return run_queue(entries, plan=args.plan, log=lambda line: print(line, flush=True),
+                             slots_dir=args.log_dir / SLOTS_DIR)
         return run_drivers(args.file, args.drivers, args.log_dir, stagger_s=args.stagger_s,
                            log=lambda line: print(line, flush=True))

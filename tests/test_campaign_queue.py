@@ -16,7 +16,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scripts.campaign_queue import QueueEntry, QueueError, entry_command, read_queue
+from experiments.campaign.claims import JobClaims
+from scripts.campaign_queue import SLOTS_DIR, QueueEntry, QueueError, entry_command, read_queue, run_queue
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURE_TINY_KEYS = {"reference/Stack-v0/s0", "cell/Stack-v0/s0/ta0/tc0/area1", "cell/Stack-v0/s0/ta5/tc0/area1"}
@@ -80,6 +81,63 @@ def test_any_command_written_shell_style_reads_back_as_written(tmp_path_factory,
     assert read_queue(path, check=False) == expected
 
 
+def test_a_driver_cap_is_read_before_the_experiment_name(tmp_path):
+    path = _write(tmp_path, "--max-drivers 1 figure-4-5 --tiny\n--max-drivers=2 table-4-1 --tiny\nfigure-4-2 --tiny\n")
+    assert read_queue(path, check=False) == [QueueEntry(1, ("figure-4-5", "--tiny"), 1),
+                                             QueueEntry(2, ("table-4-1", "--tiny"), 2),
+                                             QueueEntry(3, ("figure-4-2", "--tiny"))]
+    assert len(set(read_queue(path, check=False)[1].slot_keys())) == 2
+
+
+@pytest.mark.parametrize("line, said", [
+    ("--max-drivers 0 figure-4-5 --tiny", "whole number >= 1, got '0'"),
+    ("--max-drivers two figure-4-5 --tiny", "whole number >= 1, got 'two'"),
+    ("--max-drivers 1", "followed by no command"),
+    ("--max-drivers", "needs a number of drivers"),
+    ("--max-drivers 1 --max-drivers 1 figure-4-5", "unknown experiment '--max-drivers'"),
+])
+def test_a_bad_driver_cap_is_refused_naming_its_line(tmp_path, line, said):
+    with pytest.raises(QueueError, match=":2: .*" + said.replace("'", ".")):
+        read_queue(_write(tmp_path, f"figure-4-5 --tiny\n{line}\n"), check=False)
+
+
+def _recording_queue(tmp_path: Path, entries: list[QueueEntry]) -> tuple[int, list[str], list[str]]:
+    """Run ``entries`` in this process with a command that only records which entry ran; returns
+    the exit status, the experiment names in the order they ran and the log."""
+    ran: list[str] = []
+    said: list[str] = []
+
+    def command(entry: QueueEntry, plan: bool = False) -> list[str]:
+        ran.append(entry.argv[0])
+        return [sys.executable, "-c", "pass"]
+
+    status = run_queue(entries, command=command, log=said.append, slots_dir=tmp_path / SLOTS_DIR)
+    return status, ran, said
+
+
+def test_a_capped_command_whose_slots_are_held_is_passed_by_and_run_after_the_last(tmp_path):
+    capped = QueueEntry(1, ("figure-4-5", "--tiny"), 1)
+    other = QueueEntry(2, ("table-4-1", "--tiny"))
+    holder = JobClaims(tmp_path / SLOTS_DIR)  # another driver, running the capped command
+    assert holder.claim(capped.slot_keys()[0])
+    status, ran, said = _recording_queue(tmp_path, [capped, other])
+    assert status == 0 and ran == ["table-4-1", "figure-4-5"]
+    assert any("line 1 passed by for now: its 1 driver slot(s) are held" in line for line in said)
+    assert any("line 1 starts, back after the last line" in line for line in said)
+    holder.release_all()
+
+
+def test_a_capped_command_with_a_free_slot_runs_in_order_and_frees_its_slot(tmp_path):
+    capped = QueueEntry(2, ("table-4-1", "--tiny"), 2)
+    other = JobClaims(tmp_path / SLOTS_DIR)
+    assert other.claim(capped.slot_keys()[0])  # one of its two slots held elsewhere
+    status, ran, said = _recording_queue(tmp_path, [QueueEntry(1, ("figure-4-5",)), capped])
+    assert status == 0 and ran == ["figure-4-5", "table-4-1"]
+    assert not any("passed by" in line for line in said)
+    assert JobClaims(tmp_path / SLOTS_DIR).claim(capped.slot_keys()[1])  # released once it ended
+    other.release_all()
+
+
 def test_a_missing_file_is_named(tmp_path):
     with pytest.raises(QueueError, match="nope.queue"):
         read_queue(tmp_path / "nope.queue")
@@ -116,16 +174,22 @@ def _run(args: list[str], **kwargs) -> subprocess.Popen:
 
 
 def test_two_drivers_run_every_job_of_the_queue_once(tmp_path):
+    """... also where a capped command's slot is held elsewhere throughout: both drivers pass it
+    by, run the other, and come back to it."""
     a, b = tmp_path / "a", tmp_path / "b"
-    path = _write(tmp_path, f"figure-4-5 --tiny --no-progress --out {a}\n"
+    path = _write(tmp_path, f"--max-drivers 1 figure-4-5 --tiny --no-progress --out {a}\n"
                             f"table-4-1 --tiny --no-progress --out {b}\n")
+    holder = JobClaims(tmp_path / "logs" / SLOTS_DIR)
+    assert holder.claim(read_queue(path, check=False)[0].slot_keys()[0])
     queue = _run([str(path), "--drivers", "2", "--stagger-s", "1", "--log-dir", str(tmp_path / "logs")])
     out, _ = queue.communicate(timeout=600)
-    logs = {p.name: p.read_text() for p in (tmp_path / "logs").iterdir()}
+    holder.release_all()
+    logs = {p.name: p.read_text() for p in (tmp_path / "logs").iterdir() if p.is_file()}
     assert queue.returncode == 0, (out, logs)
     assert sorted(logs) == ["test.driver1.log", "test.driver2.log"]
     for log in logs.values():
         assert "queue: all 2 commands ended" in log
+        assert "line 1 passed by for now" in log and log.index("line 2 starts") < log.index("line 1 starts")
     cells, trials = _keys(a / "cells.jsonl"), _keys(b / "trials.jsonl")
     assert set(cells) == FIGURE_TINY_KEYS and len(trials) == 3  # every record of both campaigns ...
     assert len(set(cells)) == len(cells) and len(set(trials)) == len(trials)  # ... made once
