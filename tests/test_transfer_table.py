@@ -10,7 +10,7 @@ import pytest
 
 from experiments.campaign import CampaignError, jsonable, read_records
 from experiments.report.stats import welch_p
-from experiments.report.table_4_1 import success_curve
+from experiments.report.table_4_1 import success_curve, summarise, text_lines
 from experiments.table_4_1 import LEDGER_FILE, ROWS, TABLE_4_1, TableConfig
 from scripts import transfer_table
 
@@ -114,6 +114,35 @@ def test_welch_p_value_and_the_rows():
     assert welch_p(a, b) < 0.01 and welch_p([1.0], b) is None
     with pytest.raises(CampaignError, match="num_transitions=50"):
         TableConfig(collect_steps=40, num_transitions=50)
+
+
+def _trial(method: str, row: str, target: str, seed: int, steps: int | None) -> dict:
+    return {"method": method, "row": None if method == "dqn" else row, "target": target, "seed": seed,
+            "steps_to_threshold": steps, "end_steps": [10], "successes": [steps is not None]}
+
+
+def test_the_report_reads_where_options_come_sooner_against_the_thesis():
+    """Sooner: means with each never as the budget, on rows whose two columns are complete; bold
+    on the same reading needs p < 0.1; the thesis's orderings come from its values."""
+    config = TableConfig(rows=("stack2-stack3", "stack3-two_stacks4"), seeds=3, target_steps=1000)
+    records = [_trial("options", "stack2-stack3", "stack3", s, v) for s, v in enumerate([100, 200, 300])]
+    records += [_trial("dqn", "", "stack3", s, None) for s in range(3)]
+    records += [_trial("dqn_shared_weights", "stack2-stack3", "stack3", s, v) for s, v in enumerate([500, None, 400])]
+    records += [_trial("options", "stack3-two_stacks4", "two_stacks4", s, v) for s, v in enumerate([900, None, None])]
+    records += [_trial("dqn", "", "two_stacks4", s, v) for s, v in enumerate([800, 900, 700])]
+    records += [_trial("dqn_shared_weights", "stack3-two_stacks4", "two_stacks4", s, 600) for s in range(2)]
+    doc = summarise(config, records)
+    first, second = doc["rows"]
+    assert not first["bold"]["options_vs_dqn"]  # no DQN trial reached 80%: no p on the reached trials
+    assert first["bold_never_as_budget"]["options_vs_dqn"] and not second["bold_never_as_budget"]["options_vs_dqn"]
+    vs_dqn, vs_shared = doc["orderings"]["options_vs_dqn"], doc["orderings"]["options_vs_shared_weights"]
+    assert vs_dqn["ours_sooner"] == ["stack2-stack3"] and vs_dqn["ours_not_sooner"] == ["stack3-two_stacks4"]
+    assert vs_dqn["ours_bold"] == ["stack2-stack3"] and vs_dqn["pending"] == []
+    assert vs_dqn["thesis_sooner"] == ["stack2-stack3", "stack3-two_stacks4"]  # the thesis's DQN: a dash on row 2
+    assert vs_dqn["thesis_baseline_reached"] == ["stack2-stack3"] and vs_dqn["thesis_bold"] == ["stack2-stack3"]
+    assert vs_shared["ours_sooner"] == ["stack2-stack3"] and vs_shared["pending"] == ["stack3-two_stacks4"]
+    assert vs_shared["complete"] == 1 and vs_shared["rows"] == 2
+    assert "options vs dqn: options sooner on 1 of 2 complete rows" in "\n".join(text_lines(doc))
 
 
 def test_the_ten_rows_are_the_thesis_table():

@@ -40,6 +40,54 @@ def _faster(p: float | None, stats: dict[str, Any], name: str) -> bool:
         and stats["options"]["mean"] < base
 
 
+def _mean_as_budget(values: list[int | None], budget: int) -> float | None:
+    return float(np.mean(_as_budget(values, budget))) if values else None
+
+
+BASELINES = ("dqn", "shared_weights")
+"""The columns options are compared with (thesis Table 4.1's baseline columns)."""
+
+
+def orderings(config: TableConfig, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Where options come sooner than each baseline, ours against the thesis's, over the rows
+    (``summarise``'s): the reading of Table 4.1 the thesis draws. Sooner, ours: the options'
+    mean steps to 80% below the baseline's, each "never" counted as the budget (a conservative
+    bound, as ``p_values_never_as_budget``), on rows where both columns have all their trials;
+    the others are ``pending``. Sooner, the thesis's: its options mean below the baseline's, or
+    its baseline a dash. Bold: options faster with p < 0.1 (never as the budget)."""
+    out: dict[str, Any] = {}
+    for base in BASELINES:
+        name = f"options_vs_{base}"
+        counted = [r for r in rows if "options" in r["trials"] and base in r["trials"]]
+        complete = [r for r in counted if all(r["stats"][c]["n"] == config.seeds for c in ("options", base))]
+        thesis_sooner = [r["key"] for r in counted if _thesis_sooner(r["thesis"], base)]
+        ours_sooner = [r["key"] for r in complete
+                       if _mean_as_budget(r["trials"]["options"], config.target_steps)
+                       < _mean_as_budget(r["trials"][base], config.target_steps)]
+        out[name] = {
+            "rows": len(counted), "complete": len(complete),
+            "ours_sooner": ours_sooner,
+            "ours_not_sooner": [r["key"] for r in complete if r["key"] not in ours_sooner],
+            "pending": [r["key"] for r in counted if r not in complete],
+            "thesis_sooner": thesis_sooner,
+            "thesis_baseline_reached": [r["key"] for r in counted if r["thesis"].get(base) is not None],
+            "ours_bold": [r["key"] for r in complete if r["bold_never_as_budget"].get(name)],
+            "thesis_bold": [r["key"] for r in counted if "options" in r["thesis_bold"]]}
+    return out
+
+
+def _thesis_sooner(thesis: dict[str, dict[str, float] | None], base: str) -> bool:
+    options, baseline = thesis.get("options"), thesis.get(base)
+    return options is not None and (baseline is None or options["mean"] < baseline["mean"])
+
+
+def _faster_as_budget(p: float | None, trials: dict[str, list[int | None]], name: str, budget: int) -> bool:
+    """Bold with each "never" counted as the budget: p < 0.1 and the options' mean below the
+    baseline's, both so counted."""
+    options, base = (_mean_as_budget(trials[c], budget) for c in ("options", name.split("_vs_")[1]))
+    return p is not None and p < 0.1 and options is not None and base is not None and options < base
+
+
 def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str, dict[str, Any]] | None = None,
               partitions: dict[tuple[str, int], dict[str, Any]] | None = None) -> dict[str, Any]:
     """``table_4_1.json``'s rows: per-trial steps (null: never) per column, mean / std over the
@@ -82,6 +130,8 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
             "p_values_never_as_budget": p_never_as_budget,
             "skipped_runs": {c: n for c, n in skipped.items() if n},
             "bold": {name: _faster(p, stats, name) for name, p in p_values.items()},
+            "bold_never_as_budget": {name: _faster_as_budget(p, trials, name, config.target_steps)
+                                     for name, p in p_never_as_budget.items()},
             "thesis": {c: None if v is None else {"mean": v[0], "std": v[1]} for c, v in row.thesis.items()},
             "thesis_bold": list(row.bold),
             "status": "complete" if got == expected else f"in progress ({got} of {expected} runs)",
@@ -91,10 +141,12 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
                                  for q in src_seed_quotients],
             "curves": curves})
     return {"metric": "env steps until the goal is reached in >= 80% of a 50-episode window (null: never)",
+            **({} if config.is_grid else {"orderings": orderings(config, out)}),
             "spread": f"stats.std: {SPREAD} over the trials that reached 80%",
             "p_value_test": "Welch's two-sided t-test of options against each baseline: p_values on the trials "
                             "that reached 80%, p_values_never_as_budget with a 'never' counted as the budget "
-                            "(a conservative bound); bold: p < 0.1 and options faster, as the thesis",
+                            "(a conservative bound); bold: p < 0.1 and options faster, as the thesis "
+                            "(bold_never_as_budget: the same on the never-as-budget p and means)",
             "rows": out}
 
 
@@ -188,6 +240,12 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
         cols = ", ".join(f"{c}: {_fmt(s)}" for c, s in r["stats"].items())
         ps = ", ".join(f"{k} p={v:.3f}" for k, v in r["p_values"].items() if v is not None)
         lines.append(f"{r['label']}: {cols}{'; ' + ps if ps else ''} [{r['status']}]")
+    for name, o in doc.get("orderings", {}).items():
+        if o["rows"]:
+            lines.append(f"{name.replace('_', ' ')}: options sooner on {len(o['ours_sooner'])} of {o['complete']} "
+                         f"complete rows ({len(o['pending'])} pending; the thesis: {len(o['thesis_sooner'])} of "
+                         f"{o['rows']}); bold on {len(set(o['ours_bold']) & set(o['thesis_bold']))} of the thesis's "
+                         f"{len(o['thesis_bold'])} bold rows")
     return lines
 
 
