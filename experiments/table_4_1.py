@@ -23,7 +23,7 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from agents.transfer import ALL_METHODS, OPTION_METHODS
 from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
@@ -43,6 +43,8 @@ LEDGER_FILE = "trials.jsonl"
 METHOD_NAMES = {"options": "options", "dqn": "dqn", "dqn_shared_weights": "shared_weights",
                 "goal_option": "goal_option"}
 """Method id (agents.transfer) -> the column name of ``table_4_1.json``."""
+BASELINE_METHODS = ("dqn", "dqn_shared_weights")
+"""The methods options are compared with (thesis Table 4.1's baseline columns)."""
 
 
 @dataclass(frozen=True)
@@ -151,8 +153,20 @@ class TableConfig(PuckCampaignConfig):
     ``benchmarks/partition_agreement.py`` does; ``source_agreement`` in the record, about half a
     core-minute at 112 px); it enters no fingerprint. 0: off."""
 
+    baselines_from: tuple[tuple[str, str], ...] = field(default=(), metadata={OMIT_AT_DEFAULT: True})
+    """Report only: (preset, folder) pairs, such as ``(("reported", "benchmarks/results/table_4_1"),)``,
+    whose ledgers give the baseline columns (:data:`BASELINE_METHODS`) this campaign does not
+    run itself, each record checked against the fingerprint that preset's campaign gives it (so
+    the settled-g options can face the reported campaign's shared weights); the report names
+    each borrowed column's folder. It enters no fingerprint and runs nothing."""
+
     def check(self) -> None:
         super().check()
+        for entry in self.baselines_from:
+            if len(entry) != 2 or not all(isinstance(v, str) and v for v in entry):
+                raise CampaignError(f"baselines_from entries must be (preset, folder) pairs, got {entry!r}")
+            if entry[0] not in PRESETS:
+                raise CampaignError(f"baselines_from: unknown preset {entry[0]!r}; expected one of {', '.join(PRESETS)}")
         if not self.rows:
             raise CampaignError("no rows given")
         for r in self.rows:
@@ -481,6 +495,37 @@ def jobs(config: TableConfig, out: Path) -> list[Job]:
         graph.append(Job(trial.key, method_job, (config, trial, checkpoint), needs=needs,
                          fingerprint=config.trial_fingerprint(trial)))
     return graph
+
+
+PRESETS: dict[str, Callable[..., TableConfig]] = {
+    "reported": TableConfig, "tiny": TableConfig.tiny, "full": TableConfig.full,
+    "figure-4-2": TableConfig.figure_4_2, "settled-g": TableConfig.settled_g}
+"""The campaign's presets by name (``--preset``)."""
+
+
+def borrowed_baselines(config: TableConfig) -> tuple[list[dict[str, Any]], dict[str, dict[str, str]]]:
+    """The records of the baseline columns ``config`` does not run, from its ``baselines_from``
+    folders (the first folder to hold a column gives all of it), and per borrowed column its
+    preset and folder. Each folder's records are read as its preset's campaign over ``config``'s
+    rows and trials would make them: a record of other settings is refused by name."""
+    records: list[dict[str, Any]] = []
+    borrowed: dict[str, dict[str, str]] = {}
+    for preset, folder in config.baselines_from:
+        if preset not in PRESETS:
+            raise CampaignError(f"baselines_from: unknown preset {preset!r}; expected one of {', '.join(PRESETS)}")
+        if not (Path(folder) / LEDGER_FILE).is_file():
+            raise CampaignError(f"baselines_from: no {LEDGER_FILE} in {folder!r}")
+        missing = tuple(m for m in BASELINE_METHODS if m not in config.methods and METHOD_NAMES[m] not in borrowed)
+        if not missing:
+            break
+        other = PRESETS[preset](rows=config.rows, seeds=config.seeds, seed=config.seed, methods=missing)
+        found = ledger(other, Path(folder)).finished({t.key: other.trial_fingerprint(t) for t in other.trials()})
+        for method in missing:
+            mine = [r for r in found.values() if r["method"] == method]
+            if mine:
+                records += mine
+                borrowed[METHOD_NAMES[method]] = {"preset": preset, "folder": str(folder)}
+    return records, borrowed
 
 
 @dataclass

@@ -63,6 +63,28 @@ def test_a_folder_at_other_thresholds_reads_the_main_folders_source_and_records(
     assert options["method"] == "options" and options["source_quotient"]["num_states"] >= 1
 
 
+def test_a_report_borrows_a_baseline_column_it_does_not_run_from_another_campaign(two_rows, tmp_path, capsys):
+    """--baselines-from PRESET FOLDER: the report shows that folder's shared weights beside this
+    campaign's own columns, checked against the preset's fingerprints, and runs nothing."""
+    main_out, _ = two_rows
+    mine = tmp_path / "mine"
+    rows = ("--rows", "stack2-stack3,stack2-stairs3", "--methods", "options,dqn", "--report-only")
+    stats = _run(mine, *rows, "--baselines-from", "tiny", str(main_out))
+    assert stats.new == 0
+    doc = json.loads((mine / "table_4_1.json").read_text())
+    main = json.loads((main_out / "table_4_1.json").read_text())
+    assert doc["baselines_from"] == {"shared_weights": {"preset": "tiny", "folder": str(main_out)}}
+    assert [r["trials"]["shared_weights"] for r in doc["rows"]] == [r["trials"]["shared_weights"] for r in main["rows"]]
+    assert doc["rows"][0]["trials"]["options"] == [] and doc["config"]["methods"] == ["options", "dqn"]
+    assert "options_vs_shared_weights" in doc["rows"][0]["p_values"]
+    with pytest.raises(SystemExit):  # the folder's records are not what the reported preset makes
+        _run(tmp_path / "other", *rows, "--baselines-from", "reported", str(main_out))
+    assert "made with other settings" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _run(tmp_path / "other", *rows, "--baselines-from", "nosuch", str(main_out))
+    assert "unknown preset 'nosuch'" in capsys.readouterr().err
+
+
 def test_partition_jobs_checkpoint_opi_beside_the_trials(tmp_path):
     from experiments.campaign import CHECKPOINT_DIR
     from experiments.table_4_1 import jobs, partition_job

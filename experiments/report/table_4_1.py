@@ -4,6 +4,7 @@ reports the campaign."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +14,9 @@ from experiments.campaign.experiment import Experiment
 from experiments.campaign.plan import planner
 from experiments.report import Report, run_info
 from experiments.report.stats import SPREAD, plus_minus, sample_std, welch_p
-from experiments.table_4_1 import (EXPERIMENT_NAME, LEDGER_FILE, METHOD_NAMES, ROWS, TableConfig, TableStats,
-                                   finished_trials, jobs, ledger, run_table)
+from experiments.table_4_1 import (BASELINE_METHODS, EXPERIMENT_NAME, LEDGER_FILE, METHOD_NAMES, PRESETS, ROWS,
+                                   TableConfig, TableStats, borrowed_baselines, finished_trials, jobs, ledger,
+                                   run_table)
 
 
 def runs_of(records: list[dict[str, Any]], row_key: str, method: str) -> list[dict[str, Any]]:
@@ -44,8 +46,8 @@ def _mean_as_budget(values: list[int | None], budget: int) -> float | None:
     return float(np.mean(_as_budget(values, budget))) if values else None
 
 
-BASELINES = ("dqn", "shared_weights")
-"""The columns options are compared with (thesis Table 4.1's baseline columns)."""
+BASELINES = tuple(METHOD_NAMES[m] for m in BASELINE_METHODS)
+"""The columns options are compared with."""
 
 
 def orderings(config: TableConfig, rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -251,7 +253,12 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
 
 def document(config: TableConfig, stats: TableStats, command: str, out: Path) -> Report:
     """``table_4_1.json`` (``figure_4_2.json`` in a grid world), its plot and the console lines."""
-    summary = summarise(config, stats.rows, stats.sources, stats.partitions)
+    borrowed, baselines_from = borrowed_baselines(config)
+    shown = tuple(m for m in BASELINE_METHODS if METHOD_NAMES[m] in baselines_from)
+    summary = summarise(dataclasses.replace(config, methods=config.methods + shown), stats.rows + borrowed,
+                        stats.sources, stats.partitions)
+    if baselines_from:
+        summary["baselines_from"] = baselines_from
     experiment = ("thesis Figure 4.2: cumulative reward of options, the goal option, DQN and shared weights"
                   if config.is_grid else "thesis Table 4.1: options transfer vs DQN vs DQN with shared weights")
     doc = {"experiment": experiment, "config": config.to_dict(), "command": command, **summary,
@@ -268,8 +275,7 @@ def _describe(run: dict[str, Any]) -> str:
 
 EXPERIMENT = Experiment(
     name=EXPERIMENT_NAME, config=TableConfig,
-    presets={"reported": TableConfig, "tiny": TableConfig.tiny, "full": TableConfig.full,
-             "figure-4-2": TableConfig.figure_4_2, "settled-g": TableConfig.settled_g},
+    presets=PRESETS,
     run=lambda config, out, on_record: run_table(config, out, on_result=on_record),
     total=lambda config: len(config.trials()), finished=finished_trials, report=document,
     description="Thesis Table 4.1: options transfer against DQN from scratch and DQN with shared weights.",
