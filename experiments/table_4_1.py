@@ -510,9 +510,7 @@ def borrowed_baselines(config: TableConfig) -> tuple[list[dict[str, Any]], dict[
     rows and trials would make them: a record of other settings is refused by name."""
     records: list[dict[str, Any]] = []
     borrowed: dict[str, dict[str, str]] = {}
-    for preset, folder in config.baselines_from:
-        if preset not in PRESETS:
-            raise CampaignError(f"baselines_from: unknown preset {preset!r}; expected one of {', '.join(PRESETS)}")
+    for preset, folder in config.baselines_from:  # the presets are checked by TableConfig.check
         if not (Path(folder) / LEDGER_FILE).is_file():
             raise CampaignError(f"baselines_from: no {LEDGER_FILE} in {folder!r}")
         missing = tuple(m for m in BASELINE_METHODS if m not in config.methods and METHOD_NAMES[m] not in borrowed)
