@@ -162,8 +162,9 @@ def campaign_cli(config_cls: Any, argv: list[str] | None, *, prog: str, descript
              f"  --preset {{{','.join(sorted(presets))}}}  the defaults to start from (default reported;"
              f" --tiny and --full are shorthands)\n"
              f"  --out DIR        campaign folder: ledger, caches, results (default {out_default})\n"
-             f"  --publish NAME   also write benchmarks/results/NAME.json and .png (the reported run;\n"
-             f"                   a --tiny run only with --publish-dir DIR)\n"
+             f"  --publish NAME   also write benchmarks/results/NAME.json and .png, and .md where the\n"
+             f"                   experiment has per-record tables (the reported run; a --tiny run\n"
+             f"                   only with --publish-dir DIR)\n"
              f"  --no-progress    hide the progress bar\n"
              + "".join(f"  {old:<16} the same as {new}\n" for old, new in (legacy_flags or {}).items()))
     with cli_errors():
@@ -196,11 +197,13 @@ def record_progress(req: CampaignRequest, unit: str, total: int, already: int,
         yield on_record
 
 
-def finish_campaign(req: CampaignRequest, lines: list[str], new: int, resumed: int, wall_s: float, unit: str) -> None:
+def finish_campaign(req: CampaignRequest, lines: list[str], new: int, resumed: int, wall_s: float, unit: str,
+                    markdown: bool = False) -> None:
     """What a campaign command prints at the end: ``lines`` (its results), then what it did."""
     for line in lines:
         print(line)
-    print(f"{new} new {unit}, {resumed} resumed, {wall_s:.0f} s; wrote {req.stems[0].with_suffix('.json')} and .png")
+    written = ", .png and .md" if markdown else " and .png"
+    print(f"{new} new {unit}, {resumed} resumed, {wall_s:.0f} s; wrote {req.stems[0].with_suffix('.json')}{written}")
 
 
 def campaign_main(experiment: Any, argv: list[str] | None, *, prog: str | None = None,
@@ -219,8 +222,9 @@ def campaign_main(experiment: Any, argv: list[str] | None, *, prog: str | None =
                              experiment.describe) as on_record:
             stats = experiment.run(config, req.out, on_record)
         doc, plot, lines = experiment.report(config, stats, req.command, req.out)
-        publish(req.stems, doc, plot)
-        finish_campaign(req, lines, stats.new, stats.skipped, stats.wall_s, experiment.unit)
+        markdown = None if experiment.markdown is None else experiment.markdown(doc)
+        publish(req.stems, doc, plot, markdown)
+        finish_campaign(req, lines, stats.new, stats.skipped, stats.wall_s, experiment.unit, markdown is not None)
         return stats
 
 

@@ -75,6 +75,15 @@ def test_resume_does_no_new_work_and_publishes(tiny_run, tmp_path):
     assert again.new == 0 and again.skipped == 2 and again.collections == 0
     assert json.loads((tmp_path / "fig.json").read_text())["tasks"]["stack"]["cells"][0]["n"] == 1
     assert (tmp_path / "fig.png").stat().st_size > 1000
+    # the per-seed tables, from the JSON alone: one row per cell and seed, its reward and partition
+    table = (tmp_path / "fig.md").read_text()
+    doc = json.loads((tmp_path / "fig.json").read_text())
+    rows = [line for line in table.splitlines() if line.startswith("| ") and "| 0 |" in line]
+    assert len(rows) == 2
+    for row, cell in zip(rows, doc["tasks"]["stack"]["cells"]):
+        assert f"T_a {cell['size_threshold']}, T_c 0" in row and f"| {cell['rewards'][0]:.1f} |" in row
+        assert f"| {cell['num_sa_blocks'][0]} / {cell['num_state_blocks'][0]} | {cell['stop_reasons'][0]} |" in row
+    assert doc["command"] in table
     assert len(_cells(out / LEDGER_FILE)) == 2
     assert sorted(r["mean_reward"] for r in again.rows) == sorted(r["mean_reward"] for r in first.rows)
 

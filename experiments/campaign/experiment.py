@@ -53,3 +53,6 @@ class Experiment:
     plan: Callable[[Any, Path], Any] | None = None
     """``plan(config, out)``: what the campaign has left (a :class:`~experiments.campaign.plan.
     CampaignPlan`, for ``--plan``); None: the driver offers no plan."""
+    markdown: Callable[[dict[str, Any]], str] | None = None
+    """``markdown(doc)``: the report's per-record tables, written as ``STEM.md`` beside the JSON and
+    PNG (made from the JSON document alone, so ``--report-only`` rebuilds it); None: none."""

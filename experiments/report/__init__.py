@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.campaign.experiment import Report
-from experiments.results import write_json
+from experiments.results import atomic_write, write_json
 
 __all__ = ["Report", "publish", "run_info"]
 
@@ -21,8 +21,12 @@ def run_info(wall_s: float, ledger: Path, **counts: Any) -> dict[str, Any]:
             "machine": {"python": platform.python_version(), "platform": platform.platform()}}
 
 
-def publish(stems: list[Path], doc: dict[str, Any], plot: Callable[[Path], Any]) -> None:
-    """Write ``doc`` as ``STEM.json`` and ``plot(STEM.png)`` at every stem (both atomically)."""
+def publish(stems: list[Path], doc: dict[str, Any], plot: Callable[[Path], Any],
+            markdown: str | None = None) -> None:
+    """Write ``doc`` as ``STEM.json``, ``plot(STEM.png)`` and, where given, ``markdown`` as
+    ``STEM.md`` at every stem (each atomically)."""
     for stem in stems:
         write_json(stem.with_suffix(".json"), doc)
         plot(stem.with_suffix(".png"))
+        if markdown is not None:
+            atomic_write(stem.with_suffix(".md"), markdown.encode())

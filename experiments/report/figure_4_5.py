@@ -181,6 +181,73 @@ def document(config: SweepConfig, stats: SweepStats, command: str, out: Path) ->
     return doc, lambda path: plot_grid(path, config, summary), text_lines(doc)
 
 
+def markdown(doc: dict[str, Any]) -> str:
+    """Every filled cell of ``doc`` (a ``grid_search.json``) seed by seed, as markdown tables: per
+    task, the chosen cells first, then the others; per seed the reward, the extra policies' rewards,
+    the partition (state-action blocks / abstract states, why OPI stopped), g's balanced accuracy,
+    the refinement accuracy against the exact partition (count majority / share) and the cell's CPU
+    seconds; then the selection seed's reward and the mean +- std over the reported seeds."""
+    scale = doc["scale"]
+    extras = list(doc["config"].get("extra_policies") or [])
+    lines = [f"# {doc['experiment']}: every cell, seed by seed", "",
+             f"`{doc['command']}`", "",
+             f"Scale: {scale['resolution']} px on {scale['workspace_m']:.3f} m, {scale['transitions']} transitions, "
+             f"{scale['drn_steps']} DRN steps a fit, {scale['episodes']} episodes a cell, at most "
+             f"{scale['max_blocks']} blocks. Reward per episode (goal = 10) of the quotient policy"
+             + (f"; beside it, the same episodes acted by {', '.join(f'`{e}`' for e in extras)}" if extras else "")
+             + ". Refinement accuracy: the final partition against the task's exact one (count majority / share;"
+             " a dash where not scored).", ""]
+    header = ["cell", "seed", "reward", *extras, "blocks / states", "stop", "g bal. acc.", "refinement", "core-s"]
+    for task, entry in doc["tasks"].items():
+        chosen = {(c["size_threshold"], c["confidence_threshold"], c["min_block_area"])
+                  for c in entry.get("chosen_cell", {}).values() if c is not None}
+        cells = sorted((c for c in entry["cells"] if c["n"] or c["selection_reward"] is not None),
+                       key=lambda c: (c["size_threshold"], c["confidence_threshold"], c["min_block_area"]) not in chosen)
+        refs = entry["references"]
+        floor_ceiling = "" if refs["random"]["mean_reward"] is None else (
+            f" (random policy {refs['random']['mean_reward']:.2f}, scripted {refs['scripted']['mean_reward']:.2f})")
+        lines += [f"## {task}{floor_ceiling}", ""]
+        if not cells:
+            lines += ["No cell yet.", ""]
+            continue
+        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for c in cells:
+            key = (c["size_threshold"], c["confidence_threshold"], c["min_block_area"])
+            name = f"T_a {key[0]}, T_c {key[1]:g}" + ("" if key[2] == 1 else f", area >= {key[2]}")
+            name = f"**{name}** (chosen)" if key in chosen else name
+            extra = c.get("extra_policies", {})
+            if c["selection_reward"] is not None:
+                lines.append(_row([name, f"{entry['selection_seed']} (selection)", _num(c["selection_reward"], 1),
+                                   *(_num(extra.get(e, {}).get("selection_reward"), 1) for e in extras),
+                                   "", "", "", "", _num(c.get("selection_core_s"), 0)]))
+                name = ""
+            for i, seed in enumerate(c["seeds"]):
+                count, share = c["refinement_accuracy"][i], c["share_refinement_accuracy"][i]
+                lines.append(_row([name, str(seed), _num(c["rewards"][i], 1),
+                                   *(_num(extra.get(e, {}).get("rewards", [None] * len(c["seeds"]))[i], 1) for e in extras),
+                                   f"{c['num_sa_blocks'][i]} / {c['num_state_blocks'][i]}", c["stop_reasons"][i],
+                                   _num(c["g_balanced_accuracy"][i], 3),
+                                   "-" if count is None else f"{count:.2f} / {_num(share, 2)}",
+                                   _num(c["cell_core_s"][i], 0)]))
+                name = ""
+            if c["n"]:
+                spread = [plus_minus(c["mean_reward"], c["std_reward"])]
+                for e in extras:
+                    values = [v for v in extra.get(e, {}).get("rewards", []) if v is not None]
+                    spread.append(plus_minus(float(np.mean(values)), sample_std(values)) if values else "-")
+                lines.append(_row(["", f"mean of {c['n']}", *spread, "", "", "", "", ""]))
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _num(value: float | None, digits: int) -> str:
+    return "-" if value is None else f"{value:,.{digits}f}"
+
+
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
 def _refinement(record: dict[str, Any], score: str = "refinement_accuracy") -> float | None:
     """A cell's pixel refinement accuracy against the exact partition (None: not scored)."""
     pixels = (record.get("agreement") or {}).get("pixels")
@@ -207,6 +274,6 @@ EXPERIMENT = Experiment(
     total=lambda config: config.cell_count(), finished=finished_cells, report=document,
     description="Grid search over OPI's block size threshold T_a and confidence threshold T_c (thesis Figure 4.5).",
     out_default="runs/grid_search", output_name=lambda config: "grid_search", unit="cells", describe=_describe,
-    plan=planner(jobs, ledger, waiting_cells),
+    plan=planner(jobs, ledger, waiting_cells), markdown=markdown,
     legacy_flags={"--steps": "--collect-steps", "--transitions": "--num-transitions", "--episodes": "--eval-episodes"})
 """The Figure 4.5 driver (``python -m scripts.grid_search``, ``scripts.campaign figure_4_5``)."""
