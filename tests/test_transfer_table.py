@@ -44,6 +44,14 @@ def test_tiny_table_writes_the_schema_and_shares_the_source(two_rows):
     assert sum(n.endswith("_dqn.pt") for n in sources) == 1
     assert sum(n.endswith(".pkl") for n in sources) == 1  # one partition for (source, trial 0)
     assert (out / "table_4_1.png").stat().st_size > 1000
+    # the markdown table: the thesis's layout, its values beside ours, every trial's steps
+    table = (out / "table_4_1.md").read_text()
+    assert "| Task | Options | Baseline | Baseline, share weights |" in table and doc["command"] in table
+    [main_row, trials_row] = [line for line in table.splitlines() if line.startswith(f"| {first['label']} |")]
+    assert "| **2,558 +- 910** | 5,335 +- 1,540 | 10,174 +- 5,855 | complete |" in main_row
+    for runs in first["trials"].values():  # one trial each: no p-value, so no bold
+        expected = "never (0 of 1)" if runs[0] is None else f"{runs[0]:,} (1 of 1)"
+        assert expected in main_row and ("never" if runs[0] is None else f"{runs[0]:,}") in trials_row
     left = {p.name for p in (out / "checkpoints").iterdir()}
     assert left == {"fits"}, "finished jobs leave no checkpoint behind, only g's fit cache"
     assert list((out / "checkpoints" / "fits").glob("*.fit")), "the partition's fits are kept for reuse"

@@ -251,6 +251,76 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
     return lines
 
 
+COLUMN_TITLES = {"options": "Options", "goal_option": "Goal option", "dqn": "Baseline",
+                 "shared_weights": "Baseline, share weights"}
+"""The thesis's column titles (Table 4.1), by the JSON's column names."""
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    """``doc`` (a ``table_4_1.json`` or ``figure_4_2.json``) as markdown: the table in the thesis's
+    layout with the thesis's values beside ours, then every trial's steps per row."""
+    rows = doc["rows"]
+    grid = bool(doc["config"].get("grid_size"))
+    columns = list(dict.fromkeys(c for r in rows for c in r["stats"]))
+    # the thesis's values are Table 4.1's, of the pixel world; Figure 4.2 prints curves, not steps
+    thesis_columns = [] if grid else [c for c in columns
+                                      if any((r.get("thesis") or {}).get(c) is not None for r in rows)]
+    budget = rows[0]["scale"]["target_steps"] if rows else 0
+    lines = [f"# {doc['experiment']}", "", f"`{doc['command']}`", "",
+             f"Env steps to the first 50-episode window with >= 80% success: mean +- std over the trials that got "
+             f"there, (k of n) the trials that did; never: none within the budget of {budget:,} steps. **Bold** "
+             "options: sooner than the DQN baseline with Welch p < 0.1, a never counted as the budget"
+             + (". The thesis prints this figure as cumulative-reward curves (the PNG beside this file), not as "
+                "steps." if grid else " (the thesis's bold, beside: p < 0.1 as printed). Thesis: 10 trials."), ""]
+    borrowed = doc.get("baselines_from") or {}
+    if borrowed:
+        lines += ["Borrowed columns: " + "; ".join(f"{COLUMN_TITLES.get(c, c)} from the `{b['preset']}` campaign in "
+                                                   f"`{b['folder']}`" for c, b in borrowed.items()) + ".", ""]
+    header = ["Task", *(COLUMN_TITLES.get(c, c) for c in columns), "p vs baseline (never = budget)",
+              *(f"thesis: {COLUMN_TITLES.get(c, c)}" for c in thesis_columns), "status"]
+    lines += [_row(header), "|" + "---|" * len(header)]
+    for r in rows:
+        bold = (r.get("bold_never_as_budget") or {}).get("options_vs_dqn", False)
+        ours = [_steps(r["stats"][c], bold and c == "options") if c in r["stats"] else "" for c in columns]
+        p = (r.get("p_values_never_as_budget") or {}).get("options_vs_dqn")
+        thesis = []
+        for c in thesis_columns:
+            value = (r.get("thesis") or {}).get(c)
+            text = "-" if value is None else f"{value['mean']:,} +- {value['std']:,}"
+            thesis.append(f"**{text}**" if value is not None and c in r.get("thesis_bold", []) else text)
+        lines.append(_row([r["label"], *ours, "-" if p is None else f"{p:.3f}", *thesis, r["status"]]))
+    lines += ["", "## Every trial", "", "Steps to 80% per trial in seed order (never: not within the budget).", ""]
+    header = ["Task", *(COLUMN_TITLES.get(c, c) for c in columns), "source partitions (states / blocks, stop)"]
+    lines += [_row(header), "|" + "---|" * len(header)]
+    for r in rows:
+        trials = [", ".join("never" if v is None else f"{v:,}" for v in r["trials"].get(c, [])) or "-" for c in columns]
+        sources = ", ".join(f"{q['num_states']} / {q['num_blocks']} ({q['stop_reason']})"
+                            for q in r.get("source_quotients") or []) or "-"
+        lines.append(_row([r["label"], *trials, sources]))
+    for name, o in doc.get("orderings", {}).items():
+        if o["rows"]:
+            lines.append("")
+            lines.append(f"{name.replace('_', ' ')}: options sooner on {len(o['ours_sooner'])} of {o['complete']} "
+                         f"complete rows ({len(o['pending'])} pending; the thesis: {len(o['thesis_sooner'])} of "
+                         f"{o['rows']}); bold on {len(set(o['ours_bold']) & set(o['thesis_bold']))} of the "
+                         f"thesis's {len(o['thesis_bold'])} bold rows.")
+    return "\n".join(lines) + "\n"
+
+
+def _steps(stat: dict[str, Any], bold: bool) -> str:
+    if not stat["n"]:
+        return "-"
+    if stat["mean"] is None:
+        return f"never (0 of {stat['n']})"
+    text = f"{stat['mean']:,.0f}" + ("" if stat["std"] is None else f" +- {stat['std']:,.0f}")
+    text = f"**{text}**" if bold else text
+    return f"{text} ({stat['n'] - stat['never']} of {stat['n']})"
+
+
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
 def document(config: TableConfig, stats: TableStats, command: str, out: Path) -> Report:
     """``table_4_1.json`` (``figure_4_2.json`` in a grid world), its plot and the console lines."""
     borrowed, baselines_from = borrowed_baselines(config)
@@ -281,7 +351,7 @@ EXPERIMENT = Experiment(
     description="Thesis Table 4.1: options transfer against DQN from scratch and DQN with shared weights.",
     out_default="runs/table_4_1", output_name=lambda config: "figure_4_2" if config.is_grid else "table_4_1",
     unit="runs", describe=_describe,
-    plan=planner(jobs, ledger),
+    plan=planner(jobs, ledger), markdown=markdown,
     legacy_flags={"--trials": "--seeds", "--source-steps": "--collect-steps",
                   "--source-transitions": "--num-transitions",
                   "--source-exploration-steps": "--collect-exploration-steps"})
