@@ -213,7 +213,10 @@ def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
     def run_one(i: int, entry: QueueEntry, how: str) -> bool:
         """Run one entry; False when the queue was stopped."""
         where = f"[{i}/{len(entries)}] line {entry.line}"
-        log(f"queue: {where} {'plan of' if plan else how} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
+        # a command passed by and run after the last line runs uncapped, so only the first pass says its cap
+        cap = "" if entry.max_drivers is None or how != "starts" else (
+            f" (at most {entry.max_drivers} driver{'s' if entry.max_drivers > 1 else ''} at once)")
+        log(f"queue: {where} {'plan of' if plan else how}{cap} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
         began = time.monotonic()
         try:
             status = _run_child(command(entry, plan=plan))

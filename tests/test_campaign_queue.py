@@ -134,6 +134,7 @@ def test_a_capped_command_with_a_free_slot_runs_in_order_and_frees_its_slot(tmp_
     status, ran, said = _recording_queue(tmp_path, [QueueEntry(1, ("figure-4-5",)), capped])
     assert status == 0 and ran == ["figure-4-5", "table-4-1"]
     assert not any("passed by" in line for line in said)
+    assert any("line 2 starts (at most 2 drivers at once) table-4-1 --tiny" in line for line in said)
     assert JobClaims(tmp_path / SLOTS_DIR).claim(capped.slot_keys()[1])  # released once it ended
     other.release_all()
 
@@ -249,3 +250,13 @@ def test_sigterm_to_the_queue_stops_every_driver_and_their_commands(tmp_path):
     assert "every driver was sent SIGTERM and has ended" in rest
     assert _left_in_session(queue) == []
     assert not (b / "cells.jsonl").exists() or len(_keys(b / "cells.jsonl")) < len(FIGURE_TINY_KEYS)
+
+
+def test_a_plan_names_each_commands_cap(tmp_path):
+    said: list[str] = []
+    entries = [QueueEntry(1, ("figure-4-5", "--tiny"), 1), QueueEntry(3, ("table-4-1", "--tiny"))]
+    status = run_queue(entries, plan=True, command=lambda entry, plan=False: [sys.executable, "-c", "pass"],
+                       log=said.append, slots_dir=tmp_path / SLOTS_DIR)
+    assert status == 0
+    assert any("line 1 plan of (at most 1 driver at once) figure-4-5 --tiny" in line for line in said)
+    assert any("line 3 plan of table-4-1 --tiny" in line for line in said)
