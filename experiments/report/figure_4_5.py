@@ -14,6 +14,7 @@ from experiments.campaign.plan import planner
 from experiments.figure_4_5 import (EXPERIMENT_NAME, LEDGER_FILE, SweepConfig, SweepStats, choose_cell,
                                     finished_cells, jobs, ledger, run_sweep, waiting_cells)
 from experiments.report import Report, run_info
+from experiments.report.markdown import header as table_header, row
 from experiments.report.stats import SPREAD, plus_minus, sample_std
 
 def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[dict[str, Any]] = (),
@@ -210,20 +211,20 @@ def markdown(doc: dict[str, Any]) -> str:
         if not cells:
             lines += ["No cell yet.", ""]
             continue
-        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += table_header(header)
         for c in cells:
             key = (c["size_threshold"], c["confidence_threshold"], c["min_block_area"])
             name = f"T_a {key[0]}, T_c {key[1]:g}" + ("" if key[2] == 1 else f", area >= {key[2]}")
             name = f"**{name}** (chosen)" if key in chosen else name
             extra = c.get("extra_policies", {})
             if c["selection_reward"] is not None:
-                lines.append(_row([name, f"{entry['selection_seed']} (selection)", _num(c["selection_reward"], 1),
+                lines.append(row([name, f"{entry['selection_seed']} (selection)", _num(c["selection_reward"], 1),
                                    *(_num(extra.get(e, {}).get("selection_reward"), 1) for e in extras),
                                    "", "", "", "", _num(c.get("selection_core_s"), 0)]))
                 name = ""
             for i, seed in enumerate(c["seeds"]):
                 count, share = c["refinement_accuracy"][i], c["share_refinement_accuracy"][i]
-                lines.append(_row([name, str(seed), _num(c["rewards"][i], 1),
+                lines.append(row([name, str(seed), _num(c["rewards"][i], 1),
                                    *(_num(extra.get(e, {}).get("rewards", [None] * len(c["seeds"]))[i], 1) for e in extras),
                                    f"{c['num_sa_blocks'][i]} / {c['num_state_blocks'][i]}", c["stop_reasons"][i],
                                    _num(c["g_balanced_accuracy"][i], 3),
@@ -235,17 +236,13 @@ def markdown(doc: dict[str, Any]) -> str:
                 for e in extras:
                     values = [v for v in extra.get(e, {}).get("rewards", []) if v is not None]
                     spread.append(plus_minus(float(np.mean(values)), sample_std(values)) if values else "-")
-                lines.append(_row(["", f"mean of {c['n']}", *spread, "", "", "", "", ""]))
+                lines.append(row(["", f"mean of {c['n']}", *spread, "", "", "", "", ""]))
         lines.append("")
     return "\n".join(lines)
 
 
 def _num(value: float | None, digits: int) -> str:
     return "-" if value is None else f"{value:,.{digits}f}"
-
-
-def _row(cells: list[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
 
 
 def _refinement(record: dict[str, Any], score: str = "refinement_accuracy") -> float | None:

@@ -13,6 +13,7 @@ import numpy as np
 from experiments.campaign.experiment import Experiment
 from experiments.campaign.plan import planner
 from experiments.report import Report, run_info
+from experiments.report.markdown import header as table_header, row
 from experiments.report.stats import SPREAD, plus_minus, sample_std, welch_p
 from experiments.table_4_1 import (BASELINE_METHODS, EXPERIMENT_NAME, LEDGER_FILE, METHOD_NAMES, PRESETS, ROWS,
                                    TableConfig, TableStats, borrowed_baselines, finished_trials, jobs, ledger,
@@ -278,7 +279,7 @@ def markdown(doc: dict[str, Any]) -> str:
                                                    f"`{b['folder']}`" for c, b in borrowed.items()) + ".", ""]
     header = ["Task", *(COLUMN_TITLES.get(c, c) for c in columns), "p vs baseline (never = budget)",
               *(f"thesis: {COLUMN_TITLES.get(c, c)}" for c in thesis_columns), "status"]
-    lines += [_row(header), "|" + "---|" * len(header)]
+    lines += table_header(header)
     for r in rows:
         bold = (r.get("bold_never_as_budget") or {}).get("options_vs_dqn", False)
         ours = [_steps(r["stats"][c], bold and c == "options") if c in r["stats"] else "" for c in columns]
@@ -288,15 +289,15 @@ def markdown(doc: dict[str, Any]) -> str:
             value = (r.get("thesis") or {}).get(c)
             text = "-" if value is None else f"{value['mean']:,} +- {value['std']:,}"
             thesis.append(f"**{text}**" if value is not None and c in r.get("thesis_bold", []) else text)
-        lines.append(_row([r["label"], *ours, "-" if p is None else f"{p:.3f}", *thesis, r["status"]]))
+        lines.append(row([r["label"], *ours, "-" if p is None else f"{p:.3f}", *thesis, r["status"]]))
     lines += ["", "## Every trial", "", "Steps to 80% per trial in seed order (never: not within the budget).", ""]
     header = ["Task", *(COLUMN_TITLES.get(c, c) for c in columns), "source partitions (states / blocks, stop)"]
-    lines += [_row(header), "|" + "---|" * len(header)]
+    lines += table_header(header)
     for r in rows:
         trials = [", ".join("never" if v is None else f"{v:,}" for v in r["trials"].get(c, [])) or "-" for c in columns]
         sources = ", ".join(f"{q['num_states']} / {q['num_blocks']} ({q['stop_reason']})"
                             for q in r.get("source_quotients") or []) or "-"
-        lines.append(_row([r["label"], *trials, sources]))
+        lines.append(row([r["label"], *trials, sources]))
     for name, o in doc.get("orderings", {}).items():
         if o["rows"]:
             lines.append("")
@@ -315,10 +316,6 @@ def _steps(stat: dict[str, Any], bold: bool) -> str:
     text = f"{stat['mean']:,.0f}" + ("" if stat["std"] is None else f" +- {stat['std']:,.0f}")
     text = f"**{text}**" if bold else text
     return f"{text} ({stat['n'] - stat['never']} of {stat['n']})"
-
-
-def _row(cells: list[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
 
 
 def document(config: TableConfig, stats: TableStats, command: str, out: Path) -> Report:
