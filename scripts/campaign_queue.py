@@ -3,6 +3,7 @@ more drivers that share their campaign folders.
 
     python -m scripts.reproduce queue benchmarks/campaigns/thesis.queue --drivers 2
     python -m scripts.reproduce queue benchmarks/campaigns/thesis.queue --plan
+    python -m scripts.reproduce queue benchmarks/campaigns/thesis.queue --report-only
 
 A queue file holds one command a line, an experiment name of :mod:`scripts.reproduce` and its
 flags (``table-4-1 --preset settled-g --out benchmarks/results/table_4_1_settled_g``), in the
@@ -159,15 +160,19 @@ def check_entry(entry: QueueEntry, path: Path | str = "<queue>") -> Any:
         raise QueueError(f"{path}:{entry.line}: {entry.argv[0]}: {message}") from None
 
 
-def entry_command(entry: QueueEntry, *, plan: bool = False) -> list[str]:
+def entry_command(entry: QueueEntry, *, plan: bool = False, report_only: bool = False) -> list[str]:
     """The process that runs ``entry``: :mod:`scripts.reproduce` with ``--leave-held-jobs`` (so
-    that drivers of one queue share its commands) and, for a plan, ``--plan``."""
+    that drivers of one queue share its commands) and, for a plan, ``--plan``; for a report
+    from the records so far (which publishes wherever the command's ``--publish`` says),
+    ``--report-only``."""
     argv = list(entry.argv)
     flags = {a.split("=", 1)[0] for a in argv[1:]}
     if "--leave-held-jobs" not in flags:
         argv.append("--leave-held-jobs")
     if plan and "--plan" not in flags:
         argv.append("--plan")
+    if report_only and "--report-only" not in flags:
+        argv.append("--report-only")
     return [sys.executable, "-m", "scripts.reproduce", *argv]
 
 
@@ -199,7 +204,7 @@ def take_slot(entry: QueueEntry, slots: JobClaims) -> str | None:
     return None
 
 
-def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
+def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False, report_only: bool = False,
               command: Callable[..., list[str]] = entry_command, log: Callable[[str], None] = print,
               slots_dir: Path | str = Path("runs") / SLOTS_DIR) -> int:
     """Run ``entries`` in order, one process each; returns 0 if every one succeeded, else 1
@@ -214,12 +219,13 @@ def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
         """Run one entry; False when the queue was stopped."""
         where = f"[{i}/{len(entries)}] line {entry.line}"
         # a command passed by and run after the last line runs uncapped, so only the first pass says its cap
-        cap = "" if entry.max_drivers is None or how != "starts" else (
+        cap = "" if entry.max_drivers is None or how != "starts" or report_only else (
             f" (at most {entry.max_drivers} driver{'s' if entry.max_drivers > 1 else ''} at once)")
-        log(f"queue: {where} {'plan of' if plan else how}{cap} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
+        doing = "plan of" if plan else "report of" if report_only else how
+        log(f"queue: {where} {doing}{cap} {entry.describe()} ({time.strftime('%Y-%m-%d %H:%M')})")
         began = time.monotonic()
         try:
-            status = _run_child(command(entry, plan=plan))
+            status = _run_child(command(entry, plan=plan, report_only=report_only))
         except _Stopped:
             log(f"queue: {where} stopped; the queue starts no further command")
             return False
@@ -232,7 +238,7 @@ def run_queue(entries: Sequence[QueueEntry], *, plan: bool = False,
         try:
             for i, entry in enumerate(entries, start=1):
                 slot = None
-                if entry.max_drivers is not None and not plan:
+                if entry.max_drivers is not None and not (plan or report_only):
                     slot = take_slot(entry, slots)
                     if slot is None:
                         log(f"queue: [{i}/{len(entries)}] line {entry.line} passed by for now: its "
@@ -305,15 +311,20 @@ def main(argv: list[str] | None = None) -> int:
                         f"of capped commands are locked ({SLOTS_DIR}/; default runs)")
     p.add_argument("--stagger-s", type=float, default=10.0, help="seconds between the drivers' starts (default 10)")
     p.add_argument("--plan", action="store_true", help="run nothing: print each command's --plan in order")
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing: rebuild each command's report from its records so far, in order, and "
+                        "publish it where the command's --publish says")
     args = p.parse_args(argv)
     with cli_errors():
         if args.drivers < 1:
             raise QueueError(f"--drivers must be >= 1, got {args.drivers!r}")
         if args.stagger_s < 0:
             raise QueueError(f"--stagger-s must be >= 0, got {args.stagger_s!r}")
+        if args.plan and args.report_only:
+            raise QueueError("--plan and --report-only are two ways to run nothing: give one")
         entries = read_queue(args.file)
-        if args.plan or args.drivers == 1:
-            return run_queue(entries, plan=args.plan, log=lambda line: print(line, flush=True),
-                             slots_dir=args.log_dir / SLOTS_DIR)
+        if args.plan or args.report_only or args.drivers == 1:
+            return run_queue(entries, plan=args.plan, report_only=args.report_only,
+                             log=lambda line: print(line, flush=True), slots_dir=args.log_dir / SLOTS_DIR)
         return run_drivers(args.file, args.drivers, args.log_dir, stagger_s=args.stagger_s,
                            log=lambda line: print(line, flush=True))

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from experiments.campaign.claims import JobClaims
 from scripts.campaign_queue import SLOTS_DIR, QueueEntry, QueueError, entry_command, read_queue, run_queue
+from scripts.campaign_queue import main as queue_main
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURE_TINY_KEYS = {"reference/Stack-v0/s0", "cell/Stack-v0/s0/ta0/tc0/area1", "cell/Stack-v0/s0/ta5/tc0/area1"}
@@ -107,7 +108,7 @@ def _recording_queue(tmp_path: Path, entries: list[QueueEntry]) -> tuple[int, li
     ran: list[str] = []
     said: list[str] = []
 
-    def command(entry: QueueEntry, plan: bool = False) -> list[str]:
+    def command(entry: QueueEntry, **modes: bool) -> list[str]:
         ran.append(entry.argv[0])
         return [sys.executable, "-c", "pass"]
 
@@ -255,8 +256,31 @@ def test_sigterm_to_the_queue_stops_every_driver_and_their_commands(tmp_path):
 def test_a_plan_names_each_commands_cap(tmp_path):
     said: list[str] = []
     entries = [QueueEntry(1, ("figure-4-5", "--tiny"), 1), QueueEntry(3, ("table-4-1", "--tiny"))]
-    status = run_queue(entries, plan=True, command=lambda entry, plan=False: [sys.executable, "-c", "pass"],
+    status = run_queue(entries, plan=True, command=lambda entry, **modes: [sys.executable, "-c", "pass"],
                        log=said.append, slots_dir=tmp_path / SLOTS_DIR)
     assert status == 0
     assert any("line 1 plan of (at most 1 driver at once) figure-4-5 --tiny" in line for line in said)
     assert any("line 3 plan of table-4-1 --tiny" in line for line in said)
+
+
+def test_a_report_only_queue_reports_every_command_in_order_whatever_its_cap(tmp_path, capsys):
+    capped = QueueEntry(1, ("figure-4-5", "--tiny"), 1)
+    holder = JobClaims(tmp_path / SLOTS_DIR)  # a driver holds the capped command's one slot
+    assert holder.claim(capped.slot_keys()[0])
+    said: list[str] = []
+    asked: list[dict[str, bool]] = []
+
+    def command(entry: QueueEntry, **modes: bool) -> list[str]:
+        asked.append(modes)
+        return [sys.executable, "-c", "pass"]
+
+    entries = [capped, QueueEntry(2, ("table-4-1", "--tiny"))]
+    assert run_queue(entries, report_only=True, command=command, log=said.append, slots_dir=tmp_path / SLOTS_DIR) == 0
+    assert [line.split(" ")[3] for line in said if " report of " in line] == ["1", "2"]  # in order, none passed by
+    assert not any("passed by" in line or "at most" in line for line in said)
+    assert asked == [{"plan": False, "report_only": True}] * 2
+    assert entry_command(capped, report_only=True)[-2:] == ["--leave-held-jobs", "--report-only"]
+    holder.release_all()
+    with pytest.raises(SystemExit):
+        queue_main([str(_write(tmp_path, "figure-4-5 --tiny\n")), "--plan", "--report-only"])
+    assert "give one" in capsys.readouterr().err
