@@ -221,6 +221,16 @@ def test_figure_4_2_runs_in_the_grid_world_with_the_goal_option(tmp_path):
     if "skipped" not in goal[0]:  # the goal option exists: it ran, with one option only
         assert goal[0]["num_options"] == 1 and len(goal[0]["returns"]) == goal[0]["episodes"]
     assert (tmp_path / "figure_4_2.png").stat().st_size > 1000
+    # the figure's metric: each run's summed reward over the episodes every run of the row has
+    cum = doc["rows"][0]["cumulative_reward"]
+    ran = [r for r in stats.rows if r.get("returns")]
+    assert cum["episodes"] == min(len(r["returns"]) for r in ran) > 0
+    for r in ran:
+        col = {"options": "options", "goal_option": "goal_option", "dqn": "dqn"}[r["method"]]
+        assert cum["columns"][col]["runs"] == [sum(r["returns"][:cum["episodes"]])]
+    assert set(cum["p_values"]) == {"options_vs_goal_option", "options_vs_dqn"}  # one run a side: None
+    table = (tmp_path / "figure_4_2.md").read_text()
+    assert "## Cumulative reward" in table and "thesis:" not in table  # the thesis prints curves here
 
 
 def test_a_dqn_from_scratch_is_one_run_per_target_and_needs_no_source():

@@ -142,7 +142,8 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
             "source_collection": (sources or {}).get(row.source_key),
             "source_quotients": [{k2: q[k2] for k2 in ("num_states", "num_blocks", "iterations", "stop_reason")}
                                  for q in src_seed_quotients],
-            "curves": curves})
+            "curves": curves,
+            **({"cumulative_reward": cumulative_reward(rows, k, config.methods)} if config.is_grid else {})})
     return {"metric": "env steps until the goal is reached in >= 80% of a 50-episode window (null: never)",
             **({} if config.is_grid else {"orderings": orderings(config, out)}),
             "spread": f"stats.std: {SPREAD} over the trials that reached 80%",
@@ -151,6 +152,23 @@ def summarise(config: TableConfig, rows: list[dict[str, Any]], sources: dict[str
                             "(a conservative bound); bold: p < 0.1 and options faster, as the thesis "
                             "(bold_never_as_budget: the same on the never-as-budget p and means)",
             "rows": out}
+
+
+def cumulative_reward(records: list[dict[str, Any]], row_key: str, methods: tuple[str, ...]) -> dict[str, Any]:
+    """Figure 4.2's metric for one row: each run's cumulative reward after the episodes every run
+    of every method has (``episodes``), per column the runs' values, their mean and std, and
+    Welch's p of options against each other column (None with fewer than two runs a side)."""
+    returns = {METHOD_NAMES[m]: [r["returns"] for r in sorted(runs_of(records, row_key, m), key=lambda r: r["seed"])
+                                 if r.get("returns")] for m in methods}
+    lengths = [len(run) for runs in returns.values() for run in runs]
+    episodes = min(lengths) if lengths else 0
+    columns = {}
+    for col, runs in returns.items():
+        values = [float(np.sum(run[:episodes])) for run in runs]
+        columns[col] = {"runs": values, "mean": float(np.mean(values)) if values else None, "std": sample_std(values)}
+    options = columns.get("options", {}).get("runs", [])
+    p_values = {f"options_vs_{col}": welch_p(options, c["runs"]) for col, c in columns.items() if col != "options"}
+    return {"episodes": episodes, "columns": columns, "p_values": p_values}
 
 
 def success_curve(end_steps: list[int], successes: list[bool], grid: np.ndarray, window: int = 50) -> np.ndarray:
@@ -298,6 +316,22 @@ def markdown(doc: dict[str, Any]) -> str:
         sources = ", ".join(f"{q['num_states']} / {q['num_blocks']} ({q['stop_reason']})"
                             for q in r.get("source_quotients") or []) or "-"
         lines.append(row([r["label"], *trials, sources]))
+    if grid:
+        lines += ["", "## Cumulative reward (the figure's metric)", "",
+                  "Each run's summed reward over the episodes every run of the row has; mean +- std over runs, and "
+                  "Welch's p of options against each other column.", ""]
+        lines += table_header(["Task", "episodes", *(COLUMN_TITLES.get(c, c) for c in columns),
+                               *(f"p options vs {COLUMN_TITLES.get(c, c)}" for c in columns if c != "options")])
+        for r in rows:
+            cum = r.get("cumulative_reward") or {"episodes": 0, "columns": {}, "p_values": {}}
+            means = []
+            for c in columns:
+                stat = cum["columns"].get(c)
+                means.append("-" if not stat or stat["mean"] is None else
+                             f"{stat['mean']:,.0f}" + ("" if stat["std"] is None else f" +- {stat['std']:,.0f}")
+                             + f" ({len(stat['runs'])})")
+            ps = [cum["p_values"].get(f"options_vs_{c}") for c in columns if c != "options"]
+            lines.append(row([r["label"], f"{cum['episodes']:,}", *means, *("-" if p is None else f"{p:.3f}" for p in ps)]))
     for name, o in doc.get("orderings", {}).items():
         if o["rows"]:
             lines.append("")
