@@ -290,6 +290,33 @@ def _costed_graph(out: Path) -> list[Job]:
     return jobs
 
 
+def test_a_kind_with_none_finished_is_estimated_from_its_like_kinds_and_summed_apart(tmp_path):
+    from experiments.campaign.plan import like_kinds, plan_jobs
+
+    finished = ["trial/stack2-stack3/t#/options", "trial/stack3-stairs3/t#/options", "trial/dqn/stack3/t#",
+                "trial/stack2-stack3/t#/dqn_shared_weights"]
+    assert like_kinds("trial/stairs3-stack3/t#/options", finished) == finished[:2]  # the options of other rows
+    assert like_kinds("trial/dqn/two_stacks4/t#", finished) == ["trial/dqn/stack3/t#"]
+    assert like_kinds("reference/Stack-v0/s#", finished) == []  # nothing shares its first and last segments
+
+    def graph() -> list[Job]:
+        jobs = [Job(f"trial/{row}/t{t}/options", _costly, (t,), fingerprint="v1") for row in ("a", "b") for t in (0, 1)]
+        return jobs + [Job("other/0", _costly, (5,), fingerprint="v1")]
+
+    run_jobs(graph(), runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path), only=("trial/a/*",))
+    plan = plan_jobs(graph(), _ledger(tmp_path))
+    row_b, other = plan.kinds
+    assert (row_b.kind, row_b.missing, row_b.finished, row_b.median_s) == ("trial/b/t#/options", 2, 2, 150.0)
+    assert row_b.like == ("trial/a/t#/options",) and other.median_s is None and other.like == ()
+    text = "\n".join(plan.lines())
+    assert ("trial/b/t#/options: 2 missing; no finished record of this kind; the 2 of its like kind "
+            "(trial/a/t#/options) took a median 150 core-s, so about 0.1 core-h") in text
+    assert "estimate: 0.1 core-h for those estimated from like kinds, 1 record of unknown cost" in text
+    # a campaign of other jobs in the same ledger (here: without row a) estimates from that one's records too
+    alone = plan_jobs([j for j in graph() if not j.key.startswith("trial/a/")], _ledger(tmp_path))
+    assert alone.finished == 0 and alone.kinds[0].like == ("trial/a/t#/options",) and alone.kinds[0].median_s == 150.0
+
+
 def test_the_plan_lists_what_a_run_would_make_and_estimates_it_from_finished_records_of_its_kind(tmp_path):
     from experiments.campaign.plan import plan_jobs, record_kind
 

@@ -179,6 +179,12 @@ class Ledger:
             lines.extend(r for r in read_records(_costs_path(ledger_path)) if r.get("experiment") == self.experiment)
         return lines
 
+    def all_records(self) -> list[dict[str, Any]]:
+        """Every record of this experiment in this ledger and its ``reuse_from`` ledgers, whatever
+        its job or fingerprint: for estimates only, where other settings' costs count too."""
+        return [r for path in (self.path, *self.reuse_from) for r in read_records(path)
+                if r.get("experiment") == self.experiment]
+
     def append(self, key: str, fingerprint: str, value: dict[str, Any]) -> dict[str, Any]:
         """Append one finished job's ``value`` with the engine's fields; returns the record."""
         record = {"key": key, "fingerprint": fingerprint, "experiment": self.experiment,

@@ -6,9 +6,12 @@ narrows it as it narrows a run), the cached values (datasets, partitions) they w
 estimate per kind of record. Records of one kind are those whose keys differ only in numbers
 (:func:`record_kind`: ``cell/Stairs-v0/s100/ta100/tc0.5/area8`` is ``cell/Stairs-v0/s#/ta#/
 tc#/area#``); a missing record is estimated by the median cost of the finished ones of its kind
-(:func:`record_cost`: their ``core_s``, else their ``wall_s``), and a kind with none finished is
-said to be unknown rather than guessed. Cached values are estimated the same way from the
-ledger's cost log (:attr:`~experiments.campaign.ledger.Ledger.costs_path`, its ``reuse_from``
+(:func:`record_cost`: their ``core_s``, else their ``wall_s``). A kind with none finished is
+estimated from its like kinds (:func:`like_kinds`: the finished kinds that share its first and
+last segments and differ from it in the fewest others, ``trial/stairs3-stack3/t#/options`` from
+the options trials of the other rows), said as such and summed apart; a kind with no like kind
+either is said to be unknown rather than guessed. Cached values are estimated the same way from
+the ledger's cost log (:attr:`~experiments.campaign.ledger.Ledger.costs_path`, its ``reuse_from``
 folders' logs included), where it has lines of their kind.
 """
 
@@ -41,6 +44,21 @@ def record_kind(key: str) -> str:
     return "/".join(_NUMBERED.sub(r"\1#", part) for part in key.split("/"))
 
 
+def like_kinds(kind: str, finished: Any) -> list[str]:
+    """Of the ``finished`` kinds, those most like ``kind``: the same number of segments, the same
+    first and last segment, and the fewest other segments that differ (at least one; none: [])."""
+    parts = kind.split("/")
+    distance: dict[str, int] = {}
+    for other in finished:
+        theirs = other.split("/")
+        if other != kind and len(theirs) == len(parts) and theirs[0] == parts[0] and theirs[-1] == parts[-1]:
+            distance[other] = sum(a != b for a, b in zip(parts, theirs))
+    if not distance:
+        return []
+    nearest = min(distance.values())
+    return sorted(k for k, d in distance.items() if d == nearest)
+
+
 def record_cost(record: Mapping[str, Any]) -> tuple[float, str] | None:
     """``(seconds, "core-s" or "wall-s")`` a finished record took, or None where it kept neither."""
     for field, unit in (("core_s", "core-s"), ("wall_s", "wall-s")):
@@ -62,13 +80,19 @@ class KindEstimate:
     unit: str = "core-s"
     cached: bool = False
     """A kind of cached value (estimated from the cost log), not of record."""
+    like: tuple[str, ...] = ()
+    """The like kinds (:func:`like_kinds`) the estimate is from, where none of this kind finished."""
 
     def line(self) -> str:
         what = "cached " if self.cached else ""
+        noun = "cached value" if self.cached else "record"
         if self.median_s is None:
-            noun = "cached value" if self.cached else "record"
             return f"  {what}{self.kind}: {self.missing} missing; no finished {noun} of this kind to estimate from"
         hours = self.missing * self.median_s / 3600
+        if self.like:
+            return (f"  {what}{self.kind}: {self.missing} missing; no finished {noun} of this kind; the "
+                    f"{self.finished} of its like kind{'s' * (len(self.like) > 1)} ({_listed(self.like)}) took a "
+                    f"median {self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
         return (f"  {what}{self.kind}: {self.missing} missing; the {self.finished} finished took a median "
                 f"{self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
 
@@ -107,14 +131,18 @@ class CampaignPlan:
             out.append(f"  running now: {_listed(self.running)}")
         out.extend(k.line() for k in self.kinds)
         by_unit: dict[str, float] = {}
+        by_like: dict[str, float] = {}
         for k in self.kinds:
             if k.median_s is not None:
-                by_unit[k.unit] = by_unit.get(k.unit, 0.0) + k.missing * k.median_s
+                into = by_like if k.like else by_unit
+                into[k.unit] = into.get(k.unit, 0.0) + k.missing * k.median_s
         unknown = sum(k.missing for k in self.kinds if k.median_s is None and not k.cached)
         unknown_values = sum(k.missing for k in self.kinds if k.median_s is None and k.cached)
-        if by_unit:
-            known = ", ".join(f"{s / 3600:.1f} {unit[:-2]}-h" for unit, s in by_unit.items())
-            out.append(f"  estimate: {known} for the jobs of finished kinds"
+        if by_unit or by_like:
+            hours = lambda sums: ", ".join(f"{s / 3600:.1f} {unit[:-2]}-h" for unit, s in sums.items())
+            parts = ([f"{hours(by_unit)} for the jobs of finished kinds"] if by_unit else []) + (
+                [f"{hours(by_like)} for those estimated from like kinds"] if by_like else [])
+            out.append("  estimate: " + ", ".join(parts)
                        + (f", {unknown} record{'s' * (unknown != 1)} of unknown cost" if unknown else "")
                        + (f", {unknown_values} cached value{'s' * (unknown_values != 1)} of unknown cost"
                           if unknown_values else ""))
@@ -124,21 +152,30 @@ class CampaignPlan:
         return out
 
 
-def _estimates(keys: tuple[str, ...], finished: Any, cached: bool = False) -> list[KindEstimate]:
-    """Per kind of ``keys`` (in their order), the median cost of the ``finished`` records or cost
-    lines of that kind."""
+def _costs_by_kind(rows: Any) -> dict[str, list[tuple[float, str]]]:
     costs: dict[str, list[tuple[float, str]]] = {}
-    for row in finished:
+    for row in rows:
         cost = record_cost(row)
         if cost is not None:
             costs.setdefault(record_kind(str(row.get("key"))), []).append(cost)
+    return costs
+
+
+def _estimates(keys: tuple[str, ...], finished: Any, cached: bool = False, others: Any = ()) -> list[KindEstimate]:
+    """Per kind of ``keys`` (in their order), the median cost of the ``finished`` records or cost
+    lines of that kind; for a kind with none, of its like kinds among ``finished``, else among
+    ``others`` (records of other jobs or settings)."""
+    costs = _costs_by_kind(finished)
+    pool = {**_costs_by_kind(others), **costs}
     out: list[KindEstimate] = []
     for kind in dict.fromkeys(record_kind(k) for k in keys):
         n = sum(record_kind(k) == kind for k in keys)
-        done = costs.get(kind, [])
+        like = () if costs.get(kind) else tuple(like_kinds(kind, costs) or like_kinds(kind, pool))
+        done = costs.get(kind, []) or [c for other in like for c in pool[other]]
         unit = "core-s" if any(u == "core-s" for _, u in done) else "wall-s"
         same = [s for s, u in done if u == unit]
-        out.append(KindEstimate(kind, n, len(same), statistics.median(same) if same else None, unit, cached))
+        out.append(KindEstimate(kind, n, len(same), statistics.median(same) if same else None, unit, cached,
+                                like if same else ()))
     return out
 
 
@@ -171,7 +208,8 @@ def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = (),
     needed = work_needed(jobs, records, only)
     missing = tuple(j.key for j in record_jobs if j.key in needed)
     values = tuple(j.key for j in jobs if not j.is_record and j.key in needed)
-    kinds = [*_estimates(missing, records.values()), *_estimates(values, ledger.cached_costs(), cached=True)]
+    kinds = [*_estimates(missing, records.values(), others=ledger.all_records()),
+             *_estimates(values, ledger.cached_costs(), cached=True)]
     on_disk = [p.name for p in Path(checkpoints).iterdir()] if checkpoints and Path(checkpoints).is_dir() else []
     resuming = tuple(j.key for j in jobs if j.key in needed
                      and any(name.startswith(j.key.replace("/", "_") + "_") for name in on_disk))
