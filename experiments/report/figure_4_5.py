@@ -238,7 +238,7 @@ def markdown(doc: dict[str, Any]) -> str:
                     spread.append(plus_minus(float(np.mean(values)), sample_std(values)) if values else "-")
                 lines.append(row(["", f"mean of {c['n']}", *spread, "", "", "", "", ""]))
         lines.append("")
-    return "\n".join(lines)
+    return "\n".join(lines).rstrip("\n") + "\n"
 
 
 def _num(value: float | None, digits: int) -> str:
