@@ -235,6 +235,36 @@ def test_a_selection_seed_chooses_the_cell_and_is_kept_out_of_the_reported_means
         SweepConfig.tiny(seeds=2, selection_seed=1)
 
 
+def test_the_markdown_lists_the_selection_seed_and_the_extra_policies_beside_each_seed():
+    """The per-seed tables: the chosen cell first, its selection-seed row, each reported seed's reward,
+    extra policy, partition and agreement, and the means over the reported seeds."""
+    from experiments.report.figure_4_5 import markdown, summarise
+
+    config = SweepConfig.tiny(seeds=2, selection_seed=100, extra_policies=("proportional/ours",))
+    reward = {(100, 0): 2.0, (100, 5): 9.0, (0, 0): 8.0, (0, 5): 4.0, (1, 0): 6.0, (1, 5): 2.0}
+    rows = [{"kind": "cell", "env_id": "pucks/Stack-v0", "seed": s, "size_threshold": ta, "confidence_threshold": 0.0,
+             "min_block_area": 1, "mean_reward": r, "success_rate": r / 10, "num_sa_blocks": 3 + s,
+             "stop_reason": "converged", "num_state_blocks": 4, "wall_s": 1.0, "core_s": 12.0,
+             "g_balanced_accuracy": 0.9,
+             "extra_policies": {"proportional/ours": {"mean_reward": r / 2, "success_rate": r / 20}},
+             **({"agreement": {"pixels": {"refinement_accuracy": 0.5, "share_refinement_accuracy": 0.75}}}
+                if s == 1 else {})} for (s, ta), r in reward.items()]
+    refs = [{"env_id": "pucks/Stack-v0", "seed": s, "random": {"mean_reward": 0.0}, "scripted": {"mean_reward": 10.0}}
+            for s in (100, 0, 1)]
+    doc = {"experiment": "thesis Figure 4.5", "config": config.to_dict(), "command": "python -m x",
+           **summarise(config, rows, refs)}
+    table = markdown(doc)
+    lines = [line for line in table.splitlines() if line.startswith("| ")]
+    assert "| reward | proportional/ours | blocks / states |" in lines[0]
+    # T_a 5 is chosen (9.0 on seed 100) and comes first, its selection row before the reported seeds
+    assert lines[1].startswith("| **T_a 5, T_c 0** (chosen) | 100 (selection) | 9.0 | 4.5 |")
+    assert lines[2].startswith("|  | 0 | 4.0 | 2.0 | 3 / 4 | converged | 0.900 | - | 12 |")
+    assert lines[3].startswith("|  | 1 | 2.0 | 1.0 | 4 / 4 | converged | 0.900 | 0.50 / 0.75 | 12 |")
+    assert lines[4].startswith("|  | mean of 2 | 3.00 +- 1.41 | 1.50 +- 0.71 |")
+    assert lines[5].startswith("| T_a 0, T_c 0 | 100 (selection) | 2.0 | 1.0 |")
+    assert table.endswith("|\n") and "random policy 0.00, scripted 10.00" in table
+
+
 def test_augmentation_reaches_g_and_only_a_run_that_sets_it_gets_new_fingerprints():
     with pytest.raises(CampaignError, match="'d8'"):
         SweepConfig(augment="d8")
