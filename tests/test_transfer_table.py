@@ -10,7 +10,7 @@ import pytest
 
 from experiments.campaign import CampaignError, jsonable, read_records
 from experiments.report.stats import welch_p
-from experiments.report.table_4_1 import success_curve, summarise, text_lines
+from experiments.report.table_4_1 import markdown, success_curve, summarise, text_lines
 from experiments.table_4_1 import LEDGER_FILE, ROWS, TABLE_4_1, TableConfig
 from scripts import transfer_table
 
@@ -173,6 +173,15 @@ def test_the_report_reads_where_options_come_sooner_against_the_thesis():
     assert vs_shared["ours_sooner"] == ["stack2-stack3"] and vs_shared["pending"] == ["stack3-two_stacks4"]
     assert vs_shared["complete"] == 1 and vs_shared["rows"] == 2
     assert "options vs dqn: options sooner on 1 of 2 complete rows" in "\n".join(text_lines(doc))
+    # the markdown: ours bold where the never-as-budget reading is, the thesis's bold and dashes as printed
+    table = markdown({"experiment": "thesis Table 4.1", "config": config.to_dict(), "command": "python -m x", **doc})
+    row_1, row_2 = [line for line in table.splitlines() if line.startswith("| 2 puck stack to 3 puck stack |")
+                    or line.startswith("| 3 puck stack to 2 and 2 puck stack |")][:2]
+    assert row_1.startswith("| 2 puck stack to 3 puck stack | **200 +- 100** (3 of 3) | never (0 of 3) | 450 +- 71 (2 of 3) |")
+    assert "| **2,558 +- 910** | 5,335 +- 1,540 | 10,174 +- 5,855 | complete |" in row_1
+    assert row_2.startswith("| 3 puck stack to 2 and 2 puck stack | 900 (1 of 3) | 800 +- 100 (3 of 3) | 600 +- 0 (2 of 2) |")
+    assert "| 2,382 +- 432 | - | 3,512 +- 518 |" in row_2 and "budget of 1,000 steps" in table
+    assert "options vs dqn: options sooner on 1 of 2 complete rows" in table
 
 
 def test_the_ten_rows_are_the_thesis_table():
