@@ -129,8 +129,12 @@ def plot_grid(path: Path, config: SweepConfig, summary: dict[str, Any]) -> Path:
             s = [0.0 if c["std_reward"] is None else c["std_reward"] for c in sel]
             off = (j - (k - 1) / 2) * 0.06
             label = f"T_c = {tc:g}" + ("" if area == 1 else f", robust (area >= {area})")
-            ax.errorbar(xs + off, m, yerr=s, marker="o" if area == 1 else "s", capsize=3,
-                        linestyle="-" if area == 1 else "--", label=label)
+            bars = ax.errorbar(xs + off, m, yerr=s, marker="o" if area == 1 else "s", capsize=3,
+                               linestyle="-" if area == 1 else "--", label=label)
+            for x, mean, cell in zip(xs + off, m, sel):  # a campaign in progress: each point's own seed count
+                if cell["n"] and cell["n"] < config.seeds:
+                    ax.annotate(f"n={cell['n']}", (x, mean), xytext=(3, -9), textcoords="offset points", fontsize=6,
+                                color=bars[0].get_color())
         refs = summary["tasks"][t].get("references", {})
         for name, style in (("random", ":"), ("scripted", "--")):
             m = refs.get(name, {}).get("mean_reward")
