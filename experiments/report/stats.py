@@ -34,6 +34,8 @@ def welch_p(a: Sequence[float], b: Sequence[float]) -> float | None:
         return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
 
 
-def plus_minus(mean: float, std: float | None, digits: int = 2) -> str:
-    """``mean +- std`` at ``digits`` decimals, or the mean alone where there is no spread."""
-    return f"{mean:.{digits}f}" if std is None else f"{mean:.{digits}f} +- {std:.{digits}f}"
+def plus_minus(mean: float, std: float | None, digits: int = 2, grouped: bool = False) -> str:
+    """``mean +- std`` at ``digits`` decimals (``grouped``: with thousands separators, ``20,214``),
+    or the mean alone where there is no spread."""
+    spec = f"{',' if grouped else ''}.{digits}f"
+    return f"{mean:{spec}}" if std is None else f"{mean:{spec}} +- {std:{spec}}"

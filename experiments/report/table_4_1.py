@@ -261,13 +261,15 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
         cols = ", ".join(f"{c}: {_fmt(s)}" for c, s in r["stats"].items())
         ps = ", ".join(f"{k} p={v:.3f}" for k, v in r["p_values"].items() if v is not None)
         lines.append(f"{r['label']}: {cols}{'; ' + ps if ps else ''} [{r['status']}]")
-    for name, o in doc.get("orderings", {}).items():
-        if o["rows"]:
-            lines.append(f"{name.replace('_', ' ')}: options sooner on {len(o['ours_sooner'])} of {o['complete']} "
-                         f"complete rows ({len(o['pending'])} pending; the thesis: {len(o['thesis_sooner'])} of "
-                         f"{o['rows']}); bold on {len(set(o['ours_bold']) & set(o['thesis_bold']))} of the thesis's "
-                         f"{len(o['thesis_bold'])} bold rows")
+    lines += [_ordering(name, o) for name, o in doc.get("orderings", {}).items() if o["rows"]]
     return lines
+
+
+def _ordering(name: str, o: dict[str, Any]) -> str:
+    """The thesis's reading of one comparison (``orderings[name]``) in a sentence."""
+    return (f"{name.replace('_', ' ')}: options sooner on {len(o['ours_sooner'])} of {o['complete']} complete rows "
+            f"({len(o['pending'])} pending; the thesis: {len(o['thesis_sooner'])} of {o['rows']}); bold on "
+            f"{len(set(o['ours_bold']) & set(o['thesis_bold']))} of the thesis's {len(o['thesis_bold'])} bold rows")
 
 
 COLUMN_TITLES = {"options": "Options", "goal_option": "Goal option", "dqn": "Baseline",
@@ -305,7 +307,7 @@ def markdown(doc: dict[str, Any]) -> str:
         thesis = []
         for c in thesis_columns:
             value = (r.get("thesis") or {}).get(c)
-            text = "-" if value is None else f"{value['mean']:,} +- {value['std']:,}"
+            text = "-" if value is None else plus_minus(value["mean"], value["std"], digits=0, grouped=True)
             thesis.append(f"**{text}**" if value is not None and c in r.get("thesis_bold", []) else text)
         lines.append(row([r["label"], *ours, "-" if p is None else f"{p:.3f}", *thesis, r["status"]]))
     lines += ["", "## Every trial", "", "Steps to 80% per trial in seed order (never: not within the budget).", ""]
@@ -328,17 +330,12 @@ def markdown(doc: dict[str, Any]) -> str:
             for c in columns:
                 stat = cum["columns"].get(c)
                 means.append("-" if not stat or stat["mean"] is None else
-                             f"{stat['mean']:,.0f}" + ("" if stat["std"] is None else f" +- {stat['std']:,.0f}")
-                             + f" ({len(stat['runs'])})")
+                             f"{plus_minus(stat['mean'], stat['std'], digits=0, grouped=True)} ({len(stat['runs'])})")
             ps = [cum["p_values"].get(f"options_vs_{c}") for c in columns if c != "options"]
             lines.append(row([r["label"], f"{cum['episodes']:,}", *means, *("-" if p is None else f"{p:.3f}" for p in ps)]))
     for name, o in doc.get("orderings", {}).items():
         if o["rows"]:
-            lines.append("")
-            lines.append(f"{name.replace('_', ' ')}: options sooner on {len(o['ours_sooner'])} of {o['complete']} "
-                         f"complete rows ({len(o['pending'])} pending; the thesis: {len(o['thesis_sooner'])} of "
-                         f"{o['rows']}); bold on {len(set(o['ours_bold']) & set(o['thesis_bold']))} of the "
-                         f"thesis's {len(o['thesis_bold'])} bold rows.")
+            lines += ["", _ordering(name, o) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -347,7 +344,7 @@ def _steps(stat: dict[str, Any], bold: bool) -> str:
         return "-"
     if stat["mean"] is None:
         return f"never (0 of {stat['n']})"
-    text = f"{stat['mean']:,.0f}" + ("" if stat["std"] is None else f" +- {stat['std']:,.0f}")
+    text = plus_minus(stat["mean"], stat["std"], digits=0, grouped=True)
     text = f"**{text}**" if bold else text
     return f"{text} ({stat['n'] - stat['never']} of {stat['n']})"
 
