@@ -354,7 +354,15 @@ def exact_reference(source: Any, others: list[Any] = (), *, states: int = 400, s
     """The exact partition of the ``source`` env's task over ``states`` states of its own episodes
     and as many of each env in ``others`` (the scenes a partition of it will act in), all from the
     mixed policy (:func:`generate_states`, each env's own scripted solver), holding and hand-empty
-    keys refined."""
+    keys refined.
+
+    With both refinements a key keeps which placements its state's geometry refuses, and the
+    coarsest homomorphism separates states whose sets of reachable blocks differ. Over three-puck
+    scenes that leaves stack's and stairs' partitions as the plain descriptors give them; over
+    four-puck scenes refusals are common and the partition is far finer (stack3 over its own
+    scenes and the 2 + 2 target's: 292 blocks over 316 descriptors, against 11 with either
+    refinement alone), so a learnt partition scores near 0 against it there (REPRODUCTION.md,
+    "Fourth predictions")."""
     u = source.unwrapped
     desc = Descriptors(u.task.is_goal, u.workspace, u._action_xy, refine_holding=True, refine_empty=True)
     rng = make_rng(seed * 1000 + 7)
