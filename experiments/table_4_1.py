@@ -406,12 +406,16 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
 
     Every method checkpoints to ``checkpoint`` (None: not at all) as it trains and resumes
     from it, so a trial stopped with its session goes on from there; the file is removed once
-    the record is made. A resumed run's record equals an uninterrupted one's."""
+    the record is made. A resumed run's record equals an uninterrupted one's, but for its cost:
+    ``wall_s`` is this process's part and ``core_s`` (this process's CPU seconds) is kept only by
+    a run that did not resume, whose whole cost it is (``resumed``: True where the earlier
+    sessions' part is not known), so :mod:`experiments.campaign.plan` estimates from it."""
     from abstraction.compute import set_threads
     from agents.transfer import make_options, run_method
     from sim.seeding import seed_everything
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    resumed = checkpoint is not None and Path(checkpoint).is_file()
     set_threads(config.threads)
     row = config.row(trial.row)
     tc = config.transfer_config()
@@ -451,6 +455,8 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
         target_env.close()
     if checkpoint is not None:
         Path(checkpoint).unlink(missing_ok=True)
+    cost = {"wall_s": time.perf_counter() - t0,
+            **({"resumed": True} if resumed else {"core_s": time.process_time() - cpu0})}
     curve = res["curve"]
     return {**base, "steps_to_threshold": res["steps_to_threshold"], "final_success_rate": res["final_success_rate"],
             "episodes": res["episodes"], "end_steps": curve["end_steps"], "successes": curve["successes"],
@@ -459,7 +465,7 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
             "option_reached": res.get("option_reached"), "option_steps": res.get("option_steps"),
             "option_usage": res.get("option_usage"),
             "num_options": len(options), "source_quotient": quotient,
-            **({"source_agreement": agreement} if agreement is not None else {}), "wall_s": time.perf_counter() - t0}
+            **({"source_agreement": agreement} if agreement is not None else {}), **cost}
 
 
 # ---------------------------------------------------------------------------------- stages

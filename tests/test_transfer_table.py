@@ -314,6 +314,9 @@ def test_a_stopped_dqn_trial_resumes_from_its_checkpoint_to_the_same_record(tmp_
     assert not ckpt.exists()
     for key in ("end_steps", "successes", "returns", "steps_to_threshold", "final_success_rate", "episodes"):
         assert resumed[key] == whole[key], key
+    # the cost: the whole run's CPU seconds where it ran in one piece; a resumed run's is not known
+    assert whole["core_s"] > 0 and "resumed" not in whole
+    assert resumed["resumed"] is True and "core_s" not in resumed and resumed["wall_s"] > 0
 
 
 def test_the_figure_4_2_preset_runs_the_thesis_episode_budgets():
