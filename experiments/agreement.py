@@ -41,6 +41,11 @@ TOP = 4
 """Blocks listed per block in the breakdowns (the largest shares first)."""
 PREDICT_BATCH = 8
 """States per call of g."""
+MAX_SCORED_PUCKS = 3
+"""The most pucks a scene may have to be scored. Over four-puck scenes the exact reference keeps
+every placement the geometry refuses and is far finer than any learnt partition (stack3 over its
+own scenes and the 2 + 2 target's: 292 blocks, against 5 over three-puck scenes), so a score there
+says nothing, and that reference alone takes minutes (:func:`~experiments.exact_reference.exact_reference`)."""
 
 
 class AgreementError(PucksError, ValueError):
@@ -175,12 +180,17 @@ def partition_agreement(env: Any, classifier: Any, quotient: Any, *, confidence_
     every env in ``other_envs`` (name -> env: a transfer target, whose scenes a source partition
     must also read), on ``states`` fresh states of each: per scene (``task`` for ``env``, then the
     others' names) the scalar scores of pixels and abstract states with each exact block's
-    mapped-back share; the reference's size and the CPU seconds it all took. Draws no random
-    numbers from the caller's streams."""
+    mapped-back share; the reference's size and the CPU seconds it all took. An other env with
+    more than :data:`MAX_SCORED_PUCKS` pucks is left out of the reference and unscored, named in
+    ``not_scored`` with the reason. Draws no random numbers from the caller's streams."""
     cpu0 = time.process_time()
     others = dict(other_envs or {})
     if "task" in others:
         raise AgreementError("'task' names env's own scene; give the other envs other names")
+    not_scored = {name: f"{o.unwrapped.num_pucks} pucks: over scenes of more than {MAX_SCORED_PUCKS} the exact "
+                        "reference is far finer than any learnt partition" for name, o in others.items()
+                  if o.unwrapped.num_pucks > MAX_SCORED_PUCKS}
+    others = {name: o for name, o in others.items() if name not in not_scored}
     reference = exact_reference(env, list(others.values()), states=reference_states, seed=seed)
     scenes = {}
     for name, records in scored_states(reference, {"task": env, **others}, states, seed).items():
@@ -192,7 +202,7 @@ def partition_agreement(env: Any, classifier: Any, quotient: Any, *, confidence_
     return {"states": states, "reference_states": reference_states, "seed": seed,
             "reference": {"blocks": int(reference.num_blocks), "states": int(reference.minimization.num_state_blocks),
                           "descriptors": int(reference.num_descriptors)},
-            "scenes": scenes, "core_s": time.process_time() - cpu0}
+            "scenes": scenes, **({"not_scored": not_scored} if not_scored else {}), "core_s": time.process_time() - cpu0}
 
 
 def cell_agreement(env: Any, classifier: Any, quotient: Any, *, confidence_threshold: float,

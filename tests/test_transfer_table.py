@@ -381,3 +381,22 @@ def test_an_option_trial_scores_its_source_partition_against_the_exact_one(two_r
     assert "agreement_states" not in jsonable(TableConfig.tiny())
     with pytest.raises(CampaignError, match="agreement_states must be an integer >= 0, got -2"):
         TableConfig.tiny(agreement_states=-2)
+
+
+def test_a_target_with_four_pucks_is_named_not_scored(two_rows):
+    """Over four-puck scenes the exact reference is far finer than any learnt partition, so a
+    source partition's agreement leaves such a target out, and says so, instead of a near-0 score."""
+    import pickle
+
+    from experiments.agreement import MAX_SCORED_PUCKS, partition_agreement
+
+    out, _ = two_rows
+    [source_partition] = (out / "sources").glob("*.pkl")
+    partition = pickle.loads(source_partition.read_bytes())
+    config = TableConfig.tiny()
+    source = config.source_spec(ROWS["stack2-stack3"]).make()
+    four = config.spec("two_stacks", MAX_SCORED_PUCKS + 1).make()
+    agreement = partition_agreement(source, partition["classifier"], partition["quotient"], confidence_threshold=0.0,
+                                    other_envs={"target": four}, states=4, reference_states=20)
+    assert set(agreement["scenes"]) == {"task"}
+    assert agreement["not_scored"]["target"].startswith("4 pucks: over scenes of more than 3")
