@@ -43,10 +43,11 @@ PREDICT_BATCH = 8
 """States per call of g."""
 MAX_SCORED_PUCKS = 3
 """The most pucks a transfer target's scenes may have to be scored beside the task's own
-(:func:`partition_agreement`'s ``other_envs``; the task's own are always scored). Over four-puck scenes the exact reference keeps
-every placement the geometry refuses and is far finer than any learnt partition (stack3 over its
-own scenes and the 2 + 2 target's: 292 blocks, against 5 over three-puck scenes), so a score there
-says nothing, and that reference alone takes minutes (:func:`~experiments.exact_reference.exact_reference`)."""
+(:func:`partition_agreement`'s ``other_envs``; the task's own are always scored). Over
+four-puck scenes the exact reference keeps every placement the geometry refuses and is far finer
+than any learnt partition (stack3 over its own scenes and the 2 + 2 target's: 292 blocks, against
+5 over three-puck scenes), so a score there says nothing, and that reference alone takes minutes
+(:func:`~experiments.exact_reference.exact_reference`)."""
 
 
 class AgreementError(PucksError, ValueError):
