@@ -24,9 +24,13 @@ def run_info(wall_s: float, ledger: Path, **counts: Any) -> dict[str, Any]:
 def publish(stems: list[Path], doc: dict[str, Any], plot: Callable[[Path], Any],
             markdown: str | None = None) -> None:
     """Write ``doc`` as ``STEM.json``, ``plot(STEM.png)`` and, where given, ``markdown`` as
-    ``STEM.md`` at every stem (each atomically)."""
+    ``STEM.md`` at every stem (each atomically); then, where a stem is one the README's results
+    tables are made from, in this checkout's ``benchmarks/results``, those tables again."""
+    from experiments.report.readme import refresh_for  # it reads the reports' modules, which import this one
+
     for stem in stems:
         write_json(stem.with_suffix(".json"), doc)
         plot(stem.with_suffix(".png"))
         if markdown is not None:
             atomic_write(stem.with_suffix(".md"), markdown.encode())
+    refresh_for(stems)

@@ -282,10 +282,7 @@ def markdown(doc: dict[str, Any]) -> str:
     layout with the thesis's values beside ours, then every trial's steps per row."""
     rows = doc["rows"]
     grid = bool(doc["config"].get("grid_size"))
-    columns = list(dict.fromkeys(c for r in rows for c in r["stats"]))
-    # the thesis's values are Table 4.1's, of the pixel world; Figure 4.2 prints curves, not steps
-    thesis_columns = [] if grid else [c for c in columns
-                                      if any((r.get("thesis") or {}).get(c) is not None for r in rows)]
+    columns = _columns(doc)
     budget = rows[0]["scale"]["target_steps"] if rows else 0
     lines = [f"# {doc['experiment']}", "", f"`{doc['command']}`", "",
              f"Env steps to the first 50-episode window with >= 80% success: mean +- std over the trials that got "
@@ -297,19 +294,7 @@ def markdown(doc: dict[str, Any]) -> str:
     if borrowed:
         lines += ["Borrowed columns: " + "; ".join(f"{COLUMN_TITLES.get(c, c)} from the `{b['preset']}` campaign in "
                                                    f"`{b['folder']}`" for c, b in borrowed.items()) + ".", ""]
-    header = ["Task", *(COLUMN_TITLES.get(c, c) for c in columns), "p vs baseline (never = budget)",
-              *(f"thesis: {COLUMN_TITLES.get(c, c)}" for c in thesis_columns), "status"]
-    lines += table_header(header)
-    for r in rows:
-        bold = (r.get("bold_never_as_budget") or {}).get("options_vs_dqn", False)
-        ours = [_steps(r["stats"][c], bold and c == "options") if c in r["stats"] else "" for c in columns]
-        p = (r.get("p_values_never_as_budget") or {}).get("options_vs_dqn")
-        thesis = []
-        for c in thesis_columns:
-            value = (r.get("thesis") or {}).get(c)
-            text = "-" if value is None else plus_minus(value["mean"], value["std"], digits=0, grouped=True)
-            thesis.append(f"**{text}**" if value is not None and c in r.get("thesis_bold", []) else text)
-        lines.append(row([r["label"], *ours, "-" if p is None else f"{p:.3f}", *thesis, r["status"]]))
+    lines += headline_table(doc)
     lines += ["", "## Every trial", "", "Steps to 80% per trial in seed order (never: not within the budget).", ""]
     header = ["Task", *(COLUMN_TITLES.get(c, c) for c in columns), "source partitions (states / blocks, stop)"]
     lines += table_header(header)
@@ -322,21 +307,61 @@ def markdown(doc: dict[str, Any]) -> str:
         lines += ["", "## Cumulative reward (the figure's metric)", "",
                   "Each run's summed reward over the episodes every run of the row has; mean +- std over runs, and "
                   "Welch's p of options against each other column.", ""]
-        lines += table_header(["Task", "episodes", *(COLUMN_TITLES.get(c, c) for c in columns),
-                               *(f"p options vs {COLUMN_TITLES.get(c, c)}" for c in columns if c != "options")])
-        for r in rows:
-            cum = r.get("cumulative_reward") or {"episodes": 0, "columns": {}, "p_values": {}}
-            means = []
-            for c in columns:
-                stat = cum["columns"].get(c)
-                means.append("-" if not stat or stat["mean"] is None else
-                             f"{plus_minus(stat['mean'], stat['std'], digits=0, grouped=True)} ({len(stat['runs'])})")
-            ps = [cum["p_values"].get(f"options_vs_{c}") for c in columns if c != "options"]
-            lines.append(row([r["label"], f"{cum['episodes']:,}", *means, *("-" if p is None else f"{p:.3f}" for p in ps)]))
+        lines += cumulative_table(doc)
     for name, o in doc.get("orderings", {}).items():
         if o["rows"]:
             lines += ["", _ordering(name, o) + "."]
     return "\n".join(lines) + "\n"
+
+
+def _columns(doc: dict[str, Any]) -> list[str]:
+    """The report's method columns, in the order its rows first name them."""
+    return list(dict.fromkeys(c for r in doc["rows"] for c in r["stats"]))
+
+
+def headline_table(doc: dict[str, Any]) -> list[str]:
+    """The table in the thesis's layout (``doc``: a ``table_4_1.json`` or ``figure_4_2.json``): per
+    row ours (mean +- std over the trials that reached 80%, k of n), Welch's p of options against
+    the DQN with a never counted as the budget, the thesis's values (bold as printed) and the
+    row's status. Markdown lines, title row first; the STEM.md and the README show the same table."""
+    rows = doc["rows"]
+    columns = _columns(doc)
+    # the thesis's values are Table 4.1's, of the pixel world; Figure 4.2 prints curves, not steps
+    thesis_columns = [] if doc["config"].get("grid_size") else [
+        c for c in columns if any((r.get("thesis") or {}).get(c) is not None for r in rows)]
+    lines = table_header(["Task", *(COLUMN_TITLES.get(c, c) for c in columns), "p vs baseline (never = budget)",
+                          *(f"thesis: {COLUMN_TITLES.get(c, c)}" for c in thesis_columns), "status"])
+    for r in rows:
+        bold = (r.get("bold_never_as_budget") or {}).get("options_vs_dqn", False)
+        ours = [_steps(r["stats"][c], bold and c == "options") if c in r["stats"] else "" for c in columns]
+        p = (r.get("p_values_never_as_budget") or {}).get("options_vs_dqn")
+        thesis = []
+        for c in thesis_columns:
+            value = (r.get("thesis") or {}).get(c)
+            text = "-" if value is None else plus_minus(value["mean"], value["std"], digits=0, grouped=True)
+            thesis.append(f"**{text}**" if value is not None and c in r.get("thesis_bold", []) else text)
+        lines.append(row([r["label"], *ours, "-" if p is None else f"{p:.3f}", *thesis, r["status"]]))
+    return lines
+
+
+def cumulative_table(doc: dict[str, Any]) -> list[str]:
+    """Figure 4.2's metric (``doc``: a ``figure_4_2.json``): per row the episodes every run has, each
+    column's summed reward over them (mean +- std, runs) and Welch's p of options against each
+    other column. Markdown lines, title row first."""
+    columns = _columns(doc)
+    others = [c for c in columns if c != "options"]
+    lines = table_header(["Task", "episodes", *(COLUMN_TITLES.get(c, c) for c in columns),
+                          *(f"p options vs {COLUMN_TITLES.get(c, c)}" for c in others)])
+    for r in doc["rows"]:
+        cum = r.get("cumulative_reward") or {"episodes": 0, "columns": {}, "p_values": {}}
+        means = []
+        for c in columns:
+            stat = cum["columns"].get(c)
+            means.append("-" if not stat or stat["mean"] is None else
+                         f"{plus_minus(stat['mean'], stat['std'], digits=0, grouped=True)} ({len(stat['runs'])})")
+        ps = [cum["p_values"].get(f"options_vs_{c}") for c in others]
+        lines.append(row([r["label"], f"{cum['episodes']:,}", *means, *("-" if p is None else f"{p:.3f}" for p in ps)]))
+    return lines
 
 
 def _steps(stat: dict[str, Any], bold: bool) -> str:
