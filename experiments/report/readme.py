@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.report.markdown import header as table_header, row
+from experiments.report.predictions import tally
 from experiments.report.stats import plus_minus
 from experiments.report.table_4_1 import cumulative_table, headline_table
 from experiments.results import atomic_write
@@ -122,7 +123,13 @@ def figure_4_5_table(results: Path = RESULTS_DIR) -> list[str]:
 def table_4_1_table(results: Path = RESULTS_DIR) -> list[str]:
     """Table 4.1 in the README: the settled-g campaign's table in the thesis's layout."""
     doc = _load("table_4_1_settled_g", results)
-    return ["Not published yet."] if doc is None else headline_table(doc)
+    if doc is None:
+        return ["Not published yet."]
+    lines = headline_table(doc)
+    if doc.get("predictions"):
+        lines += ["", f"Predictions about single trials, committed before the trials ran and graded as they land "
+                      f"(every one in `table_4_1_settled_g.md`): {tally(doc['predictions'])}."]
+    return lines
 
 
 def figure_4_2_table(results: Path = RESULTS_DIR) -> list[str]:

@@ -14,6 +14,7 @@ from experiments.campaign.experiment import Experiment
 from experiments.campaign.plan import planner
 from experiments.report import Report, run_info
 from experiments.report.markdown import header as table_header, row
+from experiments.report.predictions import PREDICTIONS_FILE, claim_text, grade, load_predictions, tally
 from experiments.report.stats import SPREAD, plus_minus, sample_std, welch_p
 from experiments.table_4_1 import (BASELINE_METHODS, EXPERIMENT_NAME, LEDGER_FILE, METHOD_NAMES, PRESETS, ROWS,
                                    TableConfig, TableStats, borrowed_baselines, finished_trials, jobs, ledger,
@@ -262,6 +263,8 @@ def text_lines(doc: dict[str, Any]) -> list[str]:
         ps = ", ".join(f"{k} p={v:.3f}" for k, v in r["p_values"].items() if v is not None)
         lines.append(f"{r['label']}: {cols}{'; ' + ps if ps else ''} [{r['status']}]")
     lines += [_ordering(name, o) for name, o in doc.get("orderings", {}).items() if o["rows"]]
+    if doc.get("predictions"):
+        lines.append(f"predictions committed before their outcomes: {tally(doc['predictions'])}")
     return lines
 
 
@@ -311,6 +314,15 @@ def markdown(doc: dict[str, Any]) -> str:
     for name, o in doc.get("orderings", {}).items():
         if o["rows"]:
             lines += ["", _ordering(name, o) + "."]
+    if doc.get("predictions"):
+        lines += ["", "## Predictions committed before their outcomes", "",
+                  f"From `{PREDICTIONS_FILE}` in the campaign folder (git's history shows each there before its "
+                  f"trial's record): {tally(doc['predictions'])}.", ""]
+        lines += table_header(["id", "trial", "prediction", "basis", "committed", "steps to 80%", "outcome"])
+        for g in doc["predictions"]:
+            steps = "-" if g["outcome"] == "pending" else "never" if g["steps"] is None else f"{g['steps']:,}"
+            lines.append(row([g["id"], f"`{g['key']}`", claim_text(g), g["basis"], f"{g['committed']} ({g['commit']})",
+                              steps, f"**{g['outcome']}**" if g["outcome"] == "failed" else g["outcome"]]))
     return "\n".join(lines) + "\n"
 
 
@@ -382,6 +394,9 @@ def document(config: TableConfig, stats: TableStats, command: str, out: Path) ->
                         stats.sources, stats.partitions)
     if baselines_from:
         summary["baselines_from"] = baselines_from
+    predictions = load_predictions(Path(out))
+    if predictions is not None:
+        summary["predictions"] = grade(predictions, stats.rows + borrowed)
     experiment = ("thesis Figure 4.2: cumulative reward of options, the goal option, DQN and shared weights"
                   if config.is_grid else "thesis Table 4.1: options transfer vs DQN vs DQN with shared weights")
     doc = {"experiment": experiment, "config": config.to_dict(), "command": command, **summary,
