@@ -47,7 +47,8 @@ def test_bad_markers_are_named(text: str, needle: str) -> None:
 def _grid_doc(task_cells: dict[str, dict | None], seeds: int = 5) -> dict:
     refs = {"random": {"mean_reward": 0.2}, "scripted": {"mean_reward": 10.0}}
     return {"scale": {"seeds": seeds},
-            "tasks": {t: {"chosen_cell": {"1": c}, "references": refs} for t, c in task_cells.items()}}
+            "tasks": {t: {"chosen_cell": {"1": c}, "selection_seed": 100, "references": refs}
+                      for t, c in task_cells.items()}}
 
 
 def test_figure_4_5_table_reads_each_columns_chosen_cell(tmp_path) -> None:

@@ -88,7 +88,8 @@ def _figure_cell(entry: dict[str, Any] | None, column: FigureColumn, seeds: int)
     where = f"T_a {cell['size_threshold']}, T_c {cell['confidence_threshold']:g}"
     if not cell["n"]:
         selection = cell.get("selection_reward")
-        return "pending" if selection is None else f"pending (seed 100 chose {where}: {selection:.1f})"
+        return "pending" if selection is None else (
+            f"pending (seed {entry.get('selection_seed', '?')} chose {where}: {selection:.1f})")
     text = plus_minus(cell["mean_reward"], cell["std_reward"])
     text = f"**{text}**" if cell["n"] >= seeds and cell["mean_reward"] >= GOAL else text
     count = f"{cell['n']} seeds" if cell["n"] >= seeds else f"{cell['n']} of {seeds} seeds so far"
