@@ -158,7 +158,8 @@ class CollectResult:
 
 def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
             progress: Callable[[int], None] | None = None,
-            checkpoint_path: str | os.PathLike[str] | None = None, resume: bool = False) -> CollectResult:
+            checkpoint_path: str | os.PathLike[str] | None = None, resume: bool = False,
+            step_checkpoints: bool = False) -> CollectResult:
     """Train a DQN on ``env`` for ``config.steps`` steps (or ``config.episodes`` episodes, if
     sooner) and return its newest transitions.
 
@@ -170,7 +171,11 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
 
     With ``checkpoint_path`` a checkpoint is written every ``config.checkpoint_every`` episodes
     and at the end; with ``resume`` an existing one there is continued, with the same result
-    as an uninterrupted run with the same seed. The loop is :func:`agents.dqn.train_dqn`'s.
+    as an uninterrupted run with the same seed. ``step_checkpoints`` (where
+    ``config.checkpoint_every`` is 0) writes one at the first episode end after every
+    ``config.dqn.checkpoint_interval`` env steps instead, as a transfer trial does: when a
+    checkpoint is written changes nothing in the result, so it is an argument, not part of the
+    config a campaign fingerprints. The loop is :func:`agents.dqn.train_dqn`'s.
     """
     seed_everything(seed)
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
@@ -202,8 +207,9 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
 
     # resume=False: a checkpoint is continued only with ``resume``, and was loaded above
     if config.episodes is None or agent.episodes < config.episodes:
+        every = None if step_checkpoints and config.checkpoint_every == 0 else config.checkpoint_every
         train_dqn(env, config.dqn, seed=seed, steps=config.steps, agent=agent, checkpoint_path=checkpoint_path,
-                  resume=False, checkpoint_every_episodes=config.checkpoint_every, act_for_episode=act_for_episode,
+                  resume=False, checkpoint_every_episodes=every, act_for_episode=act_for_episode,
                   callback=after_episode)
     behaviours = ["scripted" if behaviour(e)[0] else "dqn" for e in range(agent.episodes)]
     raw = agent.last_transitions(config.num_transitions)

@@ -358,21 +358,34 @@ class TrialKey:
 
 
 # ---------------------------------------------------------------------------------- jobs
-def source_job(config: TableConfig, row_key: str) -> dict[str, Any]:
+def source_job(config: TableConfig, row_key: str, checkpoint: Path | None = None) -> dict[str, Any]:
     """Algorithm 2 on the row's source task with the campaign's seed: the dataset, the source
-    DQN's weights and a summary of the run."""
+    DQN's weights and a summary of the run.
+
+    The collection checkpoints to ``checkpoint`` (None: not at all) every
+    ``checkpoint_interval`` env steps and resumes from it, so a source stopped with its session
+    goes on from there (a 112 px source is about half an hour of a core) with the uninterrupted
+    run's values; the file is removed once the values are made. The summary says ``resumed``
+    where it did."""
     from abstraction.compute import set_threads
     from experiments.pipeline import collect
 
     t0 = time.perf_counter()
     set_threads(config.threads)
     row = config.row(row_key)
+    resumed = checkpoint is not None and Path(checkpoint).is_file()
+    if checkpoint is not None:
+        Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
     env = config.source_spec(row).make()
-    res = collect(env, config.source_collect_config(row), seed=config.seed)
+    res = collect(env, config.source_collect_config(row), seed=config.seed, checkpoint_path=checkpoint,
+                  resume=True, step_checkpoints=True)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
-    return {"dataset": res.transitions, "weights": res.agent.weights_state(),
-            "summary": {**summary, "wall_s": time.perf_counter() - t0}}
+    out = {"dataset": res.transitions, "weights": res.agent.weights_state(),
+           "summary": {**summary, "wall_s": time.perf_counter() - t0, **({"resumed": True} if resumed else {})}}
+    if checkpoint is not None:
+        Path(checkpoint).unlink(missing_ok=True)
+    return out
 
 
 def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path | None,
@@ -483,7 +496,8 @@ def jobs(config: TableConfig, out: Path) -> list[Job]:
         needs: tuple[str, ...] = ()
         if trial.method != "dqn" and source not in made:
             stem = f"{row.source_key}_{config.source_fingerprint(row)}"
-            graph.append(Job(source, source_job, (config, trial.row), outputs={
+            source_checkpoint = checkpoint_path(out, source, config.source_fingerprint(row), ".pt")
+            graph.append(Job(source, source_job, (config, trial.row, source_checkpoint), outputs={
                 "dataset": cached(f"{stem}.npz", "transitions"), "weights": cached(f"{stem}_dqn.pt", "torch"),
                 "summary": cached(f"{stem}.json", "json")}))
             made.add(source)

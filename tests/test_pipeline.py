@@ -156,6 +156,35 @@ def test_collect_resumed_from_a_checkpoint_equals_an_uninterrupted_run(tmp_path)
         assert torch.equal(p, q)
 
 
+def test_step_checkpoints_write_every_checkpoint_interval_steps(tmp_path, monkeypatch):
+    """With ``step_checkpoints`` a collection whose config checkpoints only at the end writes one
+    at the first episode end after every ``checkpoint_interval`` env steps (and at the end)."""
+    import dataclasses
+
+    import gymnasium
+
+    from agents.dqn import DQNAgent
+    from experiments.pipeline import CollectConfig, collect
+
+    config = CollectConfig.tiny()
+    config = dataclasses.replace(config, dqn=dataclasses.replace(config.dqn, checkpoint_interval=40))
+    saved: list[int] = []
+    original = DQNAgent.save_checkpoint
+
+    def counting(self, path):
+        saved.append(self.env_steps)
+        return original(self, path)
+
+    monkeypatch.setattr(DQNAgent, "save_checkpoint", counting)
+    env = gymnasium.make("pucks/GridStack-v0", grid_size=2, num_pucks=2)
+    collect(env, config, seed=5, checkpoint_path=tmp_path / "a.ckpt")
+    assert len(saved) == 1 and saved[0] >= config.steps  # the config's cadence: the end only
+    saved.clear()
+    collect(env, config, seed=5, checkpoint_path=tmp_path / "b.ckpt", step_checkpoints=True)
+    assert len(saved) >= config.steps // 40 and saved[-1] >= config.steps
+    assert all(later - earlier >= 1 for earlier, later in zip(saved, saved[1:]))
+
+
 def test_collect_with_an_episode_budget_stops_at_that_many_episodes():
     import dataclasses
 

@@ -400,3 +400,28 @@ def test_a_target_with_four_pucks_is_named_not_scored(two_rows):
                                     other_envs={"target": four}, states=4, reference_states=20)
     assert set(agreement["scenes"]) == {"task"}
     assert agreement["not_scored"]["target"].startswith("4 pucks: over scenes of more than 3")
+
+
+def test_a_stopped_source_resumes_from_its_checkpoint_to_the_same_values(tmp_path) -> None:
+    """A source collection cut short leaves a checkpoint; the source job continues from it to the
+    uninterrupted job's dataset and weights, says it resumed, and removes the file."""
+    from experiments.pipeline import collect
+    from experiments.table_4_1 import source_job
+
+    config = TableConfig.tiny()
+    row = "stack2-stack3"
+    whole = source_job(config, row, None)
+    ckpt = tmp_path / "checkpoints" / "source.pt"
+    collection = config.source_collect_config(config.row(row))
+    env = config.source_spec(config.row(row)).make()  # the first session: half the steps, then it stops
+    collect(env, dataclasses.replace(collection, steps=collection.steps // 2), seed=config.seed,
+            checkpoint_path=ckpt, step_checkpoints=True)
+    env.close()
+    assert ckpt.is_file()
+    resumed = source_job(config, row, ckpt)
+    assert not ckpt.exists() and resumed["summary"]["resumed"] is True and "resumed" not in whole["summary"]
+    a, b = whole["dataset"], resumed["dataset"]
+    assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
+    assert np.array_equal(a.states["heightmap"], b.states["heightmap"])
+    for name, tensor in whole["weights"]["online"].items():
+        assert np.array_equal(tensor.numpy(), resumed["weights"]["online"][name].numpy()), name
