@@ -297,19 +297,30 @@ def _pair(env_id: str, seed: int) -> str:
 
 
 # ---------------------------------------------------------------------------------- jobs
-def collect_job(config: SweepConfig, task: str, seed: int) -> dict[str, Any]:
-    """Algorithm 2 for (task, seed): its newest transitions and a summary of the run."""
+def collect_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | None = None) -> dict[str, Any]:
+    """Algorithm 2 for (task, seed): its newest transitions and a summary of the run.
+
+    The collection checkpoints to ``checkpoint`` (None: not at all) every ``checkpoint_interval``
+    env steps and resumes from it with the uninterrupted run's values (the file is removed once
+    they are made); a resumed summary says ``resumed`` and has no ``core_s`` (the earlier part's
+    cost is not known)."""
     from abstraction.compute import set_threads
     from experiments.pipeline import collect
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     set_threads(config.threads)
+    resumed = checkpoint is not None and Path(checkpoint).is_file()
+    if checkpoint is not None:
+        Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
     env = config.task_spec(task).make()
-    res = collect(env, config.collect_config(), seed=seed)
+    res = collect(env, config.collect_config(), seed=seed, checkpoint_path=checkpoint, resume=True,
+                  step_checkpoints=True)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
-    return {"dataset": res.transitions, "summary": {**summary, "wall_s": time.perf_counter() - t0,
-                                                    "core_s": time.process_time() - cpu0}}
+    cost = {"resumed": True} if resumed else {"core_s": time.process_time() - cpu0}
+    if checkpoint is not None:
+        Path(checkpoint).unlink(missing_ok=True)
+    return {"dataset": res.transitions, "summary": {**summary, "wall_s": time.perf_counter() - t0, **cost}}
 
 
 def reward_fit_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | None,
@@ -454,7 +465,8 @@ def jobs(config: SweepConfig, out: Path) -> list[Job]:
             pair = _pair(TaskSpec(task).env_id, seed)
             stem = dataset_stem(out, config, task, seed)
             dataset, fit = f"dataset/{pair}", f"reward_fit/{pair}"
-            graph.append(Job(dataset, collect_job, (config, task, seed), outputs={
+            collect_checkpoint = checkpoint_path(out, dataset, config.dataset_fingerprint(task), ".pt")
+            graph.append(Job(dataset, collect_job, (config, task, seed, collect_checkpoint), outputs={
                 "dataset": cached(stem.with_suffix(".npz"), "transitions"),
                 "summary": cached(stem.with_suffix(".json"), "json")}))
             fit_checkpoint = checkpoint_path(out, fit, config.reward_fit_fingerprint(task), ".fit")

@@ -542,3 +542,28 @@ def test_reported_cells_chosen_runs_the_chosen_cell_and_its_neighbours_after_the
         SweepConfig.tiny(reported_cells="chosen")
     with pytest.raises(CampaignError, match="reported_cells must be one of grid, chosen, got 'best'"):
         SweepConfig.tiny(selection_seed=100, reported_cells="best")
+
+
+def test_a_stopped_collection_resumes_from_its_checkpoint_to_the_same_dataset(tmp_path) -> None:
+    """A Figure 4.5 dataset cut short leaves a checkpoint; the collect job goes on from it to the
+    uninterrupted job's transitions, says it resumed, and removes the file."""
+    import dataclasses
+
+    from experiments.figure_4_5 import collect_job
+    from experiments.pipeline import collect
+
+    config = SweepConfig.tiny()
+    task, seed = config.tasks[0], 0
+    whole = collect_job(config, task, seed)
+    ckpt = tmp_path / "checkpoints" / "dataset.pt"
+    collection = config.collect_config()
+    env = config.task_spec(task).make()  # the first session: half the steps, then it stops
+    collect(env, dataclasses.replace(collection, steps=collection.steps // 2), seed=seed, checkpoint_path=ckpt,
+            step_checkpoints=True)
+    env.close()
+    resumed = collect_job(config, task, seed, ckpt)
+    assert not ckpt.exists() and resumed["summary"]["resumed"] is True and "core_s" not in resumed["summary"]
+    assert whole["summary"]["core_s"] > 0
+    a, b = whole["dataset"], resumed["dataset"]
+    assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
+    assert np.array_equal(a.states["heightmap"], b.states["heightmap"])
