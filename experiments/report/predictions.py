@@ -50,7 +50,9 @@ class Prediction:
     committed: str
     """When it was committed (ISO date and time, UTC)."""
     commit: str
-    """The commit that first held it."""
+    """Where to check it came first: the commit that first held it (in prose, for the ones written
+    before this file), or the commit it was written on top of (``git log`` of the predictions file
+    then shows the commit that added it, before the trial's record)."""
     after_steps: int | None = None
     """For ``never_or_after``: the first step that still counts as 'late' [env steps]."""
 
