@@ -63,17 +63,19 @@ def test_repeated_ids_and_bad_files_are_refused(tmp_path) -> None:
         load_predictions(tmp_path)
 
 
-def test_the_committed_predictions_load_and_the_report_grades_them() -> None:
-    """The settled-g campaign's predictions file parses, and its published report carries them graded
-    (every prediction's trial key is one of the table's trials)."""
+@pytest.mark.parametrize("campaign, preset", [("table_4_1_settled_g", "settled_g"), ("table_4_1", None)])
+def test_the_committed_predictions_load_and_the_report_grades_them(campaign: str, preset: str | None) -> None:
+    """Each campaign's committed predictions file parses, names only trials its preset runs, and
+    its published report carries every prediction graded."""
     from pathlib import Path
 
-    folder = Path("benchmarks/results/table_4_1_settled_g")
-    predictions = load_predictions(folder)
+    from experiments.table_4_1 import TableConfig
+
+    predictions = load_predictions(Path("benchmarks/results") / campaign)
     assert predictions
-    doc = json.loads(Path("benchmarks/results/table_4_1_settled_g.json").read_text())
-    trial_keys = {f"trial/{r['key']}/t{t}/options" for r in doc["rows"] for t in range(5)}
-    assert {p.key for p in predictions} <= trial_keys
+    config = TableConfig() if preset is None else getattr(TableConfig, preset)()
+    assert {p.key for p in predictions} <= {t.key for t in config.trials()}
+    doc = json.loads((Path("benchmarks/results") / f"{campaign}.json").read_text())
     assert [g["id"] for g in doc["predictions"]] == [p.id for p in predictions]
     text = markdown(doc)
     assert "## Predictions committed before their outcomes" in text
