@@ -27,6 +27,7 @@ from experiments.report.predictions import tally
 from experiments.report.stats import plus_minus
 from experiments.report.table_4_1 import cumulative_table, headline_table
 from experiments.results import atomic_write
+from sim.errors import PucksError
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 """The checkout this module belongs to."""
@@ -37,7 +38,7 @@ README = REPO_ROOT / "README.md"
 COMMAND = "python -m scripts.readme_results"
 
 
-class ReadmeBlockError(ValueError):
+class ReadmeBlockError(PucksError, ValueError):
     """A generated block's markers are missing, repeated or out of order in the README."""
 
 
