@@ -309,8 +309,13 @@ def test_a_kind_with_none_finished_is_estimated_from_its_like_kinds_and_summed_a
     assert (row_b.kind, row_b.missing, row_b.finished, row_b.median_s) == ("trial/b/t#/options", 2, 2, 150.0)
     assert row_b.like == ("trial/a/t#/options",) and other.median_s is None and other.like == ()
     text = "\n".join(plan.lines())
+    from abstraction.compute import machine_description
+    from experiments.campaign.plan import machine_kind
+
+    here = machine_kind(machine_description())  # the engine's records say which machine made them
     assert ("trial/b/t#/options: 2 missing; no finished record of this kind; the 2 of its like kind "
-            "(trial/a/t#/options) took a median 150 core-s, so about 0.1 core-h") in text
+            f"(trial/a/t#/options) on {here} machines like this one took a median 150 core-s, so about 0.1 "
+            "core-h") in text
     assert "estimate: 0.1 core-h for those estimated from like kinds, 1 record of unknown cost" in text
     # a campaign of other jobs in the same ledger (here: without row a) estimates from that one's records too
     alone = plan_jobs([j for j in graph() if not j.key.startswith("trial/a/")], _ledger(tmp_path))
@@ -423,3 +428,26 @@ def test_a_job_a_record_adds_runs_in_its_place_before_the_jobs_listed_after_it(t
     run = run_growing(make_jobs, make_runner=lambda: make_runner(CampaignConfig(workers=0)), ledger=ledger)
     assert run.new_keys == ["select/0", "report/0", "later/0", "later/1"]
     assert list(run.records) == ["select/0", "report/0", "later/0", "later/1"]
+
+
+def test_an_estimate_draws_on_records_of_machines_like_this_one_where_there_are_any() -> None:
+    """A fit costs several times more core-seconds on a CPU without bf16 units: where some finished
+    records of a kind were made on this machine's kind, the estimate is their median, and says so."""
+    from experiments.campaign.plan import _estimates, machine_kind
+
+    assert machine_kind({"cpu_auto_precision": "fp32", "gpu": None}) == "fp32 CPU"
+    assert machine_kind({"cpu_auto_precision": "bf16", "gpu": "NVIDIA H100"}) == "NVIDIA H100"
+    assert machine_kind(None) is None and machine_kind({"cpu": "x"}) is None
+    bf16, fp32 = {"cpu_auto_precision": "bf16", "gpu": None}, {"cpu_auto_precision": "fp32", "gpu": None}
+    finished = [{"key": "partition/a/t0", "core_s": 100.0, "machine": bf16},
+                {"key": "partition/a/t1", "core_s": 120.0, "machine": bf16},
+                {"key": "partition/a/t2", "core_s": 400.0, "machine": fp32},
+                {"key": "partition/a/t3", "core_s": 600.0, "machine": fp32},
+                {"key": "partition/a/t4", "core_s": 80.0}]
+    keys = ("partition/a/t5", "partition/a/t6")
+    (here,) = _estimates(keys, finished, here="fp32 CPU")
+    assert (here.finished, here.median_s, here.machine) == (2, 500.0, "fp32 CPU")
+    assert "the 2 finished on fp32 CPU machines like this one took a median 500 core-s" in here.line()
+    (anywhere,) = _estimates(keys, finished, here="NVIDIA H100")  # none made on such a machine: all count
+    assert (anywhere.finished, anywhere.median_s, anywhere.machine) == (5, 120.0, None)
+    assert "the 5 finished took a median 120 core-s" in anywhere.line()

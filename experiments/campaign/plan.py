@@ -12,7 +12,9 @@ last segments and differ from it in the fewest others, ``trial/stairs3-stack3/t#
 the options trials of the other rows), said as such and summed apart; a kind with no like kind
 either is said to be unknown rather than guessed. Cached values are estimated the same way from
 the ledger's cost log (:attr:`~experiments.campaign.ledger.Ledger.costs_path`, its ``reuse_from``
-folders' logs included), where it has lines of their kind.
+folders' logs included), where it has lines of their kind. Where some of the records an estimate
+draws on were made on a machine like this one (:func:`machine_kind`: the same GPU, or a CPU whose
+``auto`` precision is the same), only theirs count, and the line says so.
 """
 
 from __future__ import annotations
@@ -59,6 +61,19 @@ def like_kinds(kind: str, finished: Any) -> list[str]:
     return sorted(k for k, d in distance.items() if d == nearest)
 
 
+def machine_kind(machine: Any) -> str | None:
+    """What a record's costs compare across (its ``machine`` field, :func:`abstraction.compute.
+    machine_description`): the GPU where it had one, else the CPU's ``auto`` precision (``"fp32 CPU"``,
+    ``"bf16 CPU"``: the same fit costs several times more core-seconds without bf16 units); None where
+    the record does not say."""
+    if not isinstance(machine, Mapping):
+        return None
+    if machine.get("gpu"):
+        return str(machine["gpu"])
+    precision = machine.get("cpu_auto_precision")
+    return None if precision is None else f"{precision} CPU"
+
+
 def record_cost(record: Mapping[str, Any]) -> tuple[float, str] | None:
     """``(seconds, "core-s" or "wall-s")`` a finished record took, or None where it kept neither."""
     for field, unit in (("core_s", "core-s"), ("wall_s", "wall-s")):
@@ -82,6 +97,9 @@ class KindEstimate:
     """A kind of cached value (estimated from the cost log), not of record."""
     like: tuple[str, ...] = ()
     """The like kinds (:func:`like_kinds`) the estimate is from, where none of this kind finished."""
+    machine: str | None = None
+    """The :func:`machine_kind` of this machine, where the estimate is from records made on such
+    machines only (some were); None: from every machine's."""
 
     def line(self) -> str:
         what = "cached " if self.cached else ""
@@ -89,11 +107,12 @@ class KindEstimate:
         if self.median_s is None:
             return f"  {what}{self.kind}: {self.missing} missing; no finished {noun} of this kind to estimate from"
         hours = self.missing * self.median_s / 3600
+        where = f" on {self.machine} machines like this one" if self.machine else ""
         if self.like:
             return (f"  {what}{self.kind}: {self.missing} missing; no finished {noun} of this kind; the "
-                    f"{self.finished} of its like kind{'s' * (len(self.like) > 1)} ({_listed(self.like)}) took a "
-                    f"median {self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
-        return (f"  {what}{self.kind}: {self.missing} missing; the {self.finished} finished took a median "
+                    f"{self.finished} of its like kind{'s' * (len(self.like) > 1)} ({_listed(self.like)}){where} "
+                    f"took a median {self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
+        return (f"  {what}{self.kind}: {self.missing} missing; the {self.finished} finished{where} took a median "
                 f"{self.median_s:,.0f} {self.unit}, so about {hours:.1f} {self.unit[:-2]}-h")
 
 
@@ -152,19 +171,21 @@ class CampaignPlan:
         return out
 
 
-def _costs_by_kind(rows: Any) -> dict[str, list[tuple[float, str]]]:
-    costs: dict[str, list[tuple[float, str]]] = {}
+def _costs_by_kind(rows: Any) -> dict[str, list[tuple[float, str, str | None]]]:
+    costs: dict[str, list[tuple[float, str, str | None]]] = {}
     for row in rows:
         cost = record_cost(row)
         if cost is not None:
-            costs.setdefault(record_kind(str(row.get("key"))), []).append(cost)
+            costs.setdefault(record_kind(str(row.get("key"))), []).append((*cost, machine_kind(row.get("machine"))))
     return costs
 
 
-def _estimates(keys: tuple[str, ...], finished: Any, cached: bool = False, others: Any = ()) -> list[KindEstimate]:
+def _estimates(keys: tuple[str, ...], finished: Any, cached: bool = False, others: Any = (),
+               here: str | None = None) -> list[KindEstimate]:
     """Per kind of ``keys`` (in their order), the median cost of the ``finished`` records or cost
     lines of that kind; for a kind with none, of its like kinds among ``finished``, else among
-    ``others`` (records of other jobs or settings)."""
+    ``others`` (records of other jobs or settings). Where some of those were made on a machine of
+    kind ``here`` (:func:`machine_kind`), only theirs count."""
     costs = _costs_by_kind(finished)
     pool = {**_costs_by_kind(others), **costs}
     out: list[KindEstimate] = []
@@ -172,10 +193,12 @@ def _estimates(keys: tuple[str, ...], finished: Any, cached: bool = False, other
         n = sum(record_kind(k) == kind for k in keys)
         like = () if costs.get(kind) else tuple(like_kinds(kind, costs) or like_kinds(kind, pool))
         done = costs.get(kind, []) or [c for other in like for c in pool[other]]
-        unit = "core-s" if any(u == "core-s" for _, u in done) else "wall-s"
-        same = [s for s, u in done if u == unit]
+        local = [c for c in done if here is not None and c[2] == here]
+        done = local or done
+        unit = "core-s" if any(u == "core-s" for _, u, _ in done) else "wall-s"
+        same = [s for s, u, _ in done if u == unit]
         out.append(KindEstimate(kind, n, len(same), statistics.median(same) if same else None, unit, cached,
-                                like if same else ()))
+                                like if same else (), here if local and same else None))
     return out
 
 
@@ -196,20 +219,24 @@ def planner(make_jobs: Callable[[Any, Path], list[Job]], make_ledger: Callable[[
 
 
 def plan_jobs(jobs: list[Job], ledger: Ledger, only: tuple[str, ...] = (),
-              checkpoints: str | os.PathLike[str] | None = None) -> CampaignPlan:
+              checkpoints: str | os.PathLike[str] | None = None, machine: str | None = None) -> CampaignPlan:
     """The plan of the campaign ``jobs`` against ``ledger`` (see the module doc); runs nothing.
     ``checkpoints``: the campaign's checkpoint folder (:data:`~experiments.campaign.engine.
     CHECKPOINT_DIR` in its ``OUT``), where a job to make that has a file named after its key
     (:func:`~experiments.campaign.engine.checkpoint_path`) is listed as resuming; a job to make
-    that a driver holds now is listed as running, with its holder."""
+    that a driver holds now is listed as running, with its holder. Costs are estimated from the
+    records of machines like ``machine`` (a :func:`machine_kind`; None: this one) where there are any."""
+    from abstraction.compute import machine_description
+
+    here = machine if machine is not None else machine_kind(machine_description())
     check_only(jobs, only)
     record_jobs = [j for j in jobs if j.is_record]
     records = ledger.finished({j.key: j.fingerprint for j in record_jobs})
     needed = work_needed(jobs, records, only)
     missing = tuple(j.key for j in record_jobs if j.key in needed)
     values = tuple(j.key for j in jobs if not j.is_record and j.key in needed)
-    kinds = [*_estimates(missing, records.values(), others=ledger.all_records()),
-             *_estimates(values, ledger.cached_costs(), cached=True)]
+    kinds = [*_estimates(missing, records.values(), others=ledger.all_records(), here=here),
+             *_estimates(values, ledger.cached_costs(), cached=True, here=here)]
     on_disk = [p.name for p in Path(checkpoints).iterdir()] if checkpoints and Path(checkpoints).is_dir() else []
     resuming = tuple(j.key for j in jobs if j.key in needed
                      and any(name.startswith(j.key.replace("/", "_") + "_") for name in on_disk))
