@@ -305,21 +305,15 @@ def collect_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | No
     they are made); a resumed summary says ``resumed`` and has no ``core_s`` (the earlier part's
     cost is not known)."""
     from abstraction.compute import set_threads
-    from experiments.pipeline import collect
+    from experiments.pipeline import collect_resumable
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     set_threads(config.threads)
-    resumed = checkpoint is not None and Path(checkpoint).is_file()
-    if checkpoint is not None:
-        Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
     env = config.task_spec(task).make()
-    res = collect(env, config.collect_config(), seed=seed, checkpoint_path=checkpoint, resume=True,
-                  step_checkpoints=True)
+    res, resumed = collect_resumable(env, config.collect_config(), seed=seed, checkpoint=checkpoint)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
     cost = {"resumed": True} if resumed else {"core_s": time.process_time() - cpu0}
-    if checkpoint is not None:
-        Path(checkpoint).unlink(missing_ok=True)
     return {"dataset": res.transitions, "summary": {**summary, "wall_s": time.perf_counter() - t0, **cost}}
 
 

@@ -233,6 +233,21 @@ def collect(env: gymnasium.Env, config: CollectConfig, *, seed: int,
     return CollectResult(data, agent, summary)
 
 
+def collect_resumable(env: gymnasium.Env, config: CollectConfig, *, seed: int,
+                      checkpoint: str | os.PathLike[str] | None) -> tuple[CollectResult, bool]:
+    """:func:`collect` as a campaign job runs it: checkpointing to ``checkpoint`` (None: not at all)
+    at the step cadence (``step_checkpoints``) and continuing from a checkpoint found there, with
+    the uninterrupted run's values; the file is removed once they are made. Returns the result and
+    whether it resumed (its earlier part's cost is then not known)."""
+    resumed = checkpoint is not None and Path(checkpoint).is_file()
+    if checkpoint is not None:
+        Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
+    res = collect(env, config, seed=seed, checkpoint_path=checkpoint, resume=True, step_checkpoints=True)
+    if checkpoint is not None:
+        Path(checkpoint).unlink(missing_ok=True)
+    return res, resumed
+
+
 def random_transitions(env: gymnasium.Env, n: int, seed: int) -> Transitions:
     """At least ``n`` uniformly random-action transitions (whole episodes; episode ``e`` resets
     with seed ``seed + e``). A time-limit truncation is not terminal."""

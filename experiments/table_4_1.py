@@ -368,24 +368,17 @@ def source_job(config: TableConfig, row_key: str, checkpoint: Path | None = None
     run's values; the file is removed once the values are made. The summary says ``resumed``
     where it did."""
     from abstraction.compute import set_threads
-    from experiments.pipeline import collect
+    from experiments.pipeline import collect_resumable
 
     t0 = time.perf_counter()
     set_threads(config.threads)
     row = config.row(row_key)
-    resumed = checkpoint is not None and Path(checkpoint).is_file()
-    if checkpoint is not None:
-        Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
     env = config.source_spec(row).make()
-    res = collect(env, config.source_collect_config(row), seed=config.seed, checkpoint_path=checkpoint,
-                  resume=True, step_checkpoints=True)
+    res, resumed = collect_resumable(env, config.source_collect_config(row), seed=config.seed, checkpoint=checkpoint)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
-    out = {"dataset": res.transitions, "weights": res.agent.weights_state(),
-           "summary": {**summary, "wall_s": time.perf_counter() - t0, **({"resumed": True} if resumed else {})}}
-    if checkpoint is not None:
-        Path(checkpoint).unlink(missing_ok=True)
-    return out
+    return {"dataset": res.transitions, "weights": res.agent.weights_state(),
+            "summary": {**summary, "wall_s": time.perf_counter() - t0, **({"resumed": True} if resumed else {})}}
 
 
 def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path | None,

@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.report.readme import BLOCKS, README, RESULTS_DIR, ReadmeBlockError, generate, replace_block
+from experiments.report.readme import README, RESULTS_DIR, ReadmeBlockError, regenerate
 from experiments.results import atomic_write
 
 
@@ -30,11 +30,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     text = args.readme.read_text()
     try:
-        new = generate(text, args.results)
+        new, stale = regenerate(text, args.results)
     except ReadmeBlockError as err:
         print(f"error: {args.readme}: {err}", file=sys.stderr)
         return 2
-    stale = [b.name for b in BLOCKS if replace_block(text, b.name, b.lines(args.results)) != text]
     if args.check:
         if stale:
             print(f"{args.readme}: stale generated blocks: {', '.join(stale)} (run python -m scripts.readme_results)",

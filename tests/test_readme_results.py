@@ -10,7 +10,7 @@ import pytest
 from experiments.report import publish
 from experiments.report import readme as readme_module
 from experiments.report.readme import (BLOCKS, README, RESULTS_DIR, ReadmeBlockError, block_names, figure_4_5_table,
-                                       generate, replace_block)
+                                       generate, regenerate, replace_block)
 from scripts import readme_results
 
 
@@ -19,7 +19,7 @@ def test_the_readme_shows_the_published_reports() -> None:
     are the records' results (run ``python -m scripts.readme_results`` after publishing by hand)."""
     text = README.read_text()
     assert block_names(text) == [b.name for b in BLOCKS]
-    stale = [b.name for b in BLOCKS if replace_block(text, b.name, b.lines(RESULTS_DIR)) != text]
+    _, stale = regenerate(text, RESULTS_DIR)
     assert not stale, f"README.md's generated blocks {stale} differ from benchmarks/results: run " \
                       "python -m scripts.readme_results"
 

@@ -176,11 +176,21 @@ def replace_block(text: str, name: str, lines: list[str]) -> str:
     return text[:start] + "\n" + "\n".join(lines) + "\n" + text[stop:]
 
 
+def regenerate(text: str, results: Path = RESULTS_DIR, blocks: Iterable[Block] = BLOCKS) -> tuple[str, list[str]]:
+    """``text`` (a README) with every generated block made again from the reports in ``results``,
+    and the names of the blocks that changed (each block's reports read once)."""
+    changed = []
+    for block in blocks:
+        new = replace_block(text, block.name, block.lines(results))
+        if new != text:
+            changed.append(block.name)
+        text = new
+    return text, changed
+
+
 def generate(text: str, results: Path = RESULTS_DIR, blocks: Iterable[Block] = BLOCKS) -> str:
     """``text`` (a README) with every generated block made again from the reports in ``results``."""
-    for block in blocks:
-        text = replace_block(text, block.name, block.lines(results))
-    return text
+    return regenerate(text, results, blocks)[0]
 
 
 def refresh(readme: Path | None = None, results: Path | None = None) -> bool:
