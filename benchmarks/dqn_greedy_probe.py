@@ -24,8 +24,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from sim.atomic import atomic_write_bytes
 from sim.state import NOT_HELD
 

@@ -17,7 +17,6 @@ Run: .venv/bin/python -m benchmarks.grid_network [--updates 200] [--steps 300] [
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from typing import Any
 

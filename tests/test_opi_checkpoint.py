@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from abstraction.classifiers import NearestNeighborClassifier, TreeClassifier
 from abstraction.opi import OPIConfig, online_partition_iteration
 from abstraction.opi_checkpoint import OPICheckpointError
-from abstraction.partition import same_partition
 from tests.test_opi import planted_experience
 
 
