@@ -190,8 +190,9 @@ class OPIResult:
     merges: int = 0
     """Merge steps that changed the partition (``merge_confused`` only)."""
     earlier_core_seconds: float = 0.0
-    """CPU time [s] that the sessions before a resume from a checkpoint spent on this run (0 for
-    an uninterrupted one), so that a cost can count the whole run."""
+    """CPU time [s] that the sessions before a resume from a checkpoint spent on this run, its
+    fits' parts before they resumed from their progress files included (0 for an uninterrupted
+    one), so that a cost can count the whole run."""
     earlier_wall_seconds: float = 0.0
     """Wall-clock time [s] of those sessions, likewise."""
     fits: int = 0
@@ -518,9 +519,15 @@ def _iterate(
     fits = [0, 0]  # made, of which reused: kept in the state so that a resumed run counts them all
 
     def fit_and_project(lab: np.ndarray, num: int) -> Projection:
+        nonlocal earlier_core_s, earlier_wall_s
         classifier.fit(transitions.states, transitions.actions, lab, num, seed=config.seed)
+        report = getattr(classifier, "train_report", None)
+        reused = bool(getattr(report, "reused", False))
         fits[0] += 1
-        fits[1] += int(getattr(getattr(classifier, "train_report", None), "reused", False))
+        fits[1] += int(reused)
+        if not reused:  # a fit resumed from its progress file ran partly in sessions before this one
+            earlier_core_s += float(getattr(report, "earlier_core_seconds", 0.0))
+            earlier_wall_s += float(getattr(report, "earlier_seconds", 0.0))
         return project_next_states()
 
     cpu0, wall0 = time.process_time(), time.perf_counter()

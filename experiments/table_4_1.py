@@ -26,9 +26,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from agents.transfer import ALL_METHODS, OPTION_METHODS
-from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
-    fit_cache_beside, \
-    jsonable, make_runner, resolve, run_jobs
+from experiments.campaign import EARLIER_COST, Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, \
+    fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_jobs
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 from sim.config_fields import OMIT_AT_DEFAULT
 
@@ -402,8 +401,12 @@ def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path
     env.close()
     result, agent = fit_partition(resolve(data), classifier, pc.opi, seed=seed, gamma=pc.gamma,
                                   checkpoint_path=checkpoint, fit_cache=fit_cache_beside(checkpoint))
-    return {"partition": {"classifier": result.classifier, "quotient": agent.quotient,
-                          "summary": {**quotient_summary(result, agent), "wall_s": time.perf_counter() - t0}}}
+    value: dict[str, Any] = {"partition": {"classifier": result.classifier, "quotient": agent.quotient,
+                                           "summary": {**quotient_summary(result, agent),
+                                                       "wall_s": time.perf_counter() - t0}}}
+    if result.earlier_core_seconds or result.earlier_wall_seconds:  # resumed: the cost log counts it all
+        value[EARLIER_COST] = {"wall_s": result.earlier_wall_seconds, "core_s": result.earlier_core_seconds}
+    return value
 
 
 def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *inputs: Any) -> dict[str, Any]:

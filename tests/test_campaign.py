@@ -38,6 +38,12 @@ def _listed(x):
     return [x]
 
 
+def _resumed_square(x):
+    from experiments.campaign import EARLIER_COST
+
+    return {"value": x * x, EARLIER_COST: {"wall_s": 1000.0, "core_s": 800.0}}
+
+
 def _fails(x):
     raise RuntimeError(f"job {x} failed")
 
@@ -320,6 +326,24 @@ def test_a_kind_with_none_finished_is_estimated_from_its_like_kinds_and_summed_a
     # a campaign of other jobs in the same ledger (here: without row a) estimates from that one's records too
     alone = plan_jobs([j for j in graph() if not j.key.startswith("trial/a/")], _ledger(tmp_path))
     assert alone.finished == 0 and alone.kinds[0].like == ("trial/a/t#/options",) and alone.kinds[0].median_s == 150.0
+
+
+def test_a_resumed_cached_job_logs_its_earlier_sessions_cost_and_saves_only_its_outputs(tmp_path):
+    """A partition resumed from its checkpoint knows what its earlier sessions spent (OPI keeps it):
+    the cost log counts the whole job, so --plan does not estimate the next ones from the last part."""
+    import pickle
+
+    jobs = [Job("square/3", _resumed_square, (3,), outputs={"value": Artifact(tmp_path / "sq3.pkl")}),
+            Job("record/3", _record_of, (3,), needs=("square/3",), fingerprint="v1"),
+            *[j for j in _graph(tmp_path) if j.key in ("square/0", "record/0")]]
+    run = run_jobs(jobs, runner=make_runner(CampaignConfig(workers=0)), ledger=_ledger(tmp_path))
+    assert run.records["record/3"]["square"] == 9
+    with open(tmp_path / "sq3.pkl", "rb") as f:
+        assert pickle.load(f) == 9  # the cost is not an output
+    logged = {r["key"]: r for r in read_records(tmp_path / "ledger.costs.jsonl")}
+    assert logged["square/3"]["resumed"] is True
+    assert logged["square/3"]["core_s"] >= 800.0 and logged["square/3"]["wall_s"] >= 1000.0
+    assert "resumed" not in logged["square/0"] and logged["square/0"]["core_s"] < 800.0
 
 
 def test_the_plan_lists_what_a_run_would_make_and_estimates_it_from_finished_records_of_its_kind(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import pickle
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from abstraction.classifiers import NearestNeighborClassifier, TreeClassifier
+from abstraction.classifiers.training import TrainReport
 from abstraction.opi import OPIConfig, online_partition_iteration
 from abstraction.opi_checkpoint import OPICheckpointError
 from tests.test_opi import planted_experience
@@ -133,3 +135,28 @@ def test_a_checkpoint_of_another_version_is_refused_naming_both(tmp_path) -> Non
     path.write_bytes(pickle.dumps({"format": "something else"}))
     with pytest.raises(OPICheckpointError, match="is not an OPI checkpoint"):
         run(transitions, config, path)
+
+
+class ResumedFitNearestNeighbor(NearestNeighborClassifier):
+    """1-NN whose every fit reports that it resumed from a progress file, 50 core-s / 70 s of it
+    spent in earlier sessions (as a DRN fit cut short by a session's end does)."""
+
+    def _fit(self, *args, **kwargs) -> None:
+        super()._fit(*args, **kwargs)
+        self.train_report = TrainReport(steps_run=1, best_step=1, best_balanced_accuracy=1.0, seconds=71.0,
+                                        num_train=1, num_heldout=0, core_seconds=51.0, earlier_seconds=70.0,
+                                        earlier_core_seconds=50.0)
+
+
+def test_a_resumed_run_counts_what_its_earlier_sessions_spent(tmp_path) -> None:
+    """The cost of a resumed OPI is the whole run's: the checkpoint's seconds, and the earlier part
+    of any fit that itself resumed from its progress file."""
+    transitions, config, path = stopped_after_one_fit(tmp_path)
+    saved = pickle.loads(path.read_bytes())["state"]
+    resumed = run(transitions, config, path)
+    assert resumed.earlier_core_seconds == saved.core_seconds and resumed.earlier_wall_seconds == saved.wall_seconds
+    assert online_partition_iteration(transitions, NearestNeighborClassifier(3), config).earlier_core_seconds == 0.0
+    fits = count_fits(transitions, config)
+    counted = online_partition_iteration(transitions, ResumedFitNearestNeighbor(3), config)
+    assert counted.fits == fits
+    assert (counted.earlier_core_seconds, counted.earlier_wall_seconds) == (50.0 * fits, 70.0 * fits)

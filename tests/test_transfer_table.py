@@ -103,6 +103,29 @@ def test_partition_jobs_checkpoint_opi_beside_the_trials(tmp_path):
     assert checkpoint.parent == tmp_path / CHECKPOINT_DIR and checkpoint.name.startswith("partition_stack2_t0_")
 
 
+def test_a_resumed_partition_hands_its_earlier_sessions_cost_to_the_cost_log(monkeypatch):
+    """OPI resumed from its checkpoint knows what the sessions before spent on it; the partition
+    job passes that on (``EARLIER_COST``), so the campaign's cost log counts the whole partition."""
+    import experiments.pipeline as pipeline
+    from experiments.campaign import EARLIER_COST
+    from experiments.table_4_1 import partition_job, source_job
+
+    config = TableConfig.tiny()
+    data = source_job(config, "stack2-stack3", None)["dataset"]
+    fresh = partition_job(config, "stack2-stack3", 0, None, data)
+    assert set(fresh) == {"partition"}  # uninterrupted: the engine's own timing is the whole cost
+    real = pipeline.fit_partition
+
+    def resumed(*args, **kwargs):
+        result, agent = real(*args, **kwargs)
+        return dataclasses.replace(result, earlier_core_seconds=700.0, earlier_wall_seconds=900.0), agent
+
+    monkeypatch.setattr(pipeline, "fit_partition", resumed)
+    again = partition_job(config, "stack2-stack3", 0, None, data)
+    assert again[EARLIER_COST] == {"wall_s": 900.0, "core_s": 700.0}
+    assert again["partition"]["summary"]["num_blocks"] == fresh["partition"]["summary"]["num_blocks"]
+
+
 def test_resume_does_nothing_new_and_a_fresh_pool_run_gives_the_same_values(two_rows, tmp_path):
     out, first = two_rows
     again = _run(out, "--rows", "stack2-stack3,stack2-stairs3")

@@ -135,15 +135,29 @@ def run_record_job(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, A
     return value if "machine" in value else {**value, "machine": machine_description()}
 
 
+EARLIER_COST = "earlier_cost"
+"""The key under which a cached job's value may say what its earlier sessions spent on it,
+``{"wall_s": ..., "core_s": ...}``, when it resumed from its checkpoint (a partition's OPI knows
+it): the cost log then counts the whole job, where this process saw only its last part."""
+
+
 def run_cached_job(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
     """Run a cached job's ``fn`` where the runner puts it and return ``{"value": its value,
-    "cost": {"wall_s", "core_s", "machine"}}``: the time it took there, for the ledger's cost log."""
+    "cost": {"wall_s", "core_s", "machine"}}``: the time it took there, for the ledger's cost log,
+    plus the earlier sessions' part where the value carries it under :data:`EARLIER_COST` (taken
+    out of the value; the cost then has ``resumed: True``)."""
     from abstraction.compute import machine_description
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     value = fn(*args)
-    return {"value": value, "cost": {"wall_s": time.perf_counter() - t0, "core_s": time.process_time() - cpu0,
-                                     "machine": machine_description()}}
+    cost: dict[str, Any] = {"wall_s": time.perf_counter() - t0, "core_s": time.process_time() - cpu0,
+                            "machine": machine_description()}
+    earlier = value.pop(EARLIER_COST, None) if isinstance(value, dict) else None
+    if earlier is not None:
+        cost["wall_s"] += float(earlier["wall_s"])
+        cost["core_s"] += float(earlier["core_s"])
+        cost["resumed"] = True
+    return {"value": value, "cost": cost}
 
 
 def _split_need(need: str) -> tuple[str, str | None]:
