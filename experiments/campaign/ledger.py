@@ -16,7 +16,9 @@ copied, and carry ``reused_from``; records there with other fingerprints are sim
 
 Beside it, ``{ledger}.costs.jsonl`` (:attr:`Ledger.costs_path`) logs what each cached value (a
 dataset, a partition) took to make: one line per finished cached job with its ``key``,
-``wall_s``, ``core_s`` and ``machine``. It is read only by ``--plan``, to estimate the cached
+``wall_s``, ``core_s`` and ``machine`` (with ``resumed: true`` where the job resumed from its
+checkpoint and its value said what the sessions before spent, which the two times then include:
+:data:`~experiments.campaign.engine.EARLIER_COST`). It is read only by ``--plan``, to estimate the cached
 values a campaign still needs (:mod:`experiments.campaign.plan`); nothing else depends on it.
 """
 
