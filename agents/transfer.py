@@ -499,7 +499,9 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
     """One method of Table 4.1 on the target ``env``; returns its curve and metric (``on_step``:
     the option methods' step log, see :func:`train_with_options`; ``checkpoint_path``: every
     method checkpoints there and resumes from it, see :func:`train_plain` and
-    :func:`train_with_options`)."""
+    :func:`train_with_options`), and ``earlier_spent``: what the sessions before this one spent on
+    a run resumed from its checkpoint (:attr:`DQNAgent.spent_before`; zeros for a fresh run, None
+    where the checkpoint did not say)."""
     if method not in ALL_METHODS:
         raise TransferError(f"unknown method {method!r}; choose from {', '.join(ALL_METHODS)}")
     agent = DQNAgent.for_env(env, config.dqn, seed=seed)
@@ -528,4 +530,4 @@ def run_method(method: str, env: Any, config: TransferConfig, *, seed: int,
         curve = train_plain(env, agent, config, seed=seed, progress=progress, checkpoint_path=checkpoint_path)
     return {"method": method, "steps_to_threshold": steps_to_threshold(curve, config.window, config.threshold),
             "final_success_rate": curve.recent_success_rate(config.window),
-            "episodes": curve.episodes, "curve": curve.to_dict(), **extra}
+            "episodes": curve.episodes, "curve": curve.to_dict(), "earlier_spent": agent.spent_before, **extra}

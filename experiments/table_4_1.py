@@ -415,10 +415,11 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
 
     Every method checkpoints to ``checkpoint`` (None: not at all) as it trains and resumes
     from it, so a trial stopped with its session goes on from there; the file is removed once
-    the record is made. A resumed run's record equals an uninterrupted one's, but for its cost:
-    ``wall_s`` is this process's part and ``core_s`` (this process's CPU seconds) is kept only by
-    a run that did not resume, whose whole cost it is (``resumed``: True where the earlier
-    sessions' part is not known), so :mod:`experiments.campaign.plan` estimates from it."""
+    the record is made. A resumed run's record equals an uninterrupted one's, but for its cost
+    (``resumed``: True): ``wall_s`` and ``core_s`` count the earlier sessions' part as its
+    checkpoint kept it (:meth:`DQNAgent.spent_seconds`), so :mod:`experiments.campaign.plan`
+    estimates from the whole run's; from a checkpoint that did not keep it, ``wall_s`` is this
+    process's part and ``core_s`` is left out."""
     from abstraction.compute import set_threads
     from agents.transfer import make_options, run_method
     from sim.seeding import seed_everything
@@ -464,8 +465,12 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
         target_env.close()
     if checkpoint is not None:
         Path(checkpoint).unlink(missing_ok=True)
-    cost = {"wall_s": time.perf_counter() - t0,
-            **({"resumed": True} if resumed else {"core_s": time.process_time() - cpu0})}
+    earlier = res["earlier_spent"] if resumed else {"core_s": 0.0, "wall_s": 0.0}
+    cost: dict[str, Any] = {"wall_s": time.perf_counter() - t0 + (earlier["wall_s"] if earlier else 0.0)}
+    if earlier is not None:  # the whole run's, over its sessions
+        cost["core_s"] = time.process_time() - cpu0 + earlier["core_s"]
+    if resumed:
+        cost["resumed"] = True
     curve = res["curve"]
     return {**base, "steps_to_threshold": res["steps_to_threshold"], "final_success_rate": res["final_success_rate"],
             "episodes": res["episodes"], "end_steps": curve["end_steps"], "successes": curve["successes"],

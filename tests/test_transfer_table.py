@@ -316,6 +316,7 @@ def test_a_stopped_dqn_trial_resumes_from_its_checkpoint_to_the_same_record(tmp_
     """A DQN-baseline trial cut short (its session ended) leaves a checkpoint; the next run of the
     job continues from it, ends with the uninterrupted run's record and removes the file."""
     from agents.dqn import DQNAgent
+    from agents.dqn import checkpoint as dqn_checkpoint
     from agents.transfer import run_method
     from experiments.table_4_1 import TrialKey, method_job
     from sim.seeding import seed_everything
@@ -333,13 +334,21 @@ def test_a_stopped_dqn_trial_resumes_from_its_checkpoint_to_the_same_record(tmp_
                        source_weights=weights, checkpoint_path=ckpt)
     env.close()
     assert ckpt.is_file() and first["curve"]["end_steps"][-1] < whole["end_steps"][-1]
+    spent = dqn_checkpoint.read(ckpt)["spent"]  # what the first session spent, as its checkpoint kept it
+    assert spent["core_s"] > 0 and spent["wall_s"] > 0
+    old_format = tmp_path / "checkpoints" / "before_spent_was_kept.pt"
+    dqn_checkpoint.save({k: v for k, v in dqn_checkpoint.read(ckpt).items() if k != "spent"}, old_format)
     resumed = method_job(config, trial, ckpt, *inputs)
     assert not ckpt.exists()
     for key in ("end_steps", "successes", "returns", "steps_to_threshold", "final_success_rate", "episodes"):
         assert resumed[key] == whole[key], key
-    # the cost: the whole run's CPU seconds where it ran in one piece; a resumed run's is not known
+    # the cost: the whole run's, over both sessions
     assert whole["core_s"] > 0 and "resumed" not in whole
-    assert resumed["resumed"] is True and "core_s" not in resumed and resumed["wall_s"] > 0
+    assert resumed["resumed"] is True and resumed["core_s"] > spent["core_s"] and resumed["wall_s"] > spent["wall_s"]
+    # from a checkpoint that did not keep it, the earlier part is not known: this session's wall time only
+    unknown = method_job(config, trial, old_format, *inputs)
+    assert unknown["end_steps"] == whole["end_steps"]
+    assert unknown["resumed"] is True and "core_s" not in unknown and 0 < unknown["wall_s"]
 
 
 def test_the_figure_4_2_preset_runs_the_thesis_episode_budgets():

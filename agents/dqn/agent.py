@@ -14,6 +14,7 @@ the training loop :mod:`agents.dqn.train`.
 from __future__ import annotations
 
 import os
+import time
 from typing import Any
 
 import numpy as np
@@ -78,6 +79,23 @@ class DQNAgent:
         self.episodes = 0
         self.history = EpisodeLog()
         self.last_loss: float | None = None
+        self.spent_before: dict[str, float] | None = {"core_s": 0.0, "wall_s": 0.0}
+        """CPU and wall-clock seconds [s] the sessions before this one spent on this agent, as its
+        checkpoint said (zeros for a new agent; None when restored from a checkpoint that did not say)."""
+        self.restart_clock()
+
+    def restart_clock(self) -> None:
+        """Start this session's part of :meth:`spent_seconds` now (at creation and on a restore)."""
+        self._clock = (time.process_time(), time.perf_counter())
+
+    def spent_seconds(self) -> dict[str, float] | None:
+        """``{"core_s", "wall_s"}`` spent on this agent so far [s], over every session its
+        checkpoints carried it through (this process's CPU time since the agent was made or
+        restored, plus :attr:`spent_before`); None where an earlier session's part is not known."""
+        if self.spent_before is None:
+            return None
+        return {"core_s": self.spent_before["core_s"] + time.process_time() - self._clock[0],
+                "wall_s": self.spent_before["wall_s"] + time.perf_counter() - self._clock[1]}
 
     @classmethod
     def for_env(cls, env: Any, config: DQNConfig, *, seed: int) -> DQNAgent:

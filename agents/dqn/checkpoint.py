@@ -4,7 +4,8 @@ that refuse one made for another network or buffer layout.
 A checkpoint (:func:`agent_state`) is a ``torch.save``'d dict: ``format`` and ``version``, the
 agent's action layout (``spec``) and the config fields that shape the saved tensors
 (``structure``), the whole config, both networks, the optimiser, the replay, the counters, the
-episode history and the RNG states; everything needed to resume exactly. A weights file
+episode history and the RNG states; everything needed to resume exactly; and what the agent had
+cost so far (``spent``: CPU and wall-clock seconds over its sessions; not a value, a cost). A weights file
 (:func:`weights_state`) holds the header and the online network only. Files are written
 atomically.
 
@@ -74,6 +75,7 @@ def agent_state(agent: Any) -> dict[str, Any]:
                      "episodes": agent.episodes},
         "history": agent.history.to_dict(),
         "rng": rng_state,
+        "spent": agent.spent_seconds(),
     }
 
 
@@ -147,3 +149,6 @@ def restore(agent: Any, ckpt: dict[str, Any], source: str) -> None:
     torch.set_rng_state(ckpt["rng"]["torch"])
     if "cuda" in ckpt["rng"] and agent.device.type == "cuda":
         torch.cuda.set_rng_state(ckpt["rng"]["cuda"], agent.device)
+    spent = ckpt.get("spent")  # None, or absent in checkpoints written before it was kept: not known
+    agent.spent_before = None if spent is None else {"core_s": float(spent["core_s"]), "wall_s": float(spent["wall_s"])}
+    agent.restart_clock()
