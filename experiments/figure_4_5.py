@@ -28,8 +28,7 @@ import numpy as np
 
 from envs.task_table import TaskSpec
 from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, fingerprint, \
-    fit_cache_beside, \
-    jsonable, make_runner, resolve, run_growing
+    fit_cache_beside, jsonable, make_runner, resolve, run_growing, whole_cost
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 from sim.config_fields import OMIT_AT_DEFAULT
 
@@ -302,8 +301,8 @@ def collect_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | No
 
     The collection checkpoints to ``checkpoint`` (None: not at all) every ``checkpoint_interval``
     env steps and resumes from it with the uninterrupted run's values (the file is removed once
-    they are made); a resumed summary says ``resumed`` and has no ``core_s`` (the earlier part's
-    cost is not known)."""
+    they are made); a resumed summary says ``resumed`` and its ``wall_s`` / ``core_s`` count the
+    earlier sessions' part as the checkpoint kept it (:func:`~experiments.campaign.whole_cost`)."""
     from abstraction.compute import set_threads
     from experiments.pipeline import collect_resumable
 
@@ -313,8 +312,8 @@ def collect_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | No
     res, resumed = collect_resumable(env, config.collect_config(), seed=seed, checkpoint=checkpoint)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
-    cost = {"resumed": True} if resumed else {"core_s": time.process_time() - cpu0}
-    return {"dataset": res.transitions, "summary": {**summary, "wall_s": time.perf_counter() - t0, **cost}}
+    cost = whole_cost(t0, cpu0, resumed, res.agent.spent_before)
+    return {"dataset": res.transitions, "summary": {**summary, **cost}}
 
 
 def reward_fit_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | None,

@@ -238,7 +238,7 @@ def collect_resumable(env: gymnasium.Env, config: CollectConfig, *, seed: int,
     """:func:`collect` as a campaign job runs it: checkpointing to ``checkpoint`` (None: not at all)
     at the step cadence (``step_checkpoints``) and continuing from a checkpoint found there, with
     the uninterrupted run's values; the file is removed once they are made. Returns the result and
-    whether it resumed (its earlier part's cost is then not known)."""
+    whether it resumed (what the earlier sessions spent: ``result.agent.spent_before``)."""
     resumed = checkpoint is not None and Path(checkpoint).is_file()
     if checkpoint is not None:
         Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 from agents.transfer import ALL_METHODS, OPTION_METHODS
 from experiments.campaign import EARLIER_COST, Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, \
-    fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_jobs
+    fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_jobs, whole_cost
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 from sim.config_fields import OMIT_AT_DEFAULT
 
@@ -365,7 +365,7 @@ def source_job(config: TableConfig, row_key: str, checkpoint: Path | None = None
     ``checkpoint_interval`` env steps and resumes from it, so a source stopped with its session
     goes on from there (a 112 px source is about half an hour of a core) with the uninterrupted
     run's values; the file is removed once the values are made. The summary says ``resumed``
-    where it did."""
+    where it did, and the cost log then counts the earlier sessions' part as the checkpoint kept it."""
     from abstraction.compute import set_threads
     from experiments.pipeline import collect_resumable
 
@@ -376,8 +376,12 @@ def source_job(config: TableConfig, row_key: str, checkpoint: Path | None = None
     res, resumed = collect_resumable(env, config.source_collect_config(row), seed=config.seed, checkpoint=checkpoint)
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
-    return {"dataset": res.transitions, "weights": res.agent.weights_state(),
-            "summary": {**summary, "wall_s": time.perf_counter() - t0, **({"resumed": True} if resumed else {})}}
+    value: dict[str, Any] = {"dataset": res.transitions, "weights": res.agent.weights_state(),
+                             "summary": {**summary, "wall_s": time.perf_counter() - t0,
+                                         **({"resumed": True} if resumed else {})}}
+    if resumed and res.agent.spent_before is not None:  # the cost log counts the whole collection
+        value[EARLIER_COST] = res.agent.spent_before
+    return value
 
 
 def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path | None,
@@ -465,12 +469,7 @@ def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *i
         target_env.close()
     if checkpoint is not None:
         Path(checkpoint).unlink(missing_ok=True)
-    earlier = res["earlier_spent"] if resumed else {"core_s": 0.0, "wall_s": 0.0}
-    cost: dict[str, Any] = {"wall_s": time.perf_counter() - t0 + (earlier["wall_s"] if earlier else 0.0)}
-    if earlier is not None:  # the whole run's, over its sessions
-        cost["core_s"] = time.process_time() - cpu0 + earlier["core_s"]
-    if resumed:
-        cost["resumed"] = True
+    cost = whole_cost(t0, cpu0, resumed, res["earlier_spent"])
     curve = res["curve"]
     return {**base, "steps_to_threshold": res["steps_to_threshold"], "final_success_rate": res["final_success_rate"],
             "episodes": res["episodes"], "end_steps": curve["end_steps"], "successes": curve["successes"],

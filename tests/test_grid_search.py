@@ -549,6 +549,7 @@ def test_a_stopped_collection_resumes_from_its_checkpoint_to_the_same_dataset(tm
     uninterrupted job's transitions, says it resumed, and removes the file."""
     import dataclasses
 
+    from agents.dqn import checkpoint as dqn_checkpoint
     from experiments.figure_4_5 import collect_job
     from experiments.pipeline import collect
 
@@ -561,9 +562,11 @@ def test_a_stopped_collection_resumes_from_its_checkpoint_to_the_same_dataset(tm
     collect(env, dataclasses.replace(collection, steps=collection.steps // 2), seed=seed, checkpoint_path=ckpt,
             step_checkpoints=True)
     env.close()
+    spent = dqn_checkpoint.read(ckpt)["spent"]  # the first session's cost, as its checkpoint kept it
     resumed = collect_job(config, task, seed, ckpt)
-    assert not ckpt.exists() and resumed["summary"]["resumed"] is True and "core_s" not in resumed["summary"]
-    assert whole["summary"]["core_s"] > 0
+    assert not ckpt.exists() and resumed["summary"]["resumed"] is True
+    assert resumed["summary"]["core_s"] > spent["core_s"] > 0 and resumed["summary"]["wall_s"] > spent["wall_s"]
+    assert whole["summary"]["core_s"] > 0 and "resumed" not in whole["summary"]
     a, b = whole["dataset"], resumed["dataset"]
     assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
     assert np.array_equal(a.states["heightmap"], b.states["heightmap"])

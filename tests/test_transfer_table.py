@@ -437,6 +437,8 @@ def test_a_target_with_four_pucks_is_named_not_scored(two_rows):
 def test_a_stopped_source_resumes_from_its_checkpoint_to_the_same_values(tmp_path) -> None:
     """A source collection cut short leaves a checkpoint; the source job continues from it to the
     uninterrupted job's dataset and weights, says it resumed, and removes the file."""
+    from agents.dqn import checkpoint as dqn_checkpoint
+    from experiments.campaign import EARLIER_COST
     from experiments.pipeline import collect
     from experiments.table_4_1 import source_job
 
@@ -450,8 +452,11 @@ def test_a_stopped_source_resumes_from_its_checkpoint_to_the_same_values(tmp_pat
             checkpoint_path=ckpt, step_checkpoints=True)
     env.close()
     assert ckpt.is_file()
+    spent = dqn_checkpoint.read(ckpt)["spent"]
     resumed = source_job(config, row, ckpt)
     assert not ckpt.exists() and resumed["summary"]["resumed"] is True and "resumed" not in whole["summary"]
+    # the engine's cost log adds what the first session spent (EARLIER_COST); a whole run has none
+    assert resumed[EARLIER_COST] == spent and EARLIER_COST not in whole
     a, b = whole["dataset"], resumed["dataset"]
     assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
     assert np.array_equal(a.states["heightmap"], b.states["heightmap"])

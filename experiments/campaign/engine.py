@@ -141,6 +141,22 @@ EARLIER_COST = "earlier_cost"
 it): the cost log then counts the whole job, where this process saw only its last part."""
 
 
+def whole_cost(t0: float, cpu0: float, resumed: bool, earlier: Mapping[str, float] | None) -> dict[str, Any]:
+    """A job's cost fields for its record or summary: ``wall_s`` and ``core_s`` since ``t0``
+    (``time.perf_counter``) and ``cpu0`` (``time.process_time``), plus, for a job ``resumed`` from
+    its checkpoint, the earlier sessions' part ``earlier`` (``{"wall_s", "core_s"}``) with
+    ``resumed: True``; where that part is not known (``earlier`` None), ``wall_s`` is this
+    process's and ``core_s`` is left out rather than understated."""
+    if not resumed:
+        earlier = {"wall_s": 0.0, "core_s": 0.0}
+    cost: dict[str, Any] = {"wall_s": time.perf_counter() - t0 + (float(earlier["wall_s"]) if earlier else 0.0)}
+    if earlier is not None:
+        cost["core_s"] = time.process_time() - cpu0 + float(earlier["core_s"])
+    if resumed:
+        cost["resumed"] = True
+    return cost
+
+
 def run_cached_job(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
     """Run a cached job's ``fn`` where the runner puts it and return ``{"value": its value,
     "cost": {"wall_s", "core_s", "machine"}}``: the time it took there, for the ledger's cost log,
