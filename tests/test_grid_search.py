@@ -550,6 +550,7 @@ def test_a_stopped_collection_resumes_from_its_checkpoint_to_the_same_dataset(tm
     import dataclasses
 
     from agents.dqn import checkpoint as dqn_checkpoint
+    from experiments.campaign import EARLIER_COST
     from experiments.figure_4_5 import collect_job
     from experiments.pipeline import collect
 
@@ -567,6 +568,39 @@ def test_a_stopped_collection_resumes_from_its_checkpoint_to_the_same_dataset(tm
     assert not ckpt.exists() and resumed["summary"]["resumed"] is True
     assert resumed["summary"]["core_s"] > spent["core_s"] > 0 and resumed["summary"]["wall_s"] > spent["wall_s"]
     assert whole["summary"]["core_s"] > 0 and "resumed" not in whole["summary"]
+    # the engine's cost log adds what the first session spent (EARLIER_COST); a whole run has none
+    assert resumed[EARLIER_COST] == spent and EARLIER_COST not in whole
     a, b = whole["dataset"], resumed["dataset"]
     assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
     assert np.array_equal(a.states["heightmap"], b.states["heightmap"])
+
+
+def test_a_resumed_reward_fit_hands_its_earlier_sessions_cost_to_the_cost_log(tmp_path, monkeypatch) -> None:
+    """A reward fit resumed from its progress file reports what its earlier sessions spent; the job
+    passes that on (``EARLIER_COST``), so the campaign's cost log counts the whole fit, and a fit
+    that ran in one piece, or was reused from the cache of finished fits, passes nothing."""
+    import dataclasses
+
+    import abstraction.opi
+    from experiments.campaign import EARLIER_COST
+    from experiments.figure_4_5 import collect_job, reward_fit_job
+
+    config = SweepConfig.tiny()
+    task, seed = config.tasks[0], 0
+    data = collect_job(config, task, seed)["dataset"]
+    fit_on_rewards = abstraction.opi.fit_on_rewards
+    whole = reward_fit_job(config, task, seed, tmp_path / "reward_fit.pkl", data)
+    assert EARLIER_COST not in whole and whole["reward_fit"].train_report.earlier_core_seconds == 0.0
+
+    def resumed_fit(transitions, classifier, opi, report_changes):
+        fitted = fit_on_rewards(transitions, classifier, opi)
+        fitted.train_report = dataclasses.replace(fitted.train_report, **report_changes)
+        return fitted
+
+    monkeypatch.setattr(abstraction.opi, "fit_on_rewards",
+                        lambda *a: resumed_fit(*a, {"earlier_seconds": 90.0, "earlier_core_seconds": 70.0}))
+    resumed = reward_fit_job(config, task, seed, tmp_path / "again.pkl", data)
+    assert resumed[EARLIER_COST] == {"wall_s": 90.0, "core_s": 70.0} and set(resumed) == {"reward_fit", EARLIER_COST}
+    monkeypatch.setattr(abstraction.opi, "fit_on_rewards", lambda *a: resumed_fit(
+        *a, {"earlier_seconds": 90.0, "earlier_core_seconds": 70.0, "reused": True}))
+    assert EARLIER_COST not in reward_fit_job(config, task, seed, tmp_path / "cached.pkl", data)
