@@ -230,7 +230,12 @@ def test_a_selection_seed_chooses_the_cell_and_is_kept_out_of_the_reported_means
     assert task["best_cell"]["1"]["size_threshold"] == 0  # by the reported seeds themselves
     chosen = task["chosen_cell"]["1"]
     assert chosen["size_threshold"] == 5 and chosen["mean_reward"] == 3.0 and chosen["selection_reward"] == 9.0
+    assert (chosen["selection_cells_scored"], chosen["selection_cells"]) == (2, 2)
     assert task["references"]["random"]["seeds"] == [0, 1] and task["references"]["random"]["mean_reward"] == 0.5
+    # before the selection seed has scored the winning cell, the report names the one leading and says so
+    early = summarise(config, [r for r in rows if (r["seed"], r["size_threshold"]) != (100, 5)], refs)
+    leading = early["tasks"]["stack"]["chosen_cell"]["1"]
+    assert leading["size_threshold"] == 0 and (leading["selection_cells_scored"], leading["selection_cells"]) == (1, 2)
     with pytest.raises(CampaignError, match="selection_seed 1 is also a reported seed"):
         SweepConfig.tiny(seeds=2, selection_seed=1)
 

@@ -22,7 +22,8 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
     """Per task and (T_a, T_c): mean / std over the reported seeds of the reward per episode, with
     raw values and the selection seed's reward; per task the reference policies' per-seed rewards,
     the collecting DQN's per-seed results, the best cell by reported mean (chosen on the reported
-    seeds) and the cell the selection seed chooses (``chosen_cell``, None without one)."""
+    seeds) and the cell the selection seed chooses (``chosen_cell``, None without one; with how many
+    of the grid's cells the selection seed has scored, ``selection_cells_scored`` of ``selection_cells``)."""
     tasks = {}
     for t in config.tasks:
         env_id = TaskSpec(t).env_id
@@ -88,10 +89,13 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
             filled = [c for c in grid if c["n"] and c["min_block_area"] == int(area)]
             best = max(filled, key=lambda c: c["mean_reward"]) if filled else None
             best_cells[str(int(area))] = None if best is None else {k: best[k] for k in keep}
-            # the cell the selection seed chooses (ties: the first in grid order), reported on the others
-            pick = choose_cell([(c, c["selection_reward"]) for c in grid
-                                if c["min_block_area"] == int(area) and c["selection_reward"] is not None])
-            chosen_cells[str(int(area))] = None if pick is None else {k: pick[k] for k in keep}
+            # the cell the selection seed chooses (ties: the first in grid order), reported on the others;
+            # until the selection seed has scored every cell it is the one leading so far
+            area_cells = [c for c in grid if c["min_block_area"] == int(area)]
+            scored = [(c, c["selection_reward"]) for c in area_cells if c["selection_reward"] is not None]
+            pick = choose_cell(scored)
+            chosen_cells[str(int(area))] = None if pick is None else {
+                **{k: pick[k] for k in keep}, "selection_cells_scored": len(scored), "selection_cells": len(area_cells)}
         tasks[t] = {"env_id": env_id, "spec": config.task_spec(t).to_dict(), "cells": grid,
                     "best_cell": best_cells, "selection_seed": selection, "chosen_cell": chosen_cells,
                     "stopped_by_iteration_cap": sum(r == "max_iterations" for c in grid for r in c["stop_reasons"]),

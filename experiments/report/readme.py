@@ -89,8 +89,13 @@ def _figure_cell(entry: dict[str, Any] | None, column: FigureColumn, seeds: int)
     where = f"T_a {cell['size_threshold']}, T_c {cell['confidence_threshold']:g}"
     if not cell["n"]:
         selection = cell.get("selection_reward")
-        return "pending" if selection is None else (
-            f"pending (seed {entry.get('selection_seed', '?')} chose {where}: {selection:.1f})")
+        if selection is None:
+            return "pending"
+        seed = entry.get("selection_seed", "?")
+        scored, of = cell.get("selection_cells_scored"), cell.get("selection_cells")
+        if scored is not None and of is not None and scored < of:  # the selection seed is still choosing
+            return f"pending (seed {seed} leads with {where}: {selection:.1f}, {scored} of {of} cells scored)"
+        return f"pending (seed {seed} chose {where}: {selection:.1f})"
     text = plus_minus(cell["mean_reward"], cell["std_reward"])
     text = f"**{text}**" if cell["n"] >= seeds and cell["mean_reward"] >= GOAL else text
     count = f"{cell['n']} seeds" if cell["n"] >= seeds else f"{cell['n']} of {seeds} seeds so far"
