@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from envs.task_table import TaskSpec
-from experiments.campaign import EARLIER_COST, Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, \
-    fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_growing, whole_cost
+from experiments.campaign import EARLIER_COST, Artifact, CampaignError, CampaignRun, Job, Ledger, \
+    checkpoint_path, fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_growing, whole_cost
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 from sim.config_fields import OMIT_AT_DEFAULT
 

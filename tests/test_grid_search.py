@@ -235,7 +235,8 @@ def test_a_selection_seed_chooses_the_cell_and_is_kept_out_of_the_reported_means
     # before the selection seed has scored the winning cell, the report names the one leading and says so
     early = summarise(config, [r for r in rows if (r["seed"], r["size_threshold"]) != (100, 5)], refs)
     leading = early["tasks"]["stack"]["chosen_cell"]["1"]
-    assert leading["size_threshold"] == 0 and (leading["selection_cells_scored"], leading["selection_cells"]) == (1, 2)
+    assert leading["size_threshold"] == 0
+    assert (leading["selection_cells_scored"], leading["selection_cells"]) == (1, 2)
     with pytest.raises(CampaignError, match="selection_seed 1 is also a reported seed"):
         SweepConfig.tiny(seeds=2, selection_seed=1)
 
@@ -605,7 +606,8 @@ def test_a_resumed_reward_fit_hands_its_earlier_sessions_cost_to_the_cost_log(tm
     monkeypatch.setattr(abstraction.opi, "fit_on_rewards",
                         lambda *a: resumed_fit(*a, {"earlier_seconds": 90.0, "earlier_core_seconds": 70.0}))
     resumed = reward_fit_job(config, task, seed, tmp_path / "again.pkl", data)
-    assert resumed[EARLIER_COST] == {"wall_s": 90.0, "core_s": 70.0} and set(resumed) == {"reward_fit", EARLIER_COST}
+    assert resumed[EARLIER_COST] == {"wall_s": 90.0, "core_s": 70.0}
+    assert set(resumed) == {"reward_fit", EARLIER_COST}
     monkeypatch.setattr(abstraction.opi, "fit_on_rewards", lambda *a: resumed_fit(
         *a, {"earlier_seconds": 90.0, "earlier_core_seconds": 70.0, "reused": True}))
     assert EARLIER_COST not in reward_fit_job(config, task, seed, tmp_path / "cached.pkl", data)

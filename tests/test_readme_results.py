@@ -57,8 +57,8 @@ def test_figure_4_5_table_reads_each_columns_chosen_cell(tmp_path) -> None:
     with no chosen cell is pending; a missing report is not run."""
     cell = {"size_threshold": 100, "confidence_threshold": 0.5, "mean_reward": 9.5, "std_reward": 0.5, "n": 5}
     partial = dict(cell, mean_reward=6.0, std_reward=1.0, n=2)
-    chosen_only = dict(cell, mean_reward=None, std_reward=None, n=0, selection_reward=7.8, selection_cells_scored=4,
-                       selection_cells=4)
+    chosen_only = dict(cell, mean_reward=None, std_reward=None, n=0, selection_reward=7.8,
+                       selection_cells_scored=4, selection_cells=4)
     leading = dict(chosen_only, selection_reward=6.0, selection_cells_scored=1)
     (tmp_path / "figure_4_5.json").write_text(json.dumps(_grid_doc({"stack": cell, "component": partial,
                                                                     "stairs": None})))
@@ -74,7 +74,8 @@ def test_figure_4_5_table_reads_each_columns_chosen_cell(tmp_path) -> None:
     assert faithful[0] == "pending (seed 100 chose T_a 100, T_c 0.5: 7.8)"
     assert faithful[1] == "not run"
     # a selection seed that has scored 1 of the 4 cells has not chosen yet: the README says which leads
-    assert faithful[2].rstrip(" |") == "pending (seed 100 leads with T_a 100, T_c 0.5: 6.0, 1 of 4 cells scored)"
+    leading_text = "pending (seed 100 leads with T_a 100, T_c 0.5: 6.0, 1 of 4 cells scored)"
+    assert faithful[2].rstrip(" |") == leading_text
     beyond = next(v for k, v in body.items() if "figure_4_5_beyond.json" in k)
     assert [c.rstrip(" |") for c in beyond] == ["not run"] * 3
     assert lines[-1].endswith("| 0.20 / 10.00 | 0.20 / 10.00 | 0.20 / 10.00 |")

@@ -95,7 +95,8 @@ def summarise(config: SweepConfig, rows: list[dict[str, Any]], references: list[
             scored = [(c, c["selection_reward"]) for c in area_cells if c["selection_reward"] is not None]
             pick = choose_cell(scored)
             chosen_cells[str(int(area))] = None if pick is None else {
-                **{k: pick[k] for k in keep}, "selection_cells_scored": len(scored), "selection_cells": len(area_cells)}
+                **{k: pick[k] for k in keep},
+                "selection_cells_scored": len(scored), "selection_cells": len(area_cells)}
         tasks[t] = {"env_id": env_id, "spec": config.task_spec(t).to_dict(), "cells": grid,
                     "best_cell": best_cells, "selection_seed": selection, "chosen_cell": chosen_cells,
                     "stopped_by_iteration_cap": sum(r == "max_iterations" for c in grid for r in c["stop_reasons"]),
