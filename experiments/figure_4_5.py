@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 
 from envs.task_table import TaskSpec
-from experiments.campaign import EARLIER_COST, Artifact, CampaignError, CampaignRun, Job, Ledger, \
-    checkpoint_path, fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_growing, whole_cost
+from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, \
+    checkpoint_path, fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_growing, whole_cost, \
+    with_earlier_cost
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 from sim.config_fields import OMIT_AT_DEFAULT
 
@@ -313,10 +314,8 @@ def collect_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | No
     env.close()
     summary = {k: v for k, v in res.summary.items() if k != "curve"}
     cost = whole_cost(t0, cpu0, resumed, res.agent.spent_before)
-    value: dict[str, Any] = {"dataset": res.transitions, "summary": {**summary, **cost}}
-    if resumed and res.agent.spent_before is not None:  # the cost log counts the whole collection
-        value[EARLIER_COST] = res.agent.spent_before
-    return value
+    return with_earlier_cost({"dataset": res.transitions, "summary": {**summary, **cost}},
+                             res.agent.spent_before if resumed else None)
 
 
 def reward_fit_job(config: SweepConfig, task: str, seed: int, checkpoint: Path | None,
@@ -344,11 +343,10 @@ def reward_fit_job(config: SweepConfig, task: str, seed: int, checkpoint: Path |
     with classifier.resumable_fits(checkpoint):
         classifier = fit_on_rewards(resolve(data), classifier, opi)
     remove_fit_progress(checkpoint)
-    value: dict[str, Any] = {"reward_fit": classifier}
     report = getattr(classifier, "train_report", None)
-    if report is not None and not report.reused and (report.earlier_seconds or report.earlier_core_seconds):
-        value[EARLIER_COST] = {"wall_s": report.earlier_seconds, "core_s": report.earlier_core_seconds}
-    return value
+    earlier = None if report is None or report.reused else {"wall_s": report.earlier_seconds,
+                                                            "core_s": report.earlier_core_seconds}
+    return with_earlier_cost({"reward_fit": classifier}, earlier)
 
 
 def reference_job(config: SweepConfig, task: str, seed: int) -> dict[str, Any]:

@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from agents.transfer import ALL_METHODS, OPTION_METHODS
-from experiments.campaign import EARLIER_COST, Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, \
-    fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_jobs, whole_cost
+from experiments.campaign import Artifact, CampaignError, CampaignRun, Job, Ledger, checkpoint_path, \
+    fingerprint, fit_cache_beside, jsonable, make_runner, resolve, run_jobs, whole_cost, with_earlier_cost
 from experiments.puck_campaign import SETTLED_G, SETTLED_SCRIPTED_EPSILON, PuckCampaignConfig
 from sim.config_fields import OMIT_AT_DEFAULT
 
@@ -379,9 +379,7 @@ def source_job(config: TableConfig, row_key: str, checkpoint: Path | None = None
     value: dict[str, Any] = {"dataset": res.transitions, "weights": res.agent.weights_state(),
                              "summary": {**summary, "wall_s": time.perf_counter() - t0,
                                          **({"resumed": True} if resumed else {})}}
-    if resumed and res.agent.spent_before is not None:  # the cost log counts the whole collection
-        value[EARLIER_COST] = res.agent.spent_before
-    return value
+    return with_earlier_cost(value, res.agent.spent_before if resumed else None)
 
 
 def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path | None,
@@ -408,9 +406,7 @@ def partition_job(config: TableConfig, row_key: str, seed: int, checkpoint: Path
     value: dict[str, Any] = {"partition": {"classifier": result.classifier, "quotient": agent.quotient,
                                            "summary": {**quotient_summary(result, agent),
                                                        "wall_s": time.perf_counter() - t0}}}
-    if result.earlier_core_seconds or result.earlier_wall_seconds:  # resumed: the cost log counts it all
-        value[EARLIER_COST] = {"wall_s": result.earlier_wall_seconds, "core_s": result.earlier_core_seconds}
-    return value
+    return with_earlier_cost(value, {"wall_s": result.earlier_wall_seconds, "core_s": result.earlier_core_seconds})
 
 
 def method_job(config: TableConfig, trial: TrialKey, checkpoint: Path | None, *inputs: Any) -> dict[str, Any]:

@@ -18,12 +18,13 @@ lists them again after each new record, so a job a record adds runs in its place
 from experiments.campaign.artifacts import Artifact, resolve
 from experiments.campaign.config import CampaignConfig, CampaignError, ClusterError, deferred_checks
 from experiments.campaign.engine import (CHECKPOINT_DIR, EARLIER_COST, CampaignRun, Job, checkpoint_path, fit_cache_beside,
-                                         run_growing, run_jobs, whole_cost)
+                                         run_growing, run_jobs, whole_cost,
+                                         with_earlier_cost)
 from experiments.campaign.ledger import Ledger, fingerprint, jsonable, project_commit, read_records
 from experiments.campaign.runners import check_reachable, make_runner
 
 __all__ = [
     "CHECKPOINT_DIR", "EARLIER_COST", "Artifact", "CampaignConfig", "CampaignError", "CampaignRun", "ClusterError", "Job", "Ledger",
     "check_reachable", "checkpoint_path", "deferred_checks", "fingerprint", "fit_cache_beside", "jsonable", "make_runner", "project_commit", "read_records",
-    "resolve", "run_growing", "run_jobs", "whole_cost",
+    "resolve", "run_growing", "run_jobs", "whole_cost", "with_earlier_cost",
 ]

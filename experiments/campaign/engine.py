@@ -141,6 +141,15 @@ EARLIER_COST = "earlier_cost"
 it): the cost log then counts the whole job, where this process saw only its last part."""
 
 
+def with_earlier_cost(value: dict[str, Any], earlier: Mapping[str, float] | None) -> dict[str, Any]:
+    """``value`` with what a resumed job's earlier sessions spent under :data:`EARLIER_COST`
+    (``earlier``: ``{"wall_s", "core_s"}``; None, or both zero, for a job that did not resume or
+    whose earlier part is not known: the value is left as it is)."""
+    if earlier is not None and (earlier["wall_s"] or earlier["core_s"]):
+        value[EARLIER_COST] = {"wall_s": float(earlier["wall_s"]), "core_s": float(earlier["core_s"])}
+    return value
+
+
 def whole_cost(t0: float, cpu0: float, resumed: bool, earlier: Mapping[str, float] | None) -> dict[str, Any]:
     """A job's cost fields for its record or summary: ``wall_s`` and ``core_s`` since ``t0``
     (``time.perf_counter``) and ``cpu0`` (``time.process_time``), plus, for a job ``resumed`` from
