@@ -212,6 +212,21 @@ def test_drn_architecture_is_capped_at_32_channels_and_downsamples_twice() -> No
         DRN(4, channels=64)
 
 
+@pytest.mark.parametrize(("options", "message"), [
+    ({"channels": 0}, "DRN channels must be in"),
+    ({"channels": MAX_CHANNELS + 1}, f"got {MAX_CHANNELS + 1}"),
+    ({"input_pool": 0}, "input_pool must be an integer >= 1, got 0"),
+    ({"input_pool": 1.5}, "input_pool must be an integer >= 1, got 1.5"),
+    ({"context_products": True}, "context_products needs global_context"),
+    ({"scene_relations": True}, "scene_relations needs global_context"),
+])
+def test_the_drn_and_its_classifier_reject_the_same_bad_options(options: dict, message: str) -> None:
+    with pytest.raises(ClassifierError, match=message):
+        DRN(4, **options)
+    with pytest.raises(ClassifierError, match=message):
+        DRNClassifier(16 * 16, **options)
+
+
 def test_drn_learns_pixel_on_puck_versus_table() -> None:
     """Label each pixel action 'on a puck' / 'table'; check all pixels of unseen states."""
     r = 56

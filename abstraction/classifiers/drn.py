@@ -192,9 +192,7 @@ class DRN(nn.Module):
                  context_products: bool = False, scene_attention: bool = False,
                  scene_relations: bool = False, relation_pool: int = 2, fine_head: bool = False) -> None:
         super().__init__()
-        if int(input_pool) != input_pool or input_pool < 1:
-            raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
-        _check_context_options(global_context, context_products, scene_relations)
+        check_architecture(channels, input_pool, global_context, context_products, scene_relations)
         self.coord_channels = coord_channels
         self.global_context = global_context
         self.context_products = context_products
@@ -203,8 +201,6 @@ class DRN(nn.Module):
         self.relation_pool = int(relation_pool)
         self.input_pool = int(input_pool)
         self.fine_head = fine_head
-        if not 1 <= channels <= MAX_CHANNELS:
-            raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
         if num_classes < 1:
             raise ClassifierError(f"num_classes must be >= 1, got {num_classes}")
         self.num_classes = num_classes
@@ -275,7 +271,14 @@ class DRN(nn.Module):
         return z.flatten(2).transpose(1, 2)  # (B, R*R, K), action = row * R + col
 
 
-def _check_context_options(global_context: bool, context_products: bool, scene_relations: bool) -> None:
+def check_architecture(channels: int, input_pool: int, global_context: bool, context_products: bool,
+                       scene_relations: bool) -> None:
+    """Raise :class:`ClassifierError` naming the first of the DRN's options that is out of range or
+    needs another that is off (one rule for :class:`DRN` and :class:`DRNClassifier`)."""
+    if not 1 <= channels <= MAX_CHANNELS:
+        raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
+    if int(input_pool) != input_pool or input_pool < 1:
+        raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
     for name, on in (("context_products", context_products), ("scene_relations", scene_relations)):
         if on and not global_context:
             raise ClassifierError(f"{name} needs global_context (its features are the context layers' input)")
@@ -346,12 +349,8 @@ class DRNClassifier(TorchClassifier):
             config = replace(config if config is not None else self.default_config(), augment="d4")
         super().__init__(num_actions, config)
         self.symmetry_votes = symmetric
-        if not 1 <= channels <= MAX_CHANNELS:
-            raise ClassifierError(f"channels must be in [1, {MAX_CHANNELS}], got {channels}")
+        check_architecture(channels, input_pool, global_context, context_products, scene_relations)
         self.channels = channels
-        if int(input_pool) != input_pool or input_pool < 1:
-            raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
-        _check_context_options(global_context, context_products, scene_relations)
         self.coord_channels = coord_channels
         self.global_context = global_context
         self.context_products = context_products
