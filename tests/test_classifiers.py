@@ -217,6 +217,7 @@ def test_drn_architecture_is_capped_at_32_channels_and_downsamples_twice() -> No
     ({"channels": MAX_CHANNELS + 1}, f"got {MAX_CHANNELS + 1}"),
     ({"input_pool": 0}, "input_pool must be an integer >= 1, got 0"),
     ({"input_pool": 1.5}, "input_pool must be an integer >= 1, got 1.5"),
+    ({"global_context": True, "scene_relations": True, "relation_pool": 0}, "relation_pool must be an integer >= 1"),
     ({"context_products": True}, "context_products needs global_context"),
     ({"scene_relations": True}, "scene_relations needs global_context"),
 ])

@@ -192,7 +192,8 @@ class DRN(nn.Module):
                  context_products: bool = False, scene_attention: bool = False,
                  scene_relations: bool = False, relation_pool: int = 2, fine_head: bool = False) -> None:
         super().__init__()
-        check_architecture(channels, input_pool, global_context, context_products, scene_relations)
+        check_architecture(channels, input_pool, global_context, context_products, scene_relations,
+                           relation_pool)
         self.coord_channels = coord_channels
         self.global_context = global_context
         self.context_products = context_products
@@ -272,13 +273,15 @@ class DRN(nn.Module):
 
 
 def check_architecture(channels: int, input_pool: int, global_context: bool, context_products: bool,
-                       scene_relations: bool) -> None:
+                       scene_relations: bool, relation_pool: int = 2) -> None:
     """Raise :class:`ClassifierError` naming the first of the DRN's options that is out of range or
     needs another that is off (one rule for :class:`DRN` and :class:`DRNClassifier`)."""
     if not 1 <= channels <= MAX_CHANNELS:
         raise ClassifierError(f"DRN channels must be in [1, {MAX_CHANNELS}], got {channels}")
     if int(input_pool) != input_pool or input_pool < 1:
         raise ClassifierError(f"input_pool must be an integer >= 1, got {input_pool!r}")
+    if int(relation_pool) != relation_pool or relation_pool < 1:
+        raise ClassifierError(f"relation_pool must be an integer >= 1, got {relation_pool!r}")
     for name, on in (("context_products", context_products), ("scene_relations", scene_relations)):
         if on and not global_context:
             raise ClassifierError(f"{name} needs global_context (its features are the context layers' input)")
@@ -349,7 +352,8 @@ class DRNClassifier(TorchClassifier):
             config = replace(config if config is not None else self.default_config(), augment="d4")
         super().__init__(num_actions, config)
         self.symmetry_votes = symmetric
-        check_architecture(channels, input_pool, global_context, context_products, scene_relations)
+        check_architecture(channels, input_pool, global_context, context_products, scene_relations,
+                           relation_pool)
         self.channels = channels
         self.coord_channels = coord_channels
         self.global_context = global_context
